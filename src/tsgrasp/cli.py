@@ -1,0 +1,76 @@
+"""The ``tsgrasp`` command line: one subcommand per dataclass config, built with tyro.
+
+Each subcommand is a frozen config dataclass (its field docstrings become ``--help``) paired with a
+function that runs it. Printing and progress bars live here, never in the library.
+"""
+
+from __future__ import annotations
+
+import logging
+import platform
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import tyro
+from rich.console import Console
+from rich.logging import RichHandler
+from rich.table import Table
+
+import tsgrasp
+
+console = Console()
+
+
+@dataclass(frozen=True)
+class InfoConfig:
+    """Print the versions, devices and thread counts tsgrasp will run with."""
+
+    verbose: bool = False
+    """Also list every optional dependency and whether it imports."""
+
+
+def run_info(cfg: InfoConfig) -> None:
+    import numpy
+    import torch
+
+    table = Table(title=f"tsgrasp {tsgrasp.__version__}")
+    table.add_column("item")
+    table.add_column("value")
+    table.add_row("python", platform.python_version())
+    table.add_row("torch", torch.__version__)
+    table.add_row("numpy", numpy.__version__)
+    table.add_row("cuda", torch.cuda.get_device_name(0) if torch.cuda.is_available() else "not available")
+    table.add_row("cpu threads", str(torch.get_num_threads()))
+    if cfg.verbose:
+        for mod in ("trimesh", "embreex", "manifold3d", "h5py", "safetensors", "spconv", "rerun"):
+            try:
+                m = __import__(mod)
+                table.add_row(mod, getattr(m, "__version__", "installed"))
+            except ImportError:
+                table.add_row(mod, "missing")
+    console.print(table)
+
+
+def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
+    """Subcommand name → (config class, runner, one-line description)."""
+    return {
+        "info": (InfoConfig, run_info, "Show versions and devices."),
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    logging.basicConfig(level=logging.INFO, format="%(message)s", handlers=[RichHandler(console=console)])
+    table = commands()
+    cfg = tyro.extras.subcommand_cli_from_dict(
+        {name: cls for name, (cls, _, _) in table.items()},
+        prog="tsgrasp",
+        description=tsgrasp.__doc__,
+        args=argv,
+    )
+    runner = {cls: fn for cls, fn, _ in table.values()}[type(cfg)]
+    runner(cfg)
+
+
+if __name__ == "__main__":
+    main()
