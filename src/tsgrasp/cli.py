@@ -15,9 +15,18 @@ from typing import Any
 import tyro
 from rich.console import Console
 from rich.logging import RichHandler
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
 import tsgrasp
+from tsgrasp.data.generate import GenerateConfig
 
 console = Console()
 
@@ -52,10 +61,40 @@ def run_info(cfg: InfoConfig) -> None:
     console.print(table)
 
 
+def progress_bar() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        TimeRemainingColumn(), console=console,
+    )
+
+
+def run_generate(cfg: GenerateConfig) -> None:
+    from tsgrasp.data.generate import generate, write_preview
+
+    totals: dict[str, float] = {}
+    with progress_bar() as bar:
+        tasks: dict[str, int] = {}
+        for p in generate(cfg):
+            if p.stage not in tasks:
+                tasks[p.stage] = bar.add_task(p.stage, total=p.total or None)
+            bar.update(tasks[p.stage], completed=p.done)
+            if p.skipped:
+                console.print(f"resuming: {p.done} of {p.total} {p.stage} already on disk")
+            for k, v in p.timings.items():
+                totals[k] = totals.get(k, 0.0) + v
+    if totals:
+        console.print("time per stage (s, summed over workers): "
+                      + ", ".join(f"{k} {v:.1f}" for k, v in totals.items()))
+    console.print(f"data set ready in {cfg.out}")
+    if cfg.preview:
+        console.print(f"preview written to {write_preview(cfg.out)}")
+
+
 def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
     """Subcommand name → (config class, runner, one-line description)."""
     return {
         "info": (InfoConfig, run_info, "Show versions and devices."),
+        "generate": (GenerateConfig, run_generate, "Generate a synthetic grasp data set of depth videos."),
     }
 
 

@@ -1,0 +1,135 @@
+"""``GraspDataset``: N-frame examples from generated shards, in the newest camera frame (paper Eq. 5).
+
+Each item is a dict of tensors (``T`` frames, ``P`` points per frame, ``W`` scene grasps):
+
+- ``points (T, P, 3)`` float32, every frame's points expressed in the newest camera frame;
+- ``point_valid (T, P)`` bool, False for padding rows when a frame had fewer than ``P`` points;
+- ``labels (T, P)`` bool, ``grasp_index (T, P)`` int64, ``width (T, P)`` float32 (``labels.py``);
+- ``grasps (W, 4, 4)`` and ``contacts (W, 2, 3)`` positive scene grasps in the newest camera frame;
+- ``T_world_cams (T, 4, 4)``, and ``T_world_latest (4, 4)``.
+
+Point sampling is seeded by ``(seed, index)``, so the same item is identical on every read. With
+``fresh_trajectories`` the stored scene is re-rendered along a new random orbit on every read instead, as
+the original trained (rendering is cheap next to a training step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from ..geometry import OrbitConfig, PinholeCamera, invert, points_to_latest_frame, sample_orbit, transform_points
+from .labels import label_points
+from .render import RenderConfig, render_trajectory, sample_points
+from .shards import list_examples, read_trajectory
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """How examples are cut from the stored trajectories."""
+
+    frames: int = 4
+    """Frames per example (a sliding window over each stored trajectory; 1 gives one example per frame)."""
+    points_per_frame: int = 45000
+    """Points kept per frame (paper: 45 000)."""
+    label_radius: float = 0.005
+    """A point is positive within this distance of a contact, metres."""
+    fresh_trajectories: bool = False
+    """Render a new random orbit of the stored scene on every read."""
+    seed: int = 0
+    """Seed of point sampling (and of fresh trajectories)."""
+
+    def __post_init__(self) -> None:
+        if self.frames < 1 or self.points_per_frame < 1:
+            raise ValueError(f"frames and points_per_frame must be >= 1, got {self.frames}, {self.points_per_frame}")
+
+
+class GraspDataset(Dataset):
+    """Examples of one split of a generated data set directory."""
+
+    def __init__(self, root: Path, split: str | None = "train", cfg: DatasetConfig = DatasetConfig(),
+                 render: RenderConfig = RenderConfig(), orbit: OrbitConfig = OrbitConfig()) -> None:
+        self.root, self.split, self.cfg, self.render, self.orbit = Path(root), split, cfg, render, orbit
+        shards = sorted((self.root / "shards").glob("shard-*.h5"))
+        if not shards:
+            raise ValueError(f"no shards under {self.root}/shards; run `tsgrasp generate --out {self.root}` first")
+        self.index: list[tuple[Path, str, str, int]] = []
+        for path in shards:
+            for scene_key, traj_key, n in list_examples(path, split):
+                if n < cfg.frames:
+                    raise ValueError(f"{path}:{scene_key}/{traj_key} has {n} frames, fewer than frames={cfg.frames}")
+                self.index += [(path, scene_key, traj_key, start) for start in range(n - cfg.frames + 1)]
+        self._files: dict[Path, h5py.File] = {}
+        self._meshes = None
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _file(self, path: Path) -> h5py.File:
+        if path not in self._files:  # opened lazily so each DataLoader worker gets its own handle
+            self._files[path] = h5py.File(path, "r")
+        return self._files[path]
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        if not 0 <= i < len(self):
+            raise IndexError(f"index {i} out of range for {len(self)} examples")
+        path, scene_key, traj_key, start = self.index[i]
+        rec = read_trajectory(self._file(path), scene_key, traj_key, slice(start, start + self.cfg.frames))
+        rng = np.random.default_rng([self.cfg.seed, i])
+        if self.cfg.fresh_trajectories:
+            rng = np.random.default_rng()
+            rec["T_world_cams"] = sample_orbit(self.cfg.frames, rng, self.orbit)
+            rec["depth"] = render_trajectory(self._scene_mesh(rec), rec["T_world_cams"], rng, self.render)
+        return make_example(rec, self.cfg, rng)
+
+    def _scene_mesh(self, rec: dict):
+        import trimesh
+
+        from .library import load_library_object
+        from .scenes import SceneConfig, table_mesh
+
+        if self._meshes is None:
+            self._meshes = {}
+        parts = []
+        for oid, T in zip(rec["object_ids"], rec["T_world_objs"], strict=True):
+            if oid not in self._meshes:
+                self._meshes[oid] = load_library_object(self.root / "objects" / f"{oid}.h5").mesh
+            parts.append(self._meshes[oid].copy().apply_transform(T))
+        return trimesh.util.concatenate([*parts, table_mesh(SceneConfig())])
+
+
+def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dict[str, torch.Tensor]:
+    """Turn one trajectory record (depth frames, poses, scene grasps) into a training example."""
+    depth, T_world_cams = rec["depth"], rec["T_world_cams"]
+    cam = PinholeCamera.from_matrix(rec["K"], depth.shape[2], depth.shape[1])
+    sampled = [sample_points(cam.depth_to_points(d), cfg.points_per_frame, rng) for d in depth]
+    points_cam = np.stack([p for p, _ in sampled]).astype(np.float64)
+    points = points_to_latest_frame(points_cam, T_world_cams)
+    T_latest_world = invert(T_world_cams[-1])
+    grasps = T_latest_world @ rec["grasps"]
+    contacts = transform_points(T_latest_world, rec["contacts"].reshape(-1, 3)).reshape(-1, 2, 3)
+    labels = label_points(points, contacts, cfg.label_radius)
+    return {
+        "points": torch.from_numpy(points.astype(np.float32)),
+        "point_valid": torch.from_numpy(np.stack([v for _, v in sampled])),
+        "labels": torch.from_numpy(labels.positive),
+        "grasp_index": torch.from_numpy(labels.grasp_index),
+        "width": torch.from_numpy(labels.width),
+        "grasps": torch.from_numpy(grasps.astype(np.float32)),
+        "contacts": torch.from_numpy(contacts.astype(np.float32)),
+        "T_world_cams": torch.from_numpy(T_world_cams.astype(np.float32)),
+        "T_world_latest": torch.from_numpy(T_world_cams[-1].astype(np.float32)),
+    }
+
+
+RAGGED_KEYS = ("grasps", "contacts")
+
+
+def collate(batch: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor | list[torch.Tensor]]:
+    """Stack fixed-size fields; keep per-scene grasp sets (``W`` differs) as lists."""
+    return {k: [b[k] for b in batch] if k in RAGGED_KEYS else torch.stack([b[k] for b in batch]) for k in batch[0]}

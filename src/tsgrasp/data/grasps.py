@@ -1,0 +1,225 @@
+"""Per-object grasp labels: antipodal sampling, gripper collision, contact points, ACRONYM h5 files.
+
+A candidate grasp is built from a surface point ``p`` with inward normal: the baseline ``b = -n`` is cast
+through the object to the opposite surface, the gripper is centred on the two surface points with a random
+approach ``a ⟂ b``, fully open (0.08 m, as in ACRONYM). Contacts are then computed exactly as
+Contact-GraspNet defines them: two rays from the open finger pads toward each other, first hits, valid if
+within 0.08 m of their origin. A grasp is *successful* when both contacts exist, they are antipodal
+within the friction cone (μ), the contact width fits the gripper and the open gripper does not collide
+with the object. Failed candidates are kept as negatives, as ACRONYM does.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+import trimesh
+
+from ..geometry import PANDA_MAX_WIDTH, PandaGripper, contacts_from_grasp, transform_points
+from ..geometry.grasp import grasp_rotation
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class GraspSamplerConfig:
+    """Antipodal grasp sampling per object."""
+
+    n_candidates: int = 2000
+    """Candidate grasps sampled per object (ACRONYM has ~2000)."""
+    friction: float = 0.4
+    """Friction coefficient μ; both contact normals must lie in the cone of half-angle atan(μ)."""
+    collision_points: int = 4000
+    """Surface samples of the object used to test gripper collision."""
+    collision_margin: float = 0.001
+    """Inflation of the gripper boxes in the collision test, metres."""
+
+    def __post_init__(self) -> None:
+        if self.n_candidates < 1:
+            raise ValueError(f"n_candidates must be >= 1, got {self.n_candidates}")
+        if not 0 < self.friction <= 2:
+            raise ValueError(f"friction must be in (0, 2], got {self.friction}")
+
+
+@dataclass
+class ObjectGrasps:
+    """Grasps of one object in its mesh frame. ``M`` grasps."""
+
+    transforms: np.ndarray  # (M, 4, 4) T_obj_grasp, gripper open at 0.08 m
+    success: np.ndarray  # (M,) bool
+    contacts: np.ndarray  # (M, 2, 3) finger contacts, NaN where a ray missed
+
+    def __post_init__(self) -> None:
+        m = len(self.transforms)
+        if self.transforms.shape != (m, 4, 4) or self.success.shape != (m,) or self.contacts.shape != (m, 2, 3):
+            raise ValueError(
+                f"ObjectGrasps: expected transforms (M,4,4), success (M,), contacts (M,2,3); got "
+                f"{self.transforms.shape}, {self.success.shape}, {self.contacts.shape}"
+            )
+
+    @property
+    def positives(self) -> ObjectGrasps:
+        ok = self.success & np.isfinite(self.contacts).all(axis=(1, 2))
+        return ObjectGrasps(self.transforms[ok], self.success[ok], self.contacts[ok])
+
+    @property
+    def widths(self) -> np.ndarray:
+        """Contact width per grasp ``(M,)``: distance between its two contacts."""
+        return np.linalg.norm(self.contacts[:, 1] - self.contacts[:, 0], axis=-1)
+
+
+def random_perpendicular(b: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """Unit vectors ``(M, 3)`` perpendicular to unit ``b (M, 3)``, uniform in angle around it."""
+    helper = np.where(np.abs(b[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(b, helper)
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    v = np.cross(b, u)
+    phi = rng.uniform(0, 2 * np.pi, size=(len(b), 1))
+    return np.cos(phi) * u + np.sin(phi) * v
+
+
+def cast_first_hits(mesh: trimesh.Trimesh, origins: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """First hit of each ray: points ``(M, 3)`` (NaN on a miss) and face normals ``(M, 3)``."""
+    hits = np.full_like(origins, np.nan)
+    normals = np.full_like(origins, np.nan)
+    if len(origins) == 0:
+        return hits, normals
+    locs, ray_idx, tri_idx = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
+    hits[ray_idx] = locs
+    normals[ray_idx] = mesh.face_normals[tri_idx]
+    return hits, normals
+
+
+def finger_contacts(mesh: trimesh.Trimesh, T_obj_grasp: np.ndarray,
+                    gripper: PandaGripper) -> tuple[np.ndarray, np.ndarray]:
+    """Contact-GraspNet contacts of open grasps ``(M, 4, 4)``: points ``(M, 2, 3)`` and normals, NaN if invalid.
+
+    Rays start at the open pads (±w_max/2) and point at each other; a hit counts within w_max of its origin,
+    and a grasp keeps contacts only if both rays hit.
+    """
+    pads = transform_points(T_obj_grasp, gripper.finger_pads(gripper.max_width)[None].repeat(len(T_obj_grasp), 0))
+    b = T_obj_grasp[:, :3, 0]
+    origins = np.concatenate([pads[:, 0], pads[:, 1]])
+    dirs = np.concatenate([b, -b])
+    hits, normals = cast_first_hits(mesh, origins, dirs)
+    dist = np.linalg.norm(hits - origins, axis=1)
+    bad = ~(dist <= gripper.max_width)
+    hits[bad], normals[bad] = np.nan, np.nan
+    m = len(T_obj_grasp)
+    contacts = np.stack([hits[:m], hits[m:]], axis=1)
+    normals = np.stack([normals[:m], normals[m:]], axis=1)
+    missing = ~np.isfinite(contacts).all(axis=(1, 2))
+    contacts[missing], normals[missing] = np.nan, np.nan
+    return contacts, normals
+
+
+def sample_candidates(mesh: trimesh.Trimesh, n: int, rng: np.random.Generator, gripper: PandaGripper) -> np.ndarray:
+    """Open-gripper candidate poses ``T_obj_grasp (n, 4, 4)`` centred on antipodal-ish surface pairs."""
+    pts, face = trimesh.sample.sample_surface(mesh, n, seed=int(rng.integers(2**31)))
+    b = -mesh.face_normals[face]
+    far, _ = cast_first_hits(mesh, pts + 1e-4 * b, b)
+    mid = np.where(np.isfinite(far), (pts + far) / 2, pts + b * gripper.max_width / 4)
+    a = random_perpendicular(b, rng)
+    T = np.tile(np.eye(4), (n, 1, 1))
+    T[:, :3, :3] = grasp_rotation(b, a)
+    T[:, :3, 3] = mid - gripper.depth * a
+    return T
+
+
+def is_antipodal(contacts: np.ndarray, normals: np.ndarray, baseline: np.ndarray, friction: float) -> np.ndarray:
+    """Both outward normals oppose the closing directions within the friction cone: ``(M,)`` bool."""
+    cos_cone = math.cos(math.atan(friction))
+    # finger 0 closes along +b, so its contact's outward normal must point along -b; finger 1 the reverse
+    c0 = -(normals[:, 0] * baseline).sum(-1)
+    c1 = (normals[:, 1] * baseline).sum(-1)
+    finite = np.isfinite(contacts).all(axis=(1, 2))
+    return finite & (np.nan_to_num(c0) >= cos_cone) & (np.nan_to_num(c1) >= cos_cone)
+
+
+def gripper_collides(T_frame_grasp: np.ndarray, points: np.ndarray, gripper: PandaGripper, margin: float,
+                     width: float | None = None, chunk: int = 128) -> np.ndarray:
+    """Whether each grasp ``(M, 4, 4)`` has any of ``points (P, 3)`` (same frame) inside its gripper boxes.
+
+    Runs as chunked float32 batched matmuls in torch: the test is the hot loop of data generation.
+    """
+    centres, extents = gripper.collision_boxes(gripper.max_width if width is None else width)
+    lo = torch.as_tensor(centres - extents / 2 - margin, dtype=torch.float32)
+    hi = torch.as_tensor(centres + extents / 2 + margin, dtype=torch.float32)
+    pts = torch.as_tensor(points, dtype=torch.float32)
+    T = torch.as_tensor(T_frame_grasp, dtype=torch.float32)
+    out = torch.zeros(len(T), dtype=torch.bool)
+    for start in range(0, len(T), chunk):
+        Tc = T[start : start + chunk]
+        local = (pts[None] - Tc[:, None, :3, 3]) @ Tc[:, :3, :3]  # (m, P, 3) in the gripper frame
+        for b in range(len(centres)):
+            inside = ((local >= lo[b]) & (local <= hi[b])).all(dim=-1).any(dim=-1)
+            out[start : start + chunk] |= inside
+    return out.numpy()
+
+
+def sample_object_grasps(mesh: trimesh.Trimesh, rng: np.random.Generator,
+                         cfg: GraspSamplerConfig = GraspSamplerConfig(),
+                         gripper: PandaGripper = PandaGripper()) -> ObjectGrasps:
+    """Label ``cfg.n_candidates`` grasps of ``mesh`` (mesh frame), successes and failures alike."""
+    T = sample_candidates(mesh, cfg.n_candidates, rng, gripper)
+    contacts, normals = finger_contacts(mesh, T, gripper)
+    surface, _ = trimesh.sample.sample_surface_even(mesh, cfg.collision_points, seed=int(rng.integers(2**31)))
+    ok = is_antipodal(contacts, normals, T[:, :3, 0], cfg.friction)
+    width = np.linalg.norm(contacts[:, 1] - contacts[:, 0], axis=-1)
+    ok &= np.nan_to_num(width, nan=np.inf) <= PANDA_MAX_WIDTH
+    ok[ok] &= ~gripper_collides(T[ok], surface, gripper, cfg.collision_margin)
+    return ObjectGrasps(T, ok, contacts)
+
+
+# -- ACRONYM h5 files -------------------------------------------------------------------------------
+
+
+def write_acronym(path: Path, grasps: ObjectGrasps, mesh_file: str, scale: float = 1.0) -> None:
+    """Write grasps in the ACRONYM layout (+ ``grasps/contact_points``), atomically (temp name, rename)."""
+    path = Path(path)
+    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        f["object/file"] = mesh_file
+        f["object/scale"] = float(scale)
+        f["grasps/transforms"] = grasps.transforms.astype(np.float64)
+        f["grasps/qualities/flex/object_in_gripper"] = grasps.success.astype(np.int64)
+        f["grasps/contact_points"] = grasps.contacts.astype(np.float32)
+    os.replace(tmp, path)
+
+
+def read_acronym(path: Path, mesh: trimesh.Trimesh | None = None,
+                 gripper: PandaGripper = PandaGripper()) -> tuple[ObjectGrasps, str, float]:
+    """Read an ACRONYM grasp file (ours or the real data set) → grasps, mesh file, scale.
+
+    Real ACRONYM files have no contact points: pass the (scaled) ``mesh`` and they are computed with the
+    Contact-GraspNet ray rule. Without a mesh such a file raises ``ValueError``.
+    """
+    with h5py.File(path, "r") as f:
+        for key in ("grasps/transforms", "grasps/qualities/flex/object_in_gripper", "object/file"):
+            if key not in f:
+                raise ValueError(f"{path}: not an ACRONYM grasp file, missing dataset '{key}'")
+        T = np.asarray(f["grasps/transforms"], dtype=np.float64)
+        success = np.asarray(f["grasps/qualities/flex/object_in_gripper"]).astype(bool)
+        mesh_file = f["object/file"][()]
+        mesh_file = mesh_file.decode() if isinstance(mesh_file, bytes) else str(mesh_file)
+        scale = float(f["object/scale"][()]) if "object/scale" in f else 1.0
+        contacts = np.asarray(f["grasps/contact_points"], dtype=np.float64) if "grasps/contact_points" in f else None
+    if T.ndim != 3 or T.shape[1:] != (4, 4):
+        raise ValueError(f"{path}: grasps/transforms expected shape (M, 4, 4), got {T.shape}")
+    if contacts is None:
+        if mesh is None:
+            raise ValueError(f"{path} has no grasps/contact_points; pass its mesh to compute them")
+        contacts, _ = finger_contacts(mesh, T, gripper)
+    return ObjectGrasps(T, success, contacts), mesh_file, scale
+
+
+def contacts_of_grasps(T_obj_grasp: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Pad positions ``(M, 2, 3)`` of closed grasps; a convenience for hand-made test scenes."""
+    return contacts_from_grasp(T_obj_grasp, widths)

@@ -1,0 +1,125 @@
+"""The object library on disk: one mesh + one ACRONYM-layout grasp file per object.
+
+``DIR/objects/<id>.ply`` holds the mesh (metres, its own frame) and ``DIR/objects/<id>.h5`` its grasps in
+the ACRONYM layout, plus ``object/stable_poses`` and ``object/stable_probs`` (our additions). Each file is
+written under a temporary name and renamed, so a killed worker never leaves a file that looks complete.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+import trimesh
+
+from .grasps import GraspSamplerConfig, ObjectGrasps, read_acronym, sample_object_grasps, write_acronym
+from .objects import ObjectConfig, iter_mesh_dir, load_mesh, make_procedural, split_of
+from .scenes import LibraryObject, compute_stable_poses
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LibraryConfig:
+    """Where objects come from and how many."""
+
+    n_objects: int = 100
+    """Procedural objects to make (ignored with mesh_dir or acronym_dir)."""
+    mesh_dir: Path | None = None
+    """A directory of your own meshes (obj/stl/ply/off/glb) to use instead of procedural ones."""
+    acronym_dir: Path | None = None
+    """A real ACRONYM tree: ``grasps/*.h5`` with mesh paths relative to this directory."""
+    objects: ObjectConfig = ObjectConfig()
+    grasps: GraspSamplerConfig = GraspSamplerConfig()
+
+    def __post_init__(self) -> None:
+        if self.n_objects < 1:
+            raise ValueError(f"n_objects must be >= 1, got {self.n_objects}")
+        if self.mesh_dir is not None and self.acronym_dir is not None:
+            raise ValueError("give mesh_dir or acronym_dir, not both")
+
+
+def write_stable_poses(h5_path: Path, poses: np.ndarray, probs: np.ndarray) -> None:
+    with h5py.File(h5_path, "a") as f:
+        f["object/stable_poses"] = poses
+        f["object/stable_probs"] = probs
+
+
+def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps) -> Path:
+    """Write mesh + grasp file for one object atomically; returns the h5 path."""
+    mesh_path = out_dir / f"{object_id}.ply"
+    tmp_mesh = out_dir / f".{object_id}.ply.tmp{os.getpid()}"
+    mesh.export(tmp_mesh, file_type="ply")
+    os.replace(tmp_mesh, mesh_path)
+    poses, probs = compute_stable_poses(mesh)
+    h5_path = out_dir / f"{object_id}.h5"
+    tmp = out_dir / f".{object_id}.h5.tmp{os.getpid()}"
+    write_acronym(tmp, grasps, mesh_path.name)
+    write_stable_poses(tmp, poses, probs)
+    os.replace(tmp, h5_path)
+    return h5_path
+
+
+def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path) -> str | None:
+    """Create procedural object ``index`` (or skip it if already on disk); returns its id."""
+    object_id, mesh = make_procedural(index, seed, cfg.objects)
+    if (out_dir / f"{object_id}.h5").exists():
+        return object_id
+    grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, index]), cfg.grasps)
+    if not grasps.positives.success.any():
+        log.warning("object %s has no successful grasp; kept as clutter only", object_id)
+    save_object(out_dir, object_id, mesh, grasps)
+    return object_id
+
+
+def import_user_meshes(cfg: LibraryConfig, seed: int, out_dir: Path) -> Iterator[str]:
+    """Label every mesh of ``cfg.mesh_dir`` and store it in the library."""
+    for i, (object_id, mesh) in enumerate(iter_mesh_dir(cfg.mesh_dir, cfg.objects)):
+        if not (out_dir / f"{object_id}.h5").exists():
+            grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, i]), cfg.grasps)
+            save_object(out_dir, object_id, mesh, grasps)
+        yield object_id
+
+
+def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str]:
+    """Copy real ACRONYM objects (grasps + scaled ShapeNet mesh) into the library."""
+    files = sorted((Path(cfg.acronym_dir) / "grasps").glob("*.h5"))
+    if not files:
+        raise ValueError(f"expected ACRONYM grasp files under {cfg.acronym_dir}/grasps/*.h5, found none")
+    for path in files:
+        object_id = path.stem
+        if (out_dir / f"{object_id}.h5").exists():
+            yield object_id
+            continue
+        with h5py.File(path, "r") as f:
+            mesh_file = f["object/file"][()]
+            scale = float(f["object/scale"][()])
+        mesh_file = mesh_file.decode() if isinstance(mesh_file, bytes) else str(mesh_file)
+        mesh = load_mesh(Path(cfg.acronym_dir) / mesh_file, scale)
+        if mesh is None:
+            continue
+        # ACRONYM grasps are in the mesh's own frame; re-centring would move them, so keep the frame as is
+        grasps, _, _ = read_acronym(path, mesh)
+        save_object(out_dir, object_id, mesh, grasps)
+        yield object_id
+
+
+def load_library_object(h5_path: Path) -> LibraryObject:
+    """Read one object (mesh, grasps, stable poses) back from the library."""
+    grasps, mesh_file, _ = read_acronym(h5_path)
+    with h5py.File(h5_path, "r") as f:
+        poses = np.asarray(f["object/stable_poses"])
+        probs = np.asarray(f["object/stable_probs"])
+    mesh = trimesh.load(h5_path.parent / mesh_file, force="mesh", process=False)
+    return LibraryObject(h5_path.stem, mesh, grasps, poses, probs)
+
+
+def load_library(out_dir: Path, split: str | None = None) -> list[LibraryObject]:
+    """All library objects under ``out_dir`` (optionally one split), sorted by id for determinism."""
+    paths = sorted(Path(out_dir).glob("*.h5"))
+    return [load_library_object(p) for p in paths if split is None or split_of(p.stem) == split]

@@ -1,0 +1,233 @@
+"""Graspable objects: procedural mesh families, user mesh directories, and a stable object-level split.
+
+Every object has a string id; the train/val/test split is a hash of that id, so an object lands in the
+same split on every machine and in every run, and test objects are never trained on.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+log = logging.getLogger(__name__)
+
+SPLITS = ("train", "val", "test")
+MESH_SUFFIXES = (".obj", ".stl", ".ply", ".off", ".glb")
+
+
+def split_of(object_id: str, fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)) -> str:
+    """The split an object id belongs to, from a stable hash (not Python's salted ``hash``)."""
+    u = int(hashlib.sha1(object_id.encode()).hexdigest()[:12], 16) / float(16**12)
+    edges = np.cumsum(fractions)
+    return SPLITS[min(int(np.searchsorted(edges, u, side="right")), 2)]
+
+
+@dataclass(frozen=True)
+class ObjectConfig:
+    """How procedural objects are made and scaled."""
+
+    min_extent: float = 0.05
+    """Smallest allowed longest side, metres."""
+    max_extent: float = 0.22
+    """Largest allowed longest side, metres."""
+    max_grasp_extent: float = 0.075
+    """The shortest side must fit in the 0.08 m Panda opening with a margin, metres."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.min_extent < self.max_extent:
+            raise ValueError(f"need 0 < min_extent < max_extent, got {self.min_extent}, {self.max_extent}")
+
+
+# -- procedural families. Each maker takes a Generator and returns a watertight mesh in metres. --------
+
+
+def make_box(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.box(extents=rng.uniform([0.03, 0.03, 0.03], [0.07, 0.15, 0.2]))
+
+
+def make_cylinder(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.cylinder(radius=rng.uniform(0.015, 0.035), height=rng.uniform(0.05, 0.2), sections=32)
+
+
+def make_capsule(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.capsule(height=rng.uniform(0.03, 0.12), radius=rng.uniform(0.015, 0.033))
+
+
+def make_sphere(rng: np.random.Generator) -> trimesh.Trimesh:
+    return trimesh.creation.icosphere(subdivisions=3, radius=rng.uniform(0.02, 0.036))
+
+
+def make_superquadric(rng: np.random.Generator) -> trimesh.Trimesh:
+    """Convex superellipsoid (exponents in (0.3, 1.8]): hull of its parametric surface."""
+    a = rng.uniform([0.015, 0.02, 0.02], [0.035, 0.06, 0.09])
+    e1, e2 = rng.uniform(0.3, 1.8, size=2)
+    eta, omega = np.meshgrid(np.linspace(-np.pi / 2, np.pi / 2, 24), np.linspace(-np.pi, np.pi, 48))
+
+    def spow(x: np.ndarray, e: float) -> np.ndarray:
+        return np.sign(x) * np.abs(x) ** e
+
+    pts = np.stack(
+        [
+            a[0] * spow(np.cos(eta), e1) * spow(np.cos(omega), e2),
+            a[1] * spow(np.cos(eta), e1) * spow(np.sin(omega), e2),
+            a[2] * spow(np.sin(eta), e1),
+        ],
+        axis=-1,
+    ).reshape(-1, 3)
+    return trimesh.convex.convex_hull(pts)
+
+
+def make_convex_hull(rng: np.random.Generator) -> trimesh.Trimesh:
+    pts = rng.normal(size=(rng.integers(8, 30), 3)) * rng.uniform([0.01, 0.02, 0.02], [0.025, 0.05, 0.07])
+    return trimesh.convex.convex_hull(pts)
+
+
+def make_mug(rng: np.random.Generator) -> trimesh.Trimesh:
+    r, h = rng.uniform(0.03, 0.045), rng.uniform(0.07, 0.11)
+    wall = rng.uniform(0.004, 0.008)
+    body = trimesh.creation.cylinder(radius=r, height=h, sections=40)
+    cavity = trimesh.creation.cylinder(radius=r - wall, height=h, sections=40).apply_translation([0, 0, wall + 1e-3])
+    handle = trimesh.creation.torus(major_radius=h * 0.3, minor_radius=rng.uniform(0.005, 0.008))
+    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
+    handle.apply_translation([r + h * 0.18, 0, 0])
+    return trimesh.boolean.union([trimesh.boolean.difference([body, cavity]), handle])
+
+
+def make_bowl(rng: np.random.Generator) -> trimesh.Trimesh:
+    r = rng.uniform(0.05, 0.08)
+    wall = rng.uniform(0.005, 0.01)
+    outer = trimesh.creation.icosphere(subdivisions=3, radius=r)
+    inner = trimesh.creation.icosphere(subdivisions=3, radius=r - wall)
+    cut = trimesh.creation.box(extents=[3 * r, 3 * r, 2 * r]).apply_translation([0, 0, r * rng.uniform(0.7, 1.0)])
+    return trimesh.boolean.difference([outer, inner, cut])
+
+
+def make_bottle(rng: np.random.Generator) -> trimesh.Trimesh:
+    r, h = rng.uniform(0.025, 0.037), rng.uniform(0.1, 0.16)
+    neck_r, neck_h = r * rng.uniform(0.35, 0.5), rng.uniform(0.03, 0.05)
+    body = trimesh.creation.cylinder(radius=r, height=h, sections=32)
+    shoulder = trimesh.creation.cone(radius=r, height=r * 1.2, sections=32).apply_translation([0, 0, h / 2 - 1e-3])
+    neck = trimesh.creation.cylinder(radius=neck_r, height=neck_h, sections=24)
+    neck.apply_translation([0, 0, h / 2 + r * 0.9 + neck_h / 2 - 0.01])
+    return trimesh.boolean.union([body, shoulder, neck])
+
+
+def make_bracket(rng: np.random.Generator) -> trimesh.Trimesh:
+    """L, T or U profile made of boxes, boolean-unioned."""
+    t = rng.uniform(0.012, 0.025)
+    length, depth = rng.uniform(0.06, 0.15), rng.uniform(0.02, 0.05)
+    arm = rng.uniform(0.04, 0.1)
+    shape = rng.choice(["L", "T", "U"])
+    base = trimesh.creation.box(extents=[length, depth, t])
+    parts = [base]
+    xs = {"L": [-length / 2 + t / 2], "T": [0.0], "U": [-length / 2 + t / 2, length / 2 - t / 2]}[shape]
+    for x in xs:
+        parts.append(trimesh.creation.box(extents=[t, depth, arm]).apply_translation([x, 0, arm / 2 - t / 2]))
+    return trimesh.boolean.union(parts)
+
+
+FAMILIES: dict[str, Callable[[np.random.Generator], trimesh.Trimesh]] = {
+    "box": make_box,
+    "cylinder": make_cylinder,
+    "capsule": make_capsule,
+    "sphere": make_sphere,
+    "superquadric": make_superquadric,
+    "hull": make_convex_hull,
+    "mug": make_mug,
+    "bowl": make_bowl,
+    "bottle": make_bottle,
+    "bracket": make_bracket,
+}
+
+
+def check_mesh(mesh: trimesh.Trimesh, name: str) -> str | None:
+    """Why ``mesh`` is unusable, or ``None`` when it is fine."""
+    if len(mesh.faces) == 0:
+        return "no faces"
+    if not np.isfinite(mesh.vertices).all():
+        return "NaN or inf vertices"
+    if mesh.area <= 0 or not np.isfinite(mesh.area):
+        return "zero surface area"
+    if np.max(mesh.extents) <= 0:
+        return "degenerate extents"
+    return None
+
+
+def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig) -> trimesh.Trimesh | None:
+    """Centre ``mesh`` and scale it so its longest side is within bounds and its shortest fits the gripper.
+
+    Returns ``None`` when no single scale satisfies both.
+    """
+    mesh = mesh.copy()
+    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    ext = np.sort(mesh.extents)
+    hi = min(cfg.max_extent / ext[2], cfg.max_grasp_extent / ext[0])
+    lo = cfg.min_extent / ext[2]
+    if lo > hi:
+        return None
+    scale = min(max(1.0, lo), hi)
+    mesh.apply_scale(scale)
+    return mesh
+
+
+def make_procedural(object_id: int, seed: int, cfg: ObjectConfig = ObjectConfig()) -> tuple[str, trimesh.Trimesh]:
+    """Procedural object number ``object_id``: families cycle, shape parameters come from ``(seed, id)``."""
+    names = sorted(FAMILIES)
+    family = names[object_id % len(names)]
+    rng = np.random.default_rng([seed, object_id])
+    for _ in range(10):
+        mesh = fit_to_gripper(FAMILIES[family](rng), cfg)
+        if mesh is not None and check_mesh(mesh, family) is None:
+            return f"{family}_{seed}_{object_id:05d}", mesh
+    raise RuntimeError(f"could not make a graspable {family} for id {object_id}")
+
+
+def iter_mesh_dir(root: Path, cfg: ObjectConfig = ObjectConfig(),
+                  rescale: bool = True) -> Iterator[tuple[str, trimesh.Trimesh]]:
+    """Yield ``(id, mesh)`` for every mesh file under ``root``; broken files are skipped with a logged reason."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ValueError(f"expected a directory of meshes ({', '.join(MESH_SUFFIXES)}), got {root}")
+    files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
+    if not files:
+        raise ValueError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) under {root}")
+    for path in files:
+        object_id = str(path.relative_to(root).with_suffix("")).replace("/", "_")
+        mesh = load_mesh(path)
+        if mesh is None:
+            continue
+        if rescale:
+            fitted = fit_to_gripper(mesh, cfg)
+            if fitted is None:
+                log.warning("skipping %s: cannot be scaled to fit the gripper (extents %s)", path, mesh.extents)
+                continue
+            mesh = fitted
+        yield object_id, mesh
+
+
+def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh | None:
+    """Load one mesh file as a single Trimesh (scenes are concatenated); ``None`` with a warning if broken."""
+    try:
+        loaded = trimesh.load(path, force="mesh", process=True)
+    except Exception as err:  # noqa: BLE001 - any parser error means "skip this file"
+        log.warning("skipping %s: could not be read (%s)", path, err)
+        return None
+    reason = check_mesh(loaded, str(path)) if isinstance(loaded, trimesh.Trimesh) else "not a triangle mesh"
+    if reason is not None:
+        log.warning("skipping %s: %s", path, reason)
+        return None
+    if scale != 1.0:
+        loaded.apply_scale(scale)
+    return loaded
+
+
+def support_footprint_radius(mesh: trimesh.Trimesh) -> float:
+    """Radius of the smallest origin-centred circle holding the mesh's xy projection."""
+    return float(math.sqrt((mesh.vertices[:, :2] ** 2).sum(axis=1).max()))

@@ -1,0 +1,98 @@
+"""Shard files: HDF5, one group per scene, one subgroup per rendered trajectory.
+
+``shard-NNNNN.h5``::
+
+    attrs: format = "tsgrasp-shard", version = 1
+    scene_000123/               attrs: index, split
+        object_ids (K,) str, T_world_objs (K, 4, 4)
+        grasps (W, 4, 4) T_world_grasp of positive, collision-free grasps; contacts (W, 2, 3); grasp_object (W,)
+        traj_0/ depth (T, H, W) uint16 in 0.1 mm (0 = no return); T_world_cams (T, 4, 4); K (3, 3)
+
+Depth is stored as integers of 0.1 mm, never float16 (whose step is 1 mm at 1 m and 2 mm past 2 m).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from ..geometry import depth_from_uint16, depth_to_uint16
+from .scenes import Scene
+
+DEPTH_UNIT = 1e-4  # metres per count
+FORMAT = "tsgrasp-shard"
+
+
+@dataclass
+class TrajectoryRecord:
+    depth: np.ndarray  # (T, H, W) float metres
+    T_world_cams: np.ndarray  # (T, 4, 4)
+    K: np.ndarray  # (3, 3)
+
+
+@dataclass
+class SceneRecord:
+    index: int
+    split: str
+    scene: Scene
+    trajectories: list[TrajectoryRecord]
+
+
+def write_shard(path: Path, records: list[SceneRecord]) -> None:
+    """Write scenes to ``path`` under a temporary name, then rename: no partial shard looks complete."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with h5py.File(tmp, "w") as f:
+        f.attrs["format"] = FORMAT
+        f.attrs["version"] = 1
+        for rec in records:
+            g = f.create_group(f"scene_{rec.index:06d}")
+            g.attrs["index"] = rec.index
+            g.attrs["split"] = rec.split
+            s = rec.scene
+            g["object_ids"] = np.array(s.object_ids, dtype=h5py.string_dtype())
+            g["T_world_objs"] = s.T_world_objs.reshape(-1, 4, 4)
+            g["grasps"] = s.grasps.astype(np.float32)
+            g["contacts"] = s.contacts.astype(np.float32)
+            g["grasp_object"] = s.grasp_object.astype(np.int32)
+            for j, tr in enumerate(rec.trajectories):
+                t = g.create_group(f"traj_{j}")
+                t.create_dataset("depth", data=depth_to_uint16(tr.depth, DEPTH_UNIT), compression="gzip",
+                                 compression_opts=1, chunks=(1, *tr.depth.shape[1:]))
+                t["T_world_cams"] = tr.T_world_cams
+                t["K"] = tr.K
+    os.replace(tmp, path)
+
+
+def list_examples(path: Path, split: str | None) -> list[tuple[str, str, int]]:
+    """``(scene key, trajectory key, n_frames)`` of every trajectory in a shard (optionally one split)."""
+    out = []
+    with h5py.File(path, "r") as f:
+        if f.attrs.get("format") != FORMAT:
+            raise ValueError(f"{path}: expected a {FORMAT} file, got format={f.attrs.get('format')!r}")
+        for key in sorted(f):
+            g = f[key]
+            if split is not None and g.attrs["split"] != split:
+                continue
+            for tkey in sorted(k for k in g if k.startswith("traj_")):
+                out.append((key, tkey, int(g[tkey]["depth"].shape[0])))
+    return out
+
+
+def read_trajectory(f: h5py.File, scene_key: str, traj_key: str, frames: slice) -> dict[str, np.ndarray]:
+    """One trajectory's frames and its scene's grasps, as float arrays in metres."""
+    g = f[scene_key]
+    t = g[traj_key]
+    return {
+        "depth": depth_from_uint16(t["depth"][frames], DEPTH_UNIT),
+        "T_world_cams": np.asarray(t["T_world_cams"][frames], dtype=np.float64),
+        "K": np.asarray(t["K"]),
+        "grasps": np.asarray(g["grasps"], dtype=np.float64),
+        "contacts": np.asarray(g["contacts"], dtype=np.float64),
+        "object_ids": [s.decode() if isinstance(s, bytes) else s for s in g["object_ids"][()]],
+        "T_world_objs": np.asarray(g["T_world_objs"]),
+    }

@@ -1,0 +1,135 @@
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from tsgrasp.data import shards
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset, collate
+from tsgrasp.data.generate import generate, shard_path, write_preview
+from tsgrasp.data.grasps import gripper_collides
+from tsgrasp.data.library import load_library
+from tsgrasp.data.scenes import hits_table
+from tsgrasp.geometry import PandaGripper, invert, transform_points
+
+from .conftest import tiny_config
+
+
+def test_layout_and_meta(tiny_dataset):
+    out = tiny_dataset.out
+    assert (out / "meta.json").exists()
+    assert len(list((out / "objects").glob("*.h5"))) == 10
+    assert [shard_path(out, s).exists() for s in range(2)] == [True, True]
+    assert not list(out.rglob(".*.tmp*"))
+
+
+def test_scene_positives_are_collision_free(tiny_dataset):
+    lib = {o.object_id: o for o in load_library(tiny_dataset.out / "objects")}
+    gripper = PandaGripper()
+    with h5py.File(shard_path(tiny_dataset.out, 0)) as f:
+        g = f["scene_000000"]
+        grasps = np.asarray(g["grasps"], dtype=np.float64)
+        ids = [s.decode() for s in g["object_ids"][()]]
+        poses = np.asarray(g["T_world_objs"])
+    assert len(grasps) > 0
+    assert not hits_table(grasps, gripper, 0.02).any()
+    points = np.concatenate([
+        transform_points(T, lib[i].mesh.sample(3000, seed=1)) for i, T in zip(ids, poses, strict=True)
+    ])
+    # own-object collisions were excluded when the object was labelled; neighbours by the scene filter.
+    # Sampling differs from the generator's, so allow a sub-millimetre graze by shrinking the boxes.
+    assert gripper_collides(grasps, points, gripper, margin=-0.002).mean() < 0.01
+
+
+def test_dataset_example(tiny_dataset):
+    ds = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=2000))
+    ex = ds[0]
+    assert ex["points"].shape == (2, 2000, 3) and ex["labels"].shape == (2, 2000)
+    assert ex["grasps"].shape[1:] == (4, 4) and ex["contacts"].shape[1:] == (2, 3)
+    assert ex["labels"].any()
+    # points of the newest frame are in its own camera frame: in front of the camera
+    assert (ex["points"][-1, :, 2] > 0).all()
+    # labels agree with the contacts they were made from
+    pos = ex["points"][ex["labels"]]
+    d = torch.cdist(pos, ex["contacts"].reshape(-1, 3)).min(1).values
+    assert (d < 0.005).all()
+    again = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=2000))[0]
+    assert torch.equal(ex["points"], again["points"])
+    batch = collate([ds[0], ds[1]])
+    assert batch["points"].shape == (2, 2, 2000, 3) and isinstance(batch["grasps"], list)
+
+
+def test_single_frame_windows(tiny_dataset):
+    n2 = len(GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2)))
+    n1 = len(GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=1)))
+    assert n1 == 2 * n2
+    with pytest.raises(ValueError, match="fewer than frames=3"):
+        GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=3))
+
+
+def test_fresh_trajectories_render_new_views(tiny_dataset):
+    cfg = DatasetConfig(frames=2, points_per_frame=1000, fresh_trajectories=True)
+    ds = GraspDataset(tiny_dataset.out, split=None, cfg=cfg, render=tiny_dataset.render)
+    a, b = ds[0], ds[0]
+    assert not torch.equal(a["T_world_cams"], b["T_world_cams"])
+
+
+def test_deterministic_for_a_seed(tmp_path, tiny_dataset):
+    cfg = tiny_config(tmp_path / "again")
+    for _ in generate(cfg):
+        pass
+    with h5py.File(shard_path(cfg.out, 1)) as a, h5py.File(shard_path(tiny_dataset.out, 1)) as b:
+        assert sorted(a) == sorted(b)
+        for key in a:
+            np.testing.assert_array_equal(a[key]["traj_0/depth"][()], b[key]["traj_0/depth"][()])
+            np.testing.assert_array_equal(a[key]["grasps"][()], b[key]["grasps"][()])
+
+
+def test_killed_worker_leaves_no_complete_shard_and_rerun_finishes(tmp_path, monkeypatch):
+    cfg = tiny_config(tmp_path / "crash")
+    calls = {"n": 0}
+    real = shards.depth_to_uint16
+
+    def dying(*args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 2:  # inside the first shard, after one scene was written
+            raise KeyboardInterrupt("simulated kill")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(shards, "depth_to_uint16", dying)
+    with pytest.raises(KeyboardInterrupt):
+        for _ in generate(cfg):
+            pass
+    assert not shard_path(cfg.out, 0).exists()
+    assert list((cfg.out / "shards").glob(".*.tmp*"))  # the partial file is there, under a temp name
+    monkeypatch.setattr(shards, "depth_to_uint16", real)
+    events = list(generate(cfg))
+    assert shard_path(cfg.out, 0).exists() and shard_path(cfg.out, 1).exists()
+    assert not list((cfg.out / "shards").glob(".*.tmp*"))
+    assert len(GraspDataset(cfg.out, split=None, cfg=DatasetConfig(frames=2))) == 3
+    # a third run resumes: nothing is regenerated
+    before = shard_path(cfg.out, 0).stat().st_mtime_ns
+    events = list(generate(cfg))
+    assert any(e.skipped for e in events) and shard_path(cfg.out, 0).stat().st_mtime_ns == before
+
+
+def test_changed_config_refuses_to_resume(tiny_dataset):
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="different config"):
+        next(iter(generate(replace(tiny_dataset, seed=99))))
+
+
+def test_preview_png(tiny_dataset):
+    path = write_preview(tiny_dataset.out)
+    assert path.exists() and path.stat().st_size > 10_000
+    assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_camera_frames_consistent(tiny_dataset):
+    """GT grasps in the example equal world grasps mapped by inv(T_world_latest)."""
+    ds = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=500))
+    ex = ds[0]
+    with h5py.File(ds.index[0][0]) as f:
+        world = np.asarray(f[ds.index[0][1]]["grasps"], dtype=np.float64)
+    T = ex["T_world_latest"].double().numpy()
+    np.testing.assert_allclose(invert(T) @ world, ex["grasps"].double().numpy(), atol=1e-4)
