@@ -27,6 +27,7 @@ from rich.table import Table
 
 import tsgrasp
 from tsgrasp.data.generate import GenerateConfig
+from tsgrasp.train.trainer import TrainConfig
 
 console = Console()
 
@@ -90,11 +91,31 @@ def run_generate(cfg: GenerateConfig) -> None:
         console.print(f"preview written to {write_preview(cfg.out)}")
 
 
+def run_train(cfg: TrainConfig) -> None:
+    from tsgrasp.train.trainer import train
+
+    with progress_bar() as bar:
+        task = bar.add_task(f"train {cfg.preset}", total=cfg.max_steps)
+
+        def on_step(ev) -> None:
+            if ev.val:
+                bar.console.print(f"epoch {ev.epoch}: " + ", ".join(f"{k} {v:.4f}" for k, v in ev.val.items()))
+                return
+            bar.update(task, completed=ev.step, total=ev.total,
+                       description=f"train {cfg.preset} loss {ev.losses['total']:.4f}")
+
+        summary = train(cfg, on_step)
+    console.print("done: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                       for k, v in summary.items()))
+    console.print(f"run directory: {cfg.run_dir}")
+
+
 def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
     """Subcommand name → (config class, runner, one-line description)."""
     return {
         "info": (InfoConfig, run_info, "Show versions and devices."),
         "generate": (GenerateConfig, run_generate, "Generate a synthetic grasp data set of depth videos."),
+        "train": (TrainConfig, run_train, "Train a model (single process, or DDP under torchrun)."),
     }
 
 

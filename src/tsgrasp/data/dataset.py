@@ -43,10 +43,15 @@ class DatasetConfig:
     """Render a new random orbit of the stored scene on every read."""
     seed: int = 0
     """Seed of point sampling (and of fresh trajectories)."""
+    workspace: tuple[float, float, float, float, float, float] | None = None
+    """Keep only points inside this world box (x_min, y_min, z_min, x_max, y_max, z_max) before sampling."""
 
     def __post_init__(self) -> None:
         if self.frames < 1 or self.points_per_frame < 1:
             raise ValueError(f"frames and points_per_frame must be >= 1, got {self.frames}, {self.points_per_frame}")
+        ws = self.workspace
+        if ws is not None and (len(ws) != 6 or any(lo >= hi for lo, hi in zip(ws[:3], ws[3:], strict=True))):
+            raise ValueError(f"workspace must be (x_min, y_min, z_min, x_max, y_max, z_max), got {self.workspace}")
 
 
 class GraspDataset(Dataset):
@@ -107,7 +112,10 @@ def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dic
     """Turn one trajectory record (depth frames, poses, scene grasps) into a training example."""
     depth, T_world_cams = rec["depth"], rec["T_world_cams"]
     cam = PinholeCamera.from_matrix(rec["K"], depth.shape[2], depth.shape[1])
-    sampled = [sample_points(cam.depth_to_points(d), cfg.points_per_frame, rng) for d in depth]
+    clouds = [cam.depth_to_points(d) for d in depth]
+    if cfg.workspace is not None:
+        clouds = [crop_to_box(c, T, cfg.workspace) for c, T in zip(clouds, T_world_cams, strict=True)]
+    sampled = [sample_points(c, cfg.points_per_frame, rng) for c in clouds]
     points_cam = np.stack([p for p, _ in sampled]).astype(np.float64)
     points = points_to_latest_frame(points_cam, T_world_cams)
     T_latest_world = invert(T_world_cams[-1])
@@ -125,6 +133,13 @@ def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dic
         "T_world_cams": torch.from_numpy(T_world_cams.astype(np.float32)),
         "T_world_latest": torch.from_numpy(T_world_cams[-1].astype(np.float32)),
     }
+
+
+def crop_to_box(points_cam: np.ndarray, T_world_cam: np.ndarray, box: tuple[float, ...]) -> np.ndarray:
+    """Camera-frame points whose world position lies inside ``box`` (x/y/z minima, then maxima)."""
+    world = transform_points(T_world_cam, points_cam)
+    inside = ((world >= np.asarray(box[:3])) & (world <= np.asarray(box[3:]))).all(axis=1)
+    return points_cam[inside]
 
 
 RAGGED_KEYS = ("grasps", "contacts")

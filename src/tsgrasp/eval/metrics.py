@@ -1,0 +1,89 @@
+"""Point-level grasp metrics (paper IV): precision–recall, average precision, success–coverage.
+
+All curves sum counts over frames before dividing (micro average), as the paper's evaluation does.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def thresholds(n: int = 1000) -> np.ndarray:
+    return np.linspace(0.0, 1.0, n)
+
+
+def pr_counts(conf: np.ndarray, label: np.ndarray, ths: np.ndarray) -> np.ndarray:
+    """Counts ``(len(ths), 3)``: predicted positives, correct positives, actual positives, for ``conf > th``.
+
+    Computed by sorting once, so 1 000 thresholds cost one ``searchsorted``.
+    """
+    conf = np.asarray(conf, dtype=np.float64).reshape(-1)
+    label = np.asarray(label, dtype=bool).reshape(-1)
+    order = np.argsort(conf)
+    c_sorted, l_sorted = conf[order], label[order]
+    # number of points with conf > th = n - (index of first conf > th)
+    first = np.searchsorted(c_sorted, ths, side="right")
+    correct_suffix = np.concatenate([np.cumsum(l_sorted[::-1])[::-1], [0]])
+    n_pred = len(conf) - first
+    n_correct = correct_suffix[first]
+    return np.stack([n_pred, n_correct, np.full_like(n_pred, label.sum())], axis=1)
+
+
+def precision_recall(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Precision and recall per threshold from summed ``pr_counts`` (precision is NaN with no prediction)."""
+    n_pred, n_correct, n_pos = counts[:, 0].astype(float), counts[:, 1].astype(float), counts[:, 2].astype(float)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        precision = np.where(n_pred > 0, n_correct / n_pred, np.nan)
+        recall = np.where(n_pos > 0, n_correct / n_pos, np.nan)
+    return precision, recall
+
+
+def average_precision(conf: np.ndarray, label: np.ndarray) -> float:
+    """AP = Σ (R_k − R_{k−1}) · P_k over the ranking by confidence (exact, no thresholds; NaN without positives)."""
+    conf = np.asarray(conf, dtype=np.float64).reshape(-1)
+    label = np.asarray(label, dtype=bool).reshape(-1)
+    if label.sum() == 0:
+        return float("nan")
+    order = np.argsort(-conf, kind="stable")
+    hits = label[order]
+    tp = np.cumsum(hits)
+    precision = tp / np.arange(1, len(hits) + 1)
+    return float((precision * hits).sum() / label.sum())
+
+
+def average_precision_from_curve(precision: np.ndarray, recall: np.ndarray) -> float:
+    """Area under a thresholded PR curve (step rule, recall increasing)."""
+    ok = np.isfinite(precision) & np.isfinite(recall)
+    p, r = precision[ok][::-1], recall[ok][::-1]
+    if len(r) == 0:
+        return float("nan")
+    r = np.concatenate([[0.0], r])
+    return float(np.sum(np.diff(r) * p))
+
+
+def coverage_counts(points: np.ndarray, conf: np.ndarray, gt_contacts: np.ndarray, ths: np.ndarray,
+                    radius: float = 0.005) -> np.ndarray:
+    """GT contacts covered per threshold ``(len(ths), 2)``: covered, total.
+
+    A contact is covered at ``th`` when some point with ``conf > th`` lies within ``radius`` of it, i.e. when
+    the most confident point near it exceeds ``th``: one KD-tree query per contact answers all thresholds.
+    """
+    gt = np.asarray(gt_contacts).reshape(-1, 3)
+    gt = gt[np.isfinite(gt).all(1)]
+    out = np.zeros((len(ths), 2), dtype=np.int64)
+    out[:, 1] = len(gt)
+    if len(gt) == 0 or len(points) == 0:
+        return out
+    tree = cKDTree(np.asarray(points).reshape(-1, 3))
+    near = tree.query_ball_point(gt, r=radius)
+    conf = np.asarray(conf).reshape(-1)
+    best = np.array([conf[n].max() if n else -np.inf for n in near])
+    out[:, 0] = (best[None, :] > ths[:, None]).sum(1)
+    return out
+
+
+def coverage_upper_bound(points: np.ndarray, gt_contacts: np.ndarray, radius: float = 0.005) -> tuple[int, int]:
+    """Contacts with any observed point within ``radius`` (what a perfect predictor could cover), and total."""
+    c = coverage_counts(points, np.ones(len(np.asarray(points).reshape(-1, 3))), gt_contacts, np.array([0.5]), radius)
+    return int(c[0, 0]), int(c[0, 1])

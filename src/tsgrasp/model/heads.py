@@ -1,0 +1,93 @@
+"""Per-point grasp heads and the width representation (binned as in Contact-GraspNet, or regressed)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import Tensor, nn
+
+from ..geometry import PANDA_MAX_WIDTH
+
+#: Contact-GraspNet's width bin edges (10 bins up to the 0.08 m opening), metres.
+WIDTH_BIN_EDGES = (0.0, 0.00794435329, 0.0158887021, 0.0238330509, 0.0317773996, 0.0397217484,
+                   0.0476660972, 0.055610446, 0.0635547948, 0.0714991435, 0.08)
+#: Per-bin loss weights of Contact-GraspNet (they up-weight the rare wide grasps).
+WIDTH_BIN_WEIGHTS = (0.16652107, 0.21488856, 0.37031708, 0.55618503, 0.75124664, 0.93943357, 1.07824539,
+                     1.19423112, 1.55731375, 3.17161779)
+
+
+@dataclass(frozen=True)
+class HeadConfig:
+    """Per-point heads on the backbone features."""
+
+    in_dim: int = 128
+    """Feature width from the backbone."""
+    hidden: int = 128
+    """Hidden width of every head."""
+    width_mode: Literal["binned", "regression"] = "binned"
+    """Width as 10 CGN bins (the paper's wording) or one regressed value with MSE (the original code)."""
+    conf_dropout: float = 0.5
+    """Dropout before the confidence output."""
+    dir_dropout: float = 0.3
+    """Dropout before the direction and width outputs."""
+
+    def __post_init__(self) -> None:
+        if self.width_mode not in ("binned", "regression"):
+            raise ValueError(f"width_mode must be 'binned' or 'regression', got {self.width_mode!r}")
+        for name in ("conf_dropout", "dir_dropout"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
+
+    @property
+    def width_outputs(self) -> int:
+        return len(WIDTH_BIN_WEIGHTS) if self.width_mode == "binned" else 1
+
+
+def head(c_in: int, hidden: int, c_out: int, dropout: float) -> nn.Sequential:
+    # ReLU before BN, as the original heads do; BN normalises over all points of all frames in the batch
+    return nn.Sequential(nn.Linear(c_in, hidden), nn.ReLU(), nn.BatchNorm1d(hidden), nn.Dropout(dropout),
+                         nn.Linear(hidden, c_out))
+
+
+def width_bin_values() -> Tensor:
+    """Width decoded from each bin: its centre, the last bin mapped to 0.075 m (CGN's clipped maximum)."""
+    edges = torch.tensor(WIDTH_BIN_EDGES)
+    centres = (edges[1:] + edges[:-1]) / 2
+    centres[-1] = PANDA_MAX_WIDTH - 0.005
+    return centres
+
+
+def width_to_bin(width: Tensor) -> Tensor:
+    """Bin index of each width (widths ≥ 0.08 go to the last bin)."""
+    edges = torch.tensor(WIDTH_BIN_EDGES[1:-1], device=width.device, dtype=width.dtype)
+    return torch.bucketize(width, edges, right=True)
+
+
+class GraspHeads(nn.Module):
+    """``forward(feats (M, in_dim))`` → dict of per-point ``logit (M,)``, ``baseline (M, 3)`` (unit),
+    ``approach (M, 3)`` (unit, ⟂ baseline), ``width (M,)`` metres and, when binned, ``width_logits (M, 10)``.
+    """
+
+    def __init__(self, cfg: HeadConfig = HeadConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.conf = head(cfg.in_dim, cfg.hidden, 1, cfg.conf_dropout)
+        self.baseline = head(cfg.in_dim, cfg.hidden, 3, cfg.dir_dropout)
+        self.approach = head(cfg.in_dim, cfg.hidden, 3, cfg.dir_dropout)
+        self.width = head(cfg.in_dim, cfg.hidden, cfg.width_outputs, cfg.dir_dropout)
+        self.register_buffer("bin_values", width_bin_values(), persistent=False)
+
+    def forward(self, feats: Tensor) -> dict[str, Tensor]:
+        b = nn.functional.normalize(self.baseline(feats), dim=-1)
+        a_raw = self.approach(feats)
+        a = nn.functional.normalize(a_raw - (a_raw * b).sum(-1, keepdim=True) * b, dim=-1)
+        out = {"logit": self.conf(feats)[:, 0], "baseline": b, "approach": a}
+        w = self.width(feats)
+        if self.cfg.width_mode == "binned":
+            out["width_logits"] = w
+            out["width"] = self.bin_values[w.argmax(-1)]
+        else:
+            out["width"] = torch.relu(w[:, 0])
+        return out

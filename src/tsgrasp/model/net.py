@@ -1,0 +1,72 @@
+"""TSGrasp: voxelize a window of frames, run the 4-D U-Net, slice back to points, predict grasps per point."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import torch
+from torch import Tensor, nn
+
+from .. import sparse as sp
+from ..geometry import grasp_from_contact
+from .heads import GraspHeads, HeadConfig
+from .unet import SparseUNet, UNetConfig
+
+
+@dataclass(frozen=True)
+class TSGraspConfig:
+    """The whole network: voxel size, backbone, heads, and the frame count it was trained for."""
+
+    frames: int = 4
+    """Frames per input window (1 or 4 in the paper)."""
+    voxel_size: float = 0.005
+    """Voxel edge, metres (paper Eq. 6)."""
+    unet: UNetConfig = field(default_factory=UNetConfig)
+    heads: HeadConfig = field(default_factory=HeadConfig)
+
+    def __post_init__(self) -> None:
+        if self.frames < 1:
+            raise ValueError(f"frames must be >= 1, got {self.frames}")
+        if self.heads.in_dim != self.unet.out_dim:
+            raise ValueError(f"heads.in_dim ({self.heads.in_dim}) must equal unet.out_dim ({self.unet.out_dim})")
+        if self.frames > 1 and self.unet.D != 4:
+            raise ValueError(f"a {self.frames}-frame network needs unet.D = 4, got {self.unet.D}")
+
+
+class TSGraspNet(nn.Module):
+    """``forward(points (B, T, P, 3))`` → per-point outputs of shape ``(B, T, P, ...)``.
+
+    Points are in the newest camera frame (Eq. 5); frame ``t`` gets time coordinate ``t``, so the 4-D
+    convolutions see consecutive frames one voxel apart in time. Every point gets its voxel's features.
+    """
+
+    def __init__(self, cfg: TSGraspConfig = TSGraspConfig()) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.backbone = SparseUNet(cfg.unet)
+        self.heads = GraspHeads(cfg.heads)
+
+    def voxelize(self, points: Tensor) -> sp.SparseTensor:
+        """The input sparse tensor of ``points (B, T, P, 3)``: coordinates ``[b, x, y, z, t]``, count features."""
+        if points.ndim != 4 or points.shape[-1] != 3:
+            raise ValueError(f"points: expected shape (B, T, P, 3), got {tuple(points.shape)}")
+        B, T, P, _ = points.shape
+        if self.cfg.unet.D == 3 and T != 1:
+            raise ValueError(f"this network is 3-D (single frame), got T = {T} frames")
+        idx = torch.arange(B * T * P, device=points.device)
+        batch = idx // (T * P)
+        frame = (idx // P) % T if self.cfg.unet.D == 4 else None
+        return sp.voxelize(points.reshape(-1, 3), batch, frame, self.cfg.voxel_size)
+
+    def forward(self, points: Tensor) -> dict[str, Tensor]:
+        B, T, P, _ = points.shape
+        x = self.voxelize(points)
+        feats = sp.slice(self.backbone(x), x.cache.point_index)
+        out = self.heads(feats)
+        return {k: v.reshape(B, T, P, *v.shape[1:]) for k, v in out.items()}
+
+
+def decode_grasps(points: Tensor, out: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+    """Grasp poses ``(..., 4, 4)`` (t = p + (w/2)·b − d·a), confidences ``(...)`` and widths from outputs."""
+    T = grasp_from_contact(points, out["baseline"], out["approach"], out["width"])
+    return T, torch.sigmoid(out["logit"]), out["width"]

@@ -1,0 +1,1 @@
+"""Training: presets, the trainer (single process or DDP under torchrun), checkpoints."""

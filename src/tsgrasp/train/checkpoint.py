@@ -1,0 +1,73 @@
+"""Checkpoints without pickle: tensors in safetensors, everything else in JSON, written atomically.
+
+``step-000100.safetensors`` holds ``model.*`` parameters/buffers, ``optim.<param>.<key>`` Adam state and
+``rng.torch`` (the CPU generator state); ``step-000100.json`` the step, epoch, scheduler and optimizer
+hyper-parameters, and numpy RNG state. ``latest.json`` names the newest complete pair; it is replaced
+last, so a crash mid-save leaves the previous checkpoint as the one to resume from.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+
+
+def _atomic(path: Path, write) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def save_checkpoint(run_dir: Path, step: int, epoch: int, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                    scheduler, extra: dict | None = None) -> Path:
+    """Write the checkpoint for ``step`` and point ``latest.json`` at it."""
+    ckpt_dir = Path(run_dir) / "checkpoints"
+    ckpt_dir.mkdir(parents=True, exist_ok=True)
+    name = f"step-{step:07d}"
+    tensors = {f"model.{k}": v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
+    opt_state = optimizer.state_dict()
+    for pid, state in opt_state["state"].items():
+        for key, value in state.items():
+            tensors[f"optim.{pid}.{key}"] = torch.as_tensor(value).detach().cpu().contiguous()
+    tensors["rng.torch"] = torch.get_rng_state()
+    _atomic(ckpt_dir / f"{name}.safetensors", lambda p: save_file(tensors, str(p)))
+    meta = {
+        "step": step,
+        "epoch": epoch,
+        "param_groups": opt_state["param_groups"],
+        "scheduler": scheduler.state_dict(),
+        "extra": extra or {},
+    }
+    _atomic(ckpt_dir / f"{name}.json", lambda p: p.write_text(json.dumps(meta, indent=1)))
+    _atomic(ckpt_dir / "latest.json", lambda p: p.write_text(json.dumps({"name": name, "step": step})))
+    return ckpt_dir / f"{name}.safetensors"
+
+
+def latest_checkpoint(run_dir: Path) -> str | None:
+    pointer = Path(run_dir) / "checkpoints" / "latest.json"
+    return json.loads(pointer.read_text())["name"] if pointer.exists() else None
+
+
+def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
+                    scheduler, name: str | None = None) -> dict:
+    """Restore model, optimizer, scheduler and torch RNG; returns the JSON metadata (step, epoch, extra)."""
+    name = name or latest_checkpoint(run_dir)
+    if name is None:
+        raise FileNotFoundError(f"no checkpoint under {run_dir}/checkpoints to resume from")
+    ckpt_dir = Path(run_dir) / "checkpoints"
+    tensors = load_file(str(ckpt_dir / f"{name}.safetensors"))
+    meta = json.loads((ckpt_dir / f"{name}.json").read_text())
+    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    state: dict[int, dict] = {}
+    for k, v in tensors.items():
+        if k.startswith("optim."):
+            _, pid, key = k.split(".", 2)
+            state.setdefault(int(pid), {})[key] = v
+    optimizer.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
+    scheduler.load_state_dict(meta["scheduler"])
+    torch.set_rng_state(tensors["rng.torch"])
+    return meta

@@ -1,0 +1,64 @@
+"""Named training presets: model, data and optimisation settings that belong together.
+
+``paper`` presets follow the paper (MinkUNet14A widths, 45 000 points per frame, batch as the original).
+``cpu`` presets are what the shipped weights were trained with on a 2-core CPU in about an hour: a
+narrower U-Net, a 3^D stem (see ``benchmarks/model.py`` for the 5 vs 3 stem timing), fewer points per frame
+and a crop to the tabletop workspace, which raises the share of points that lie on objects.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from ..data.dataset import DatasetConfig
+from ..model.heads import HeadConfig
+from ..model.losses import LossConfig
+from ..model.net import TSGraspConfig
+from ..model.unet import UNetConfig
+
+#: World-frame crop (x_min, y_min, z_min, x_max, y_max, z_max) around the 0.6 m support area, metres.
+TABLETOP_WORKSPACE = (-0.4, -0.4, -0.02, 0.4, 0.4, 0.4)
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Everything a training run needs besides paths and budgets."""
+
+    name: str
+    model: object  # TSGraspConfig or a Contact-GraspNet config
+    data: DatasetConfig = field(default_factory=DatasetConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    batch_size: int = 8
+    lr: float = 2.5e-4
+    lr_decay: float = 0.99
+    epochs: int = 100
+
+
+def cpu_unet(D: int) -> UNetConfig:
+    return UNetConfig(widths=(16, 32, 64, 64, 64, 48, 32, 32), init_dim=16, out_dim=64, stem_kernel=3, D=D)
+
+
+def tsgrasp_cpu(frames: int) -> Preset:
+    model = TSGraspConfig(frames=frames, unet=cpu_unet(4 if frames > 1 else 3), heads=HeadConfig(in_dim=64, hidden=64))
+    data = DatasetConfig(frames=frames, points_per_frame=12000, workspace=TABLETOP_WORKSPACE)
+    return Preset(f"tsgrasp-{frames}-cpu", model, data, batch_size=2 if frames > 1 else 8, lr=1e-3, epochs=1000)
+
+
+def tsgrasp_paper(frames: int) -> Preset:
+    model = TSGraspConfig(frames=frames, unet=UNetConfig(D=4))
+    return Preset(f"tsgrasp-{frames}-paper", model, DatasetConfig(frames=frames), batch_size=10 if frames > 1 else 48)
+
+
+PRESETS: dict[str, Callable[[], Preset]] = {
+    "tsgrasp-4-cpu": lambda: tsgrasp_cpu(4),
+    "tsgrasp-1-cpu": lambda: tsgrasp_cpu(1),
+    "tsgrasp-4-paper": lambda: tsgrasp_paper(4),
+    "tsgrasp-1-paper": lambda: tsgrasp_paper(1),
+}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {sorted(PRESETS)}")
+    return PRESETS[name]()

@@ -1,0 +1,278 @@
+"""``tsgrasp train``: Adam + exponential LR decay per epoch, seeded, resumable, single process or DDP.
+
+Under ``torchrun`` (``WORLD_SIZE`` > 1) every rank trains on its own shard of each epoch's permutation
+(NCCL on GPUs, gloo on CPU); rank 0 alone validates, logs and checkpoints. Exact resumption: the epoch
+permutation comes from ``(seed, epoch)``, every example is seeded by its index, and the checkpoint carries
+the optimizer, scheduler and torch RNG state, so a resumed run takes the same next step.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+from torch.utils.data import DataLoader
+
+from ..data.dataset import GraspDataset, collate
+from ..eval.metrics import average_precision
+from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from .presets import Preset, get_preset
+from .tasks import build_task
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Train a model from a preset on a generated data set."""
+
+    data: Path = Path("data/synthetic")
+    """Data set directory written by `tsgrasp generate`."""
+    preset: str = "tsgrasp-4-cpu"
+    """tsgrasp-4-cpu, tsgrasp-1-cpu, tsgrasp-4-paper, tsgrasp-1-paper or cgn-cpu."""
+    out: Path | None = None
+    """Run directory (default: runs/<preset>)."""
+    max_steps: int | None = None
+    """Stop after this many optimizer steps."""
+    max_minutes: float | None = None
+    """Stop after this much wall time (checked between steps)."""
+    epochs: int | None = None
+    """Override the preset's epoch count."""
+    batch_size: int | None = None
+    """Override the preset's batch size (per process)."""
+    lr: float | None = None
+    """Override the preset's learning rate."""
+    checkpoint_every: int = 200
+    """Steps between checkpoints (one is always written at the end)."""
+    log_every: int = 10
+    """Steps between CSV/TensorBoard rows."""
+    val_examples: int = 24
+    """Validation examples per epoch (0 disables validation)."""
+    val_every: int = 1
+    """Epochs between validations."""
+    num_workers: int = 0
+    """DataLoader worker processes per rank."""
+    seed: int = 0
+    """Seed of initialisation, shuffling and dropout."""
+    resume: bool = False
+    """Continue from the run directory's latest checkpoint."""
+    device: str = "auto"
+    """auto, cpu or cuda."""
+
+    def __post_init__(self) -> None:
+        get_preset(self.preset)  # validates the name
+        for name in ("max_steps", "epochs", "batch_size"):
+            v = getattr(self, name)
+            if v is not None and v < 1:
+                raise ValueError(f"{name} must be >= 1, got {v}")
+        if self.checkpoint_every < 1 or self.log_every < 1 or self.val_every < 1:
+            raise ValueError("checkpoint_every, log_every and val_every must be >= 1")
+
+    @property
+    def run_dir(self) -> Path:
+        return self.out if self.out is not None else Path("runs") / self.preset
+
+
+@dataclass
+class StepEvent:
+    """What the trainer reports after each step (the CLI draws the progress bar from it)."""
+
+    step: int
+    total: int | None
+    epoch: int
+    losses: dict[str, float]
+    val: dict[str, float] | None = None
+
+
+def resolve_preset(cfg: TrainConfig) -> Preset:
+    p = get_preset(cfg.preset)
+    changes = {k: getattr(cfg, k) for k in ("epochs", "batch_size", "lr") if getattr(cfg, k) is not None}
+    return dataclasses.replace(p, **changes)
+
+
+def setup_distributed(device: str) -> tuple[int, int, torch.device]:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    rank = int(os.environ.get("RANK", "0"))
+    use_cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
+    if world > 1 and not torch.distributed.is_initialized():
+        torch.distributed.init_process_group("nccl" if use_cuda else "gloo")
+    if use_cuda:
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        return rank, world, torch.device("cuda", local)
+    return rank, world, torch.device("cpu")
+
+
+def epoch_batches(n: int, batch: int, seed: int, epoch: int, rank: int, world: int) -> list[list[int]]:
+    """This rank's batches of the epoch: a seeded permutation, split across ranks, incomplete batch dropped."""
+    perm = np.random.default_rng([seed, epoch]).permutation(n)
+    per_rank = n // world
+    mine = perm[rank * per_rank : (rank + 1) * per_rank] if world > 1 else perm
+    return [mine[i : i + batch].tolist() for i in range(0, len(mine) - batch + 1, batch)] or [mine.tolist()]
+
+
+def to_device(batch: dict, device: torch.device) -> dict:
+    return {k: [x.to(device) for x in v] if isinstance(v, list) else v.to(device) for k, v in batch.items()}
+
+
+def config_record(cfg: TrainConfig, preset: Preset) -> dict:
+    return json.loads(json.dumps({"train": dataclasses.asdict(cfg), "preset": dataclasses.asdict(preset),
+                                  "model_type": type(preset.model).__name__}, default=str))
+
+
+def prepare_run_dir(cfg: TrainConfig, preset: Preset) -> None:
+    run = cfg.run_dir
+    record = config_record(cfg, preset)
+    path = run / "config.json"
+    if cfg.resume and path.exists():
+        old = json.loads(path.read_text())
+        if old["preset"] != record["preset"]:
+            raise ValueError(f"{run} was trained with another preset/config; resume refuses to mix them")
+        return
+    if not cfg.resume and latest_checkpoint(run) is not None:
+        raise ValueError(f"{run} already holds a run; pass --resume to continue it or --out for a new one")
+    run.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(record, indent=2))
+
+
+@torch.no_grad()
+def validate(task: nn.Module, ds: GraspDataset | None, n: int, batch_size: int, device: torch.device) -> dict:
+    """Mean loss terms and point-level average precision on the first ``n`` validation examples."""
+    if ds is None or n == 0 or len(ds) == 0:
+        return {}
+    task.eval()
+    sums: dict[str, float] = {}
+    confs, labels = [], []
+    idx = list(range(min(n, len(ds))))
+    for start in range(0, len(idx), batch_size):
+        batch = to_device(collate([ds[i] for i in idx[start : start + batch_size]]), device)
+        for k, v in task(batch).items():
+            sums[k] = sums.get(k, 0.0) + float(v) * len(batch["points"])
+        c, lab = task.point_scores(batch)
+        confs.append(c.cpu().numpy())
+        labels.append(lab.cpu().numpy())
+    task.train()
+    out = {f"val_{k}": v / len(idx) for k, v in sums.items()}
+    out["val_ap"] = average_precision(np.concatenate(confs), np.concatenate(labels))
+    return out
+
+
+class RunLogger:
+    """CSV files (``train.csv``, ``val.csv``) and TensorBoard (when installed), on rank 0 only."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir = run_dir
+        self.fields: dict[str, list[str]] = {}
+        self.tb = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.tb = SummaryWriter(str(run_dir / "tb"))
+        except ImportError:
+            log.info("tensorboard not installed; logging CSV only")
+
+    def log(self, kind: str, step: int, values: dict[str, float]) -> None:
+        path = self.run_dir / f"{kind}.csv"
+        row = {"step": step, "time": time.time(), **values}
+        new_file = not path.exists()
+        if kind not in self.fields:
+            self.fields[kind] = list(row) if new_file else path.read_text().splitlines()[0].split(",")
+        with path.open("a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=self.fields[kind], extrasaction="ignore")
+            if new_file:
+                writer.writeheader()
+            writer.writerow({k: row.get(k, "") for k in self.fields[kind]})
+        if self.tb is not None:
+            for k, v in values.items():
+                if isinstance(v, float) and math.isfinite(v):
+                    self.tb.add_scalar(f"{kind}/{k}", v, step)
+
+    def close(self) -> None:
+        if self.tb is not None:
+            self.tb.close()
+
+
+def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) -> dict:
+    """Run (or resume) training; returns a summary with the final validation metrics."""
+    preset = resolve_preset(cfg)
+    rank, world, device = setup_distributed(cfg.device)
+    if rank == 0:
+        prepare_run_dir(cfg, preset)
+    torch.manual_seed(cfg.seed)
+    train_ds = GraspDataset(cfg.data, "train", preset.data)
+    try:
+        val_ds = GraspDataset(cfg.data, "val", dataclasses.replace(preset.data, seed=cfg.seed + 1))
+    except ValueError:
+        val_ds = None
+    if len(train_ds) == 0:
+        raise ValueError(f"{cfg.data} has no training examples")
+    task = build_task(preset.model, preset.loss).to(device)
+    model = nn.parallel.DistributedDataParallel(task, find_unused_parameters=True) if world > 1 else task
+    optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
+    scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
+    step, epoch = 0, 0
+    if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
+        meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
+        step, epoch = meta["step"], meta["epoch"]
+        log.info("resumed %s at step %d (epoch %d)", cfg.run_dir, step, epoch)
+    logger = RunLogger(cfg.run_dir) if rank == 0 else None
+    t_start = time.time()
+    steps_per_epoch = len(epoch_batches(len(train_ds), preset.batch_size, cfg.seed, 0, rank, world))
+    total = cfg.max_steps or preset.epochs * steps_per_epoch
+    val: dict[str, float] = {}
+    done = False
+    while not done and epoch < preset.epochs:
+        batches = epoch_batches(len(train_ds), preset.batch_size, cfg.seed, epoch, rank, world)
+        first = step - epoch * steps_per_epoch  # > 0 only when resuming mid-epoch
+        # a private generator: the loader must not draw from the global RNG, or a resumed run's dropout
+        # masks would differ from the uninterrupted run's
+        loader = DataLoader(train_ds, batch_sampler=batches[max(first, 0):], collate_fn=collate,
+                            num_workers=cfg.num_workers, generator=torch.Generator().manual_seed(cfg.seed + epoch))
+        for batch in loader:
+            losses = model(to_device(batch, device))
+            optimizer.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            optimizer.step()
+            step += 1
+            values = {k: float(v) for k, v in losses.items()}
+            if logger is not None and step % cfg.log_every == 0:
+                logger.log("train", step, {**values, "lr": optimizer.param_groups[0]["lr"], "epoch": epoch})
+            if rank == 0 and step % cfg.checkpoint_every == 0:
+                save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler)
+            if on_step is not None and rank == 0:
+                on_step(StepEvent(step, total, epoch, values))
+            out_of_time = cfg.max_minutes is not None and time.time() - t_start > 60 * cfg.max_minutes
+            if (cfg.max_steps is not None and step >= cfg.max_steps) or out_of_time:
+                done = True
+                break
+        else:
+            epoch += 1
+            scheduler.step()
+            if rank == 0 and epoch % cfg.val_every == 0:
+                val = validate(task, val_ds, cfg.val_examples, preset.batch_size, device)
+                if logger is not None and val:
+                    logger.log("val", step, {**val, "epoch": epoch})
+                if on_step is not None and val:
+                    on_step(StepEvent(step, total, epoch, {}, val))
+    summary = {"steps": step, "epochs": epoch, "wall_s": time.time() - t_start, "world_size": world}
+    if rank == 0:
+        val = validate(task, val_ds, cfg.val_examples, preset.batch_size, device)
+        save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler, extra={**summary, **val})
+        if logger is not None:
+            if val:
+                logger.log("val", step, {**val, "epoch": epoch})
+            logger.close()
+    if world > 1:
+        torch.distributed.barrier()
+    return {**summary, **val}
