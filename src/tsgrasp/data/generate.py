@@ -60,7 +60,8 @@ class GenerateConfig:
     render: RenderConfig = RenderConfig()
     orbit: OrbitConfig = OrbitConfig()
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
-    """Train/val/test fractions, applied to objects by id hash and to scenes by index hash."""
+    """Train/val/test fractions of scenes (by index hash). Objects are always split 0.8/0.1/0.1 by id hash
+    and a scene only uses objects of its own split, so `0 0 1` makes a test-only set of unseen objects."""
 
     def __post_init__(self) -> None:
         for name in ("scenes", "frames", "trajectories_per_scene", "workers", "scenes_per_shard"):

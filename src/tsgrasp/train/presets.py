@@ -50,11 +50,29 @@ def tsgrasp_paper(frames: int) -> Preset:
     return Preset(f"tsgrasp-{frames}-paper", model, DatasetConfig(frames=frames), batch_size=10 if frames > 1 else 48)
 
 
+def cgn_cpu() -> Preset:
+    from ..model.cgn import CGNConfig
+
+    data = DatasetConfig(frames=1, points_per_frame=12000, workspace=TABLETOP_WORKSPACE)
+    loss = LossConfig(bce_top_fraction=0.25)  # CGN keeps the hardest 512 of 2048 BCE terms
+    return Preset("cgn-cpu", CGNConfig.cpu(), data, loss, batch_size=4, lr=1e-3, epochs=1000)
+
+
+def cgn_paper() -> Preset:
+    from ..model.cgn import CGNConfig
+
+    data = DatasetConfig(frames=1, points_per_frame=45000)
+    # CGN trained with Adam 1e-3 and batch 3 (reference §3.5)
+    return Preset("cgn-paper", CGNConfig(), data, LossConfig(bce_top_fraction=0.25), batch_size=3, lr=1e-3)
+
+
 PRESETS: dict[str, Callable[[], Preset]] = {
     "tsgrasp-4-cpu": lambda: tsgrasp_cpu(4),
     "tsgrasp-1-cpu": lambda: tsgrasp_cpu(1),
     "tsgrasp-4-paper": lambda: tsgrasp_paper(4),
     "tsgrasp-1-paper": lambda: tsgrasp_paper(1),
+    "cgn-cpu": cgn_cpu,
+    "cgn-paper": cgn_paper,
 }
 
 

@@ -245,7 +245,7 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
             losses["total"].backward()
             optimizer.step()
             step += 1
-            values = {k: float(v) for k, v in losses.items()}
+            values = {k: float(v.detach()) for k, v in losses.items()}
             if logger is not None and step % cfg.log_every == 0:
                 logger.log("train", step, {**values, "lr": optimizer.param_groups[0]["lr"], "epoch": epoch})
             if rank == 0 and step % cfg.checkpoint_every == 0:

@@ -1,0 +1,101 @@
+"""Shipped weights: ``load_pretrained("tsgrasp-4")`` and the export step that makes them from a run.
+
+Each model is ``weights/<name>.safetensors`` (fp16 tensors, cast back to fp32 on load) plus
+``weights/<name>.json`` (the model config and the training record) and a model card ``weights/<name>.md``.
+No pickle anywhere: configs round-trip through JSON and typed dataclass reconstruction.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import types
+import typing
+from pathlib import Path
+
+import torch
+from safetensors.torch import load_file, save_file
+from torch import nn
+
+from .cgn import CGNConfig, ContactGraspNet
+from .net import TSGraspConfig, TSGraspNet
+
+WEIGHTS_DIR = Path(__file__).resolve().parents[1] / "weights"
+MODEL_TYPES = {"TSGraspConfig": (TSGraspConfig, TSGraspNet), "CGNConfig": (CGNConfig, ContactGraspNet)}
+
+
+def config_from_dict(cls: type, data: dict):
+    """Rebuild a (nested, frozen) dataclass from ``dataclasses.asdict`` output, converting lists to tuples."""
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in data:
+            continue
+        kwargs[f.name] = _convert(hints[f.name], data[f.name])
+    return cls(**kwargs)
+
+
+def _convert(tp, value):
+    origin = typing.get_origin(tp)
+    if dataclasses.is_dataclass(tp) and isinstance(value, dict):
+        return config_from_dict(tp, value)
+    if origin in (typing.Union, types.UnionType):
+        for arg in typing.get_args(tp):
+            if value is None and arg is type(None):
+                return None
+            if arg is not type(None):
+                return _convert(arg, value)
+    if origin is tuple and isinstance(value, list):
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(args[0], v) for v in value)
+        return tuple(_convert(a, v) for a, v in zip(args, value, strict=True)) if args else tuple(value)
+    return value
+
+
+def available() -> list[str]:
+    """Names of the shipped models."""
+    return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
+
+
+def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
+                    weights_dir: Path | None = None) -> nn.Module:
+    """A shipped model in eval mode: ``"tsgrasp-4"``, ``"tsgrasp-1"`` or ``"contact-graspnet"``."""
+    root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
+    meta_path = root / f"{name}.json"
+    if not meta_path.exists():
+        raise ValueError(f"no shipped model {name!r}; available: {available() if root == WEIGHTS_DIR else '?'}")
+    meta = json.loads(meta_path.read_text())
+    cfg_cls, model_cls = MODEL_TYPES[meta["model_type"]]
+    model = model_cls(config_from_dict(cfg_cls, meta["model_config"]))
+    stored = load_file(str(root / f"{name}.safetensors"))
+    state = {k: v.float() if v.is_floating_point() else v for k, v in stored.items()}
+    model.load_state_dict(state)
+    model.pretrained_name = name
+    return model.to(device).eval()
+
+
+def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights_dir: Path | None = None) -> Path:
+    """Copy a run's latest weights (the network inside the task wrapper) to ``weights/<name>.*`` in fp16."""
+    from ..train.checkpoint import latest_checkpoint
+
+    root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    ckpt = latest_checkpoint(run_dir)
+    if ckpt is None:
+        raise ValueError(f"no checkpoint in {run_dir}")
+    tensors = load_file(str(Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors"))
+    prefix = "model.net."
+    state = {k[len(prefix):]: (v.half() if v.is_floating_point() else v).contiguous()
+             for k, v in tensors.items() if k.startswith(prefix)}
+    run_cfg = json.loads((Path(run_dir) / "config.json").read_text())
+    meta = {"name": name, "model_type": run_cfg["model_type"], "model_config": run_cfg["preset"]["model"],
+            "preset": run_cfg["preset"]["name"], **record}
+    for suffix, write in ((".safetensors", lambda p: save_file(state, str(p))),
+                          (".json", lambda p: p.write_text(json.dumps(meta, indent=2))),
+                          (".md", lambda p: p.write_text(card))):
+        tmp = root / f".{name}{suffix}.tmp{os.getpid()}"
+        write(tmp)
+        os.replace(tmp, root / f"{name}{suffix}")
+    return root / f"{name}.safetensors"

@@ -1,0 +1,106 @@
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from tsgrasp.data.generate import generate
+from tsgrasp.train import presets
+from tsgrasp.train.trainer import TrainConfig, train
+
+from ..data.conftest import tiny_config
+
+TINY_UNET = presets.UNetConfig(widths=(8, 8, 8, 8, 8, 8, 8, 8), init_dim=8, out_dim=16, stem_kernel=3)
+
+
+def tiny_preset(frames: int = 2) -> presets.Preset:
+    model = presets.TSGraspConfig(frames=frames, unet=TINY_UNET, heads=presets.HeadConfig(in_dim=16, hidden=16))
+    data = presets.DatasetConfig(frames=frames, points_per_frame=1500)
+    return presets.Preset("tiny", model, data, batch_size=1, lr=3e-3, epochs=50)
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory) -> Path:
+    cfg = tiny_config(tmp_path_factory.mktemp("train") / "data", scenes=4, split_fractions=(1.0, 0.0, 0.0))
+    for _ in generate(cfg):
+        pass
+    return cfg.out
+
+
+@pytest.fixture
+def tiny(monkeypatch):
+    monkeypatch.setitem(presets.PRESETS, "tiny", tiny_preset)
+    return "tiny"
+
+
+def test_training_reduces_the_loss_on_a_batch(data_dir, tiny):
+    from tsgrasp.data.dataset import GraspDataset, collate
+    from tsgrasp.train.tasks import build_task
+
+    p = tiny_preset()
+    torch.manual_seed(0)
+    task = build_task(p.model, p.loss)
+    batch = collate([GraspDataset(data_dir, "train", p.data)[i] for i in range(2)])
+    opt = torch.optim.Adam(task.parameters(), lr=3e-3)
+    first = None
+    for _ in range(12):
+        loss = task(batch)["total"]
+        first = float(loss.detach()) if first is None else first
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    task.eval()
+    assert float(task(batch)["total"]) < first
+
+
+def test_run_writes_logs_checkpoints_and_config(tmp_path, data_dir, tiny):
+    cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=4, checkpoint_every=2,
+                      log_every=1, val_examples=0)
+    summary = train(cfg)
+    assert summary["steps"] == 4
+    run = tmp_path / "run"
+    assert json.loads((run / "config.json").read_text())["preset"]["name"] == "tiny"
+    assert (run / "train.csv").read_text().count("\n") == 5
+    assert json.loads((run / "checkpoints" / "latest.json").read_text())["step"] == 4
+    with pytest.raises(ValueError, match="--resume"):
+        train(cfg)
+
+
+def test_resume_takes_the_identical_next_step(tmp_path, data_dir, tiny):
+    base = TrainConfig(data=data_dir, preset=tiny, max_steps=3, checkpoint_every=2, val_examples=0, log_every=1)
+    train(replace(base, out=tmp_path / "straight"))
+    # interrupted run: stop at 2, then resume to 3
+    train(replace(base, out=tmp_path / "split", max_steps=2))
+    train(replace(base, out=tmp_path / "split", resume=True))
+    a = load_file(str(tmp_path / "straight/checkpoints/step-0000003.safetensors"))
+    b = load_file(str(tmp_path / "split/checkpoints/step-0000003.safetensors"))
+    params = [k for k in a if k.startswith("model.")]
+    assert params and all(torch.equal(a[k], b[k]) for k in params)
+
+
+def test_two_process_gloo_run(tmp_path, data_dir):
+    """torchrun with 2 CPU processes (gloo) trains a few steps and rank 0 writes the checkpoint."""
+    script = tmp_path / "ddp.py"
+    script.write_text(
+        "import sys\n"
+        "from pathlib import Path\n"
+        "from tsgrasp.train import presets\n"
+        "from tests.train.test_trainer import tiny_preset\n"
+        "from tsgrasp.train.trainer import TrainConfig, train\n"
+        "presets.PRESETS['tiny'] = tiny_preset\n"
+        "s = train(TrainConfig(data=Path(sys.argv[1]), preset='tiny', out=Path(sys.argv[2]), max_steps=2,\n"
+        "                      val_examples=0, device='cpu'))\n"
+        "print('WORLD', s['world_size'], 'STEPS', s['steps'])\n"
+    )
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).parents[2])}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
+           "--master_port=29533", str(script), str(data_dir), str(tmp_path / "ddp")]
+    res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "WORLD 2 STEPS 2" in res.stdout
+    assert (tmp_path / "ddp" / "checkpoints" / "step-0000002.safetensors").exists()
