@@ -10,7 +10,8 @@ import logging
 import platform
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from pathlib import Path
+from typing import Any, Literal
 
 import tyro
 from rich.console import Console
@@ -27,6 +28,8 @@ from rich.table import Table
 
 import tsgrasp
 from tsgrasp.data.generate import GenerateConfig
+from tsgrasp.stream.detector import DetectorConfig
+from tsgrasp.stream.run import DemoSceneConfig
 from tsgrasp.train.trainer import TrainConfig
 
 console = Console()
@@ -110,12 +113,154 @@ def run_train(cfg: TrainConfig) -> None:
     console.print(f"run directory: {cfg.run_dir}")
 
 
+@dataclass(frozen=True)
+class StreamConfig:
+    """Run streaming grasp detection over a recorded depth video and save the grasps."""
+
+    input: Path
+    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording)."""
+    out: Path = Path("grasps.npz")
+    """Where to write every frame's grasps."""
+    model: str = "tsgrasp-4"
+    """Shipped model: tsgrasp-4, tsgrasp-1 or contact-graspnet."""
+    detector: DetectorConfig = DetectorConfig()
+
+
+def print_latency(results) -> None:
+    from tsgrasp.stream.run import latency_summary
+
+    table = Table(title="latency per frame (warm-up frame excluded)")
+    table.add_column("stage")
+    table.add_column("median ms", justify="right")
+    table.add_column("p95 ms", justify="right")
+    for stage, v in latency_summary(results).items():
+        table.add_row(stage, f"{1000 * v['median']:.1f}", f"{1000 * v['p95']:.1f}")
+    console.print(table)
+
+
+def run_stream(cfg: StreamConfig) -> None:
+    from tsgrasp.stream import read_recording
+    from tsgrasp.stream.run import detector_for, save_results, stream_recording
+
+    rec = read_recording(cfg.input)
+    detector = detector_for(cfg.model, cfg.detector)
+    with progress_bar() as bar:
+        task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
+        results = stream_recording(detector, rec, lambda i, r: bar.update(task, completed=i + 1))
+    save_results(results, cfg.out)
+    console.print(f"{len(rec)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
+    print_latency(results)
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Generate a cluttered scene and a camera orbit, stream it through a shipped model, draw the grasps."""
+
+    out: Path = Path("demo.png")
+    """Figure to write."""
+    model: str = "tsgrasp-4"
+    """Shipped model: tsgrasp-4, tsgrasp-1 or contact-graspnet."""
+    save_recording: Path | None = None
+    """Also write the generated clip (directory or .npz) for `tsgrasp stream`."""
+    viz: Literal["none", "rerun"] = "none"
+    """rerun: log depth, points coloured by confidence and grasps to a rerun viewer / .rrd file."""
+    rerun_file: Path = Path("demo.rrd")
+    """Where --viz rerun saves its recording."""
+    scene: DemoSceneConfig = DemoSceneConfig()
+    detector: DetectorConfig = DetectorConfig()
+
+
+def run_demo(cfg: DemoConfig) -> None:
+    import numpy as np
+
+    from tsgrasp.stream import write_recording
+    from tsgrasp.stream.run import demo_recording, detector_for, stream_recording
+    from tsgrasp.viz import plot_detections
+
+    with console.status("generating a cluttered scene and rendering an orbit"):
+        rec, scene = demo_recording(cfg.scene)
+    console.print(f"scene: {len(scene.object_ids)} objects, {len(scene.grasps)} ground-truth grasps, "
+                  f"{len(rec)} frames of {rec.depth.shape[2]}x{rec.depth.shape[1]} depth")
+    if cfg.save_recording is not None:
+        console.print(f"clip written to {write_recording(rec, cfg.save_recording)}")
+    detector = detector_for(cfg.model, cfg.detector, keep_dense=True)
+    logger = rerun_logger(cfg) if cfg.viz == "rerun" else None
+    with progress_bar() as bar:
+        task = bar.add_task(f"streaming through {cfg.model}", total=len(rec))
+
+        def on_frame(i, res) -> None:
+            bar.update(task, completed=i + 1)
+            if logger is not None:
+                logger(i, rec.depth[i], res)
+
+        results = stream_recording(detector, rec, on_frame)
+    last = results[-1]
+    console.print(f"{len(rec)} frames, {sum(len(r) for r in results)} grasps in total; last frame: {len(last)} "
+                  f"grasps, best confidence {last.confidences.max(initial=0):.3f}")
+    print_latency(results)
+    frames = rec.depth[-detector.frames :].astype(np.float32) * rec.depth_unit
+    path = plot_detections(frames, last.all_points_cam, last.all_confidences, last.poses_cam, last.widths, cfg.out,
+                           title=f"{cfg.model}: {len(last)} grasps, newest frame")
+    console.print(f"figure written to {path}")
+    if logger is not None:
+        console.print(f"rerun recording written to {cfg.rerun_file}")
+
+
+def rerun_logger(cfg: DemoConfig):
+    try:
+        import rerun as rr
+    except ImportError as err:
+        raise SystemExit("--viz rerun needs the optional extra: pip install 'tsgrasp[viz]' (rerun-sdk)") from err
+    import numpy as np
+
+    rr.init("tsgrasp-demo")
+    rr.save(str(cfg.rerun_file))
+
+    def log_frame(i: int, depth, res) -> None:
+        from tsgrasp.viz import gripper_wireframe
+
+        rr.set_time("frame", sequence=i)
+        rr.log("camera/depth", rr.DepthImage(depth, meter=1.0 / cfg.detector.depth_unit))
+        if res.all_points_cam is not None:
+            c = res.all_confidences
+            colors = (np.stack([c, 1 - c, 0 * c], 1) * 255).astype(np.uint8)
+            rr.log("camera/points", rr.Points3D(res.all_points_cam, colors=colors, radii=0.002))
+        strips = gripper_wireframe(res.poses_cam, res.widths).reshape(-1, 2, 3) if len(res) else np.zeros((0, 2, 3))
+        rr.log("camera/grasps", rr.LineStrips3D(strips, colors=[255, 140, 0]))
+
+    return log_frame
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """Export a generated trajectory as a recorded clip (PNG directory or .npz) for `tsgrasp stream`."""
+
+    data: Path
+    """Data set directory from `tsgrasp generate`."""
+    out: Path
+    """Output: a directory name, or a file ending in .npz."""
+    index: int = 0
+    """Which trajectory of the split."""
+    split: str = "test"
+    """train, val or test."""
+
+
+def run_export(cfg: ExportConfig) -> None:
+    from tsgrasp.stream import recording_from_dataset, write_recording
+
+    rec = recording_from_dataset(cfg.data, cfg.index, cfg.split)
+    console.print(f"{len(rec)} frames written to {write_recording(rec, cfg.out)}")
+
+
 def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
     """Subcommand name → (config class, runner, one-line description)."""
     return {
         "info": (InfoConfig, run_info, "Show versions and devices."),
         "generate": (GenerateConfig, run_generate, "Generate a synthetic grasp data set of depth videos."),
         "train": (TrainConfig, run_train, "Train a model (single process, or DDP under torchrun)."),
+        "stream": (StreamConfig, run_stream, "Detect grasps frame by frame in a recorded depth video."),
+        "demo": (DemoConfig, run_demo, "Generate a scene, stream it through a shipped model, draw the grasps."),
+        "export": (ExportConfig, run_export, "Export a generated trajectory as a recorded clip."),
     }
 
 

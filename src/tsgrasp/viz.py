@@ -106,3 +106,36 @@ def plot_example(example: dict, path: Path, max_grasps: int = 60, title: str = "
                            title or f"{len(g)} GT grasps, {int(lab.sum())} positive points", cmap="coolwarm")
     ax.view_init(elev=40, azim=-60)
     return save_figure(fig, path)
+
+
+def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.ndarray, poses_cam: np.ndarray,
+                    widths: np.ndarray, path: Path, title: str = "", max_grasps: int = 40) -> Path:
+    """Streaming result figure: the window's depth frames, the newest cloud coloured by confidence and the most
+    confident grasps as gripper wireframes (camera frame, viewed from behind the camera)."""
+    n = len(depth_frames)
+    cols = min(n, 4)
+    rows = int(np.ceil(n / cols))
+    fig = plt.figure(figsize=(4 * cols + 9, 4 * max(rows, 2)))
+    grid = fig.add_gridspec(max(rows, 2), cols + 2)
+    for i, d in enumerate(depth_frames):
+        ax = fig.add_subplot(grid[i // cols, i % cols])
+        d = np.asarray(d, dtype=float)
+        ax.imshow(np.where(d > 0, d, np.nan), cmap="magma")
+        ax.set_title(f"depth frame {i}")
+        ax.set_axis_off()
+    ax = fig.add_subplot(grid[:, cols:], projection="3d")
+    k = min(max_grasps, len(poses_cam))
+    # camera frame with y down: flip y and z for display so "up" in the picture is up in the image
+    flip = np.diag([1.0, -1.0, -1.0, 1.0])
+    pts = points_cam @ flip[:3, :3].T
+    if k:
+        centre = np.median(pts[np.argsort(-conf)[: max(50, k)]], axis=0)
+        near = np.linalg.norm(pts - centre, axis=1) < 0.45
+        pts_show, conf_show = pts[near], conf[near]
+    else:
+        pts_show, conf_show = pts, conf
+    plot_cloud_with_grasps(ax, pts_show, conf_show, flip @ poses_cam[:k], widths[:k],
+                           plt.cm.autumn(np.linspace(0, 0.8, max(k, 1)))[:k], title or f"top {k} grasps",
+                           cmap="viridis")
+    ax.view_init(elev=60, azim=-90)
+    return save_figure(fig, path)

@@ -30,9 +30,10 @@ class LossConfig:
     """γ."""
     bce_top_fraction: float = 1.0
     """Keep the hardest fraction of per-point BCE terms (1.0 = plain mean, as the paper's configs)."""
-    adds_normalize: Literal["positives", "points"] = "positives"
-    """Divide the confidence-weighted ADD-S sum by the number of positive points, or by all points as the
-    original did (which shrinks the pose signal by the positive rate, ~1-2 % here)."""
+    adds_normalize: Literal["positives", "points"] = "points"
+    """Divide the confidence-weighted ADD-S sum by all points (the original TSGrasp and CGN) or by the number of
+    positives. "points" keeps the ADD-S pull on a positive's confidence comparable to its BCE push; with
+    "positives" ADD-S outweighs BCE ~50x at a 2 % positive rate and drives every confidence down."""
 
     def __post_init__(self) -> None:
         if not 0 < self.bce_top_fraction <= 1:

@@ -46,23 +46,28 @@ class TSGraspNet(nn.Module):
         self.backbone = SparseUNet(cfg.unet)
         self.heads = GraspHeads(cfg.heads)
 
-    def voxelize(self, points: Tensor) -> sp.SparseTensor:
-        """The input sparse tensor of ``points (B, T, P, 3)``: coordinates ``[b, x, y, z, t]``, count features."""
+    def voxelize(self, points: Tensor, batch: Tensor, frame: Tensor | None) -> sp.SparseTensor:
+        """The input sparse tensor: coordinates ``[b, x, y, z, t]`` (``t`` dropped for 3-D nets), count features."""
+        return sp.voxelize(points, batch, frame if self.cfg.unet.D == 4 else None, self.cfg.voxel_size)
+
+    def forward_points(self, points: Tensor, batch: Tensor, frame: Tensor) -> dict[str, Tensor]:
+        """Outputs ``(M, ...)`` for stamped points ``(M, 3)`` with batch and frame indices ``(M,)``.
+
+        Frames may hold different numbers of points (the streaming API's case); ``frame`` is the time
+        coordinate, the newest frame of a window being ``frames - 1``.
+        """
+        if self.cfg.unet.D == 3 and len(frame) and int(frame.max()) != int(frame.min()):
+            raise ValueError("this network is 3-D (single frame) but got points from several frames")
+        x = self.voxelize(points, batch, frame)
+        feats = sp.slice(self.backbone(x), x.cache.point_index)
+        return self.heads(feats)
+
+    def forward(self, points: Tensor) -> dict[str, Tensor]:
         if points.ndim != 4 or points.shape[-1] != 3:
             raise ValueError(f"points: expected shape (B, T, P, 3), got {tuple(points.shape)}")
         B, T, P, _ = points.shape
-        if self.cfg.unet.D == 3 and T != 1:
-            raise ValueError(f"this network is 3-D (single frame), got T = {T} frames")
         idx = torch.arange(B * T * P, device=points.device)
-        batch = idx // (T * P)
-        frame = (idx // P) % T if self.cfg.unet.D == 4 else None
-        return sp.voxelize(points.reshape(-1, 3), batch, frame, self.cfg.voxel_size)
-
-    def forward(self, points: Tensor) -> dict[str, Tensor]:
-        B, T, P, _ = points.shape
-        x = self.voxelize(points)
-        feats = sp.slice(self.backbone(x), x.cache.point_index)
-        out = self.heads(feats)
+        out = self.forward_points(points.reshape(-1, 3), idx // (T * P), (idx // P) % T)
         return {k: v.reshape(B, T, P, *v.shape[1:]) for k, v in out.items()}
 
 

@@ -1,0 +1,17 @@
+"""Real-time streaming grasp detection: ``GraspDetector``, grasp selection, recorded-video I/O."""
+
+from .detector import DetectorConfig, GraspDetector, Grasps
+from .recording import Recording, read_recording, recording_from_dataset, write_recording
+from .selection import SelectionConfig, select_grasps
+
+__all__ = [
+    "DetectorConfig",
+    "GraspDetector",
+    "Grasps",
+    "Recording",
+    "SelectionConfig",
+    "read_recording",
+    "recording_from_dataset",
+    "select_grasps",
+    "write_recording",
+]

@@ -1,0 +1,211 @@
+"""``GraspDetector``: the API a control loop calls — push a depth frame and its pose, get grasps back.
+
+Per push the detector keeps a sliding window of the model's N frames, expresses them in the newest camera
+frame (``T_latest_i = inv(T_world_latest) @ T_world_i``, Eq. 5), gives them integer time indices so the 4-D
+convolutions fuse them (newest = N − 1; a window that is still filling uses N − k … N − 1), predicts on the
+newest frame's points and selects grasps. Invalid depth (0, NaN, inf) is ignored; bad poses, mismatched
+intrinsics and wrong shapes raise ``ValueError`` naming what was expected; a timestamp going backwards
+resets the window (logged, and flagged in the result).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from ..geometry import PinholeCamera, check_rigid, compose, depth_from_uint16, invert, transform_points
+from ..model.cgn import ContactGraspNet
+from ..model.net import TSGraspNet
+from .selection import SelectionConfig, select_grasps
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Streaming settings."""
+
+    max_points_per_frame: int = 45000
+    """Random subset of each frame's valid points (the training density)."""
+    workspace: tuple[float, float, float, float, float, float] | None = None
+    """World-frame box (x/y/z minima, then maxima) to crop each frame to; None keeps everything."""
+    z_range: tuple[float, float] = (0.05, 6.0)
+    """Valid camera depth, metres."""
+    depth_unit: float = 0.001
+    """Metres per count of integer (uint16) depth images: millimetres by default."""
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
+    seed: int = 0
+    """Seed of the per-frame point subsampling."""
+
+    def __post_init__(self) -> None:
+        if self.max_points_per_frame < 1:
+            raise ValueError(f"max_points_per_frame must be >= 1, got {self.max_points_per_frame}")
+
+
+@dataclass
+class Grasps:
+    """Grasps for the newest frame (``M`` of them, most confident first)."""
+
+    poses_cam: np.ndarray  # (M, 4, 4) T_cam_grasp
+    poses_world: np.ndarray  # (M, 4, 4) T_world_grasp
+    widths: np.ndarray  # (M,) metres
+    confidences: np.ndarray  # (M,)
+    contacts_cam: np.ndarray  # (M, 3) the contact point each grasp was predicted at
+    stamp: float
+    frames_fused: int
+    timings: dict[str, float]  # seconds per stage
+    window_reset: bool = False
+    all_points_cam: np.ndarray | None = None  # (P, 3) newest-frame points the model saw
+    all_confidences: np.ndarray | None = None  # (P,)
+
+    def __len__(self) -> int:
+        return len(self.widths)
+
+
+@dataclass
+class _Frame:
+    points_cam: torch.Tensor
+    T_world_cam: np.ndarray
+    stamp: float
+
+
+class GraspDetector:
+    """Streaming grasp detection with a TSGrasp (N-frame) or Contact-GraspNet (1-frame) model."""
+
+    def __init__(self, model: torch.nn.Module, cfg: DetectorConfig = DetectorConfig(), keep_dense: bool = False):
+        if not isinstance(model, TSGraspNet | ContactGraspNet):
+            raise ValueError(f"model must be a TSGraspNet or ContactGraspNet, got {type(model).__name__}")
+        self.model = model.eval()
+        self.cfg = cfg
+        self.frames = model.cfg.frames
+        self.window: deque[_Frame] = deque(maxlen=self.frames)
+        self.keep_dense = keep_dense
+        self.rng = np.random.default_rng(cfg.seed)
+        self.device = next(model.parameters()).device
+
+    def reset(self) -> None:
+        """Forget the window (e.g. after the camera was moved without tracking)."""
+        self.window.clear()
+
+    # -- input ------------------------------------------------------------------------------------------
+
+    def depth_to_points(self, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+        depth = np.asarray(depth)
+        if depth.ndim != 2:
+            raise ValueError(f"depth: expected an (H, W) image, got shape {depth.shape}")
+        K = np.asarray(K, dtype=float)
+        if K.shape != (3, 3) or not np.isfinite(K).all():
+            raise ValueError(f"K: expected a finite (3, 3) intrinsic matrix, got shape {K.shape}")
+        h, w = depth.shape
+        if not (0 <= K[0, 2] < w and 0 <= K[1, 2] < h):
+            raise ValueError(f"K: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {w}x{h} depth "
+                             "image; depth and K are of mismatched sizes")
+        if np.issubdtype(depth.dtype, np.integer):
+            depth = depth_from_uint16(depth, self.cfg.depth_unit)
+        cam = PinholeCamera.from_matrix(K, w, h)
+        return cam.depth_to_points(depth.astype(np.float32), *self.cfg.z_range)
+
+    def push(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> Grasps:
+        """Add a depth frame (float metres, or integer counts of ``depth_unit``) and return its grasps."""
+        t0 = time.perf_counter()
+        points = self.depth_to_points(depth, K)
+        return self._push(points, T_world_cam, stamp, t0)
+
+    def push_points(self, points_cam: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> Grasps:
+        """Add a camera-frame point cloud ``(P, 3)`` (non-finite rows are dropped) and return its grasps."""
+        t0 = time.perf_counter()
+        points = np.asarray(points_cam, dtype=np.float32)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+        return self._push(points[np.isfinite(points).all(1)], T_world_cam, stamp, t0)
+
+    def _push(self, points: np.ndarray, T_world_cam: np.ndarray, stamp: float, t0: float) -> Grasps:
+        T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
+        if T_world_cam.shape != (4, 4):
+            raise ValueError(f"T_world_cam: expected shape (4, 4), got {T_world_cam.shape}")
+        check_rigid(T_world_cam, "T_world_cam")
+        if not np.isfinite(stamp):
+            raise ValueError(f"stamp: expected a finite time in seconds, got {stamp}")
+        reset = False
+        if self.window and stamp <= self.window[-1].stamp:
+            log.warning("timestamp %.6f is not after the previous %.6f: window reset", stamp, self.window[-1].stamp)
+            self.window.clear()
+            reset = True
+        if self.cfg.workspace is not None and len(points):
+            world = transform_points(T_world_cam, points.astype(np.float64))
+            box = np.asarray(self.cfg.workspace)
+            points = points[((world >= box[:3]) & (world <= box[3:])).all(1)]
+        if len(points) > self.cfg.max_points_per_frame:
+            points = points[self.rng.choice(len(points), self.cfg.max_points_per_frame, replace=False)]
+        self.window.append(_Frame(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)), T_world_cam,
+                                  float(stamp)))
+        timings = {"points": time.perf_counter() - t0}
+        result = self.predict_window(timings)
+        result.window_reset = reset
+        return result
+
+    # -- prediction -------------------------------------------------------------------------------------
+
+    def fused_window(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Window points in the newest camera frame ``(M, 3)`` and their time indices ``(M,)``."""
+        T_latest_world = invert(self.window[-1].T_world_cam)
+        first_t = self.frames - len(self.window)
+        pts, ts = [], []
+        for k, frame in enumerate(self.window):
+            T_latest_i = torch.from_numpy(compose(T_latest_world, frame.T_world_cam)).float()
+            pts.append(transform_points(T_latest_i, frame.points_cam))
+            ts.append(torch.full((len(frame.points_cam),), first_t + k, dtype=torch.long))
+        return torch.cat(pts), torch.cat(ts)
+
+    @torch.no_grad()
+    def predict_window(self, timings: dict[str, float]) -> Grasps:
+        newest = self.window[-1]
+        if len(newest.points_cam) == 0:
+            return self.empty(newest, timings)
+        t = time.perf_counter()
+        if isinstance(self.model, ContactGraspNet):
+            out = self.model.predict(newest.points_cam.to(self.device))
+            timings["model"] = time.perf_counter() - t
+            positions, poses, conf, widths = out["points"], out["poses"], out["conf"], out["width"]
+        else:
+            positions, poses, conf, widths = self.run_tsgrasp(timings)
+        t = time.perf_counter()
+        positions, poses, conf, widths = (x.cpu() for x in (positions, poses, conf, widths))
+        idx = select_grasps(positions, conf, poses, widths, newest.points_cam, self.cfg.selection)
+        timings["selection"] = time.perf_counter() - t
+        poses_cam = poses[idx].double().numpy()
+        res = Grasps(poses_cam, newest.T_world_cam @ poses_cam, widths[idx].numpy(), conf[idx].numpy(),
+                     positions[idx].numpy(), newest.stamp, len(self.window), timings)
+        if self.keep_dense:
+            res.all_points_cam, res.all_confidences = positions.numpy(), conf.numpy()
+        return res
+
+    def run_tsgrasp(self, timings: dict[str, float]):
+        from .. import sparse as sp
+        from ..geometry import grasp_from_contact
+
+        t = time.perf_counter()
+        points, frame = self.fused_window()
+        points, frame = points.to(self.device), frame.to(self.device)
+        x = self.model.voxelize(points, torch.zeros_like(frame), frame)
+        timings["voxelize"] = time.perf_counter() - t
+        t = time.perf_counter()
+        feats = self.model.backbone(x)
+        timings["backbone"] = time.perf_counter() - t
+        t = time.perf_counter()
+        newest = frame == self.frames - 1
+        rows = x.cache.point_index[newest]
+        out = self.model.heads(sp.slice(feats, rows))
+        pts = points[newest]
+        poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+        timings["heads"] = time.perf_counter() - t
+        return pts, poses, torch.sigmoid(out["logit"]), out["width"]
+
+    def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
+        z4, z = np.zeros((0, 4, 4)), np.zeros(0)
+        return Grasps(z4, z4, z, z, np.zeros((0, 3)), frame.stamp, len(self.window), timings)

@@ -1,0 +1,105 @@
+"""Running a detector over a whole recording, latency summaries, and the self-contained demo scene."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..geometry import OrbitConfig, sample_orbit
+from .detector import DetectorConfig, GraspDetector, Grasps
+from .recording import Recording
+
+log = logging.getLogger(__name__)
+
+
+def stream_recording(detector: GraspDetector, rec: Recording,
+                     on_frame: Callable[[int, Grasps], None] | None = None) -> list[Grasps]:
+    """Push every frame of ``rec`` through ``detector``; returns one result per frame."""
+    results = []
+    for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+        res = detector.push(depth, K, T, stamp)
+        results.append(res)
+        if on_frame is not None:
+            on_frame(i, res)
+    return results
+
+
+def latency_summary(results: list[Grasps], warmup: int = 1) -> dict[str, dict[str, float]]:
+    """Median and 95th percentile per stage (seconds), first ``warmup`` frames excluded when possible."""
+    rows = results[warmup:] if len(results) > warmup else results
+    stages = sorted({k for r in rows for k in r.timings})
+    out = {}
+    for s in stages + ["total"]:
+        v = np.array([sum(r.timings.values()) if s == "total" else r.timings.get(s, 0.0) for r in rows])
+        out[s] = {"median": float(np.median(v)), "p95": float(np.percentile(v, 95))}
+    return out
+
+
+def save_results(results: list[Grasps], path: Path) -> Path:
+    """All frames' grasps in one ``.npz``: ragged per-frame arrays concatenated with a ``frame`` index."""
+    path = Path(path)
+    frame = np.concatenate([np.full(len(r), i) for i, r in enumerate(results)]) if results else np.zeros(0)
+    def cat(attr: str, shape: tuple[int, ...]) -> np.ndarray:
+        parts = [getattr(r, attr) for r in results]
+        return np.concatenate(parts) if parts else np.zeros((0, *shape))
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
+    np.savez_compressed(tmp, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
+                        poses_world=cat("poses_world", (4, 4)), widths=cat("widths", ()),
+                        confidences=cat("confidences", ()), contacts_cam=cat("contacts_cam", (3,)),
+                        stamps=np.array([r.stamp for r in results]))
+    os.replace(tmp, path)
+    return path
+
+
+@dataclass(frozen=True)
+class DemoSceneConfig:
+    """The demo's generated scene: a small procedural library, one cluttered table, an orbit."""
+
+    n_objects: int = 12
+    """Procedural objects to draw the scene from."""
+    frames: int = 8
+    """Frames of the camera orbit."""
+    seed: int = 0
+    """Seed of objects, scene, orbit and noise."""
+    yaw_step_deg: float = 2.0
+    """Azimuth step per frame, degrees (a steady sweep, so the window sees the scene from several views)."""
+    orbit: OrbitConfig = field(default_factory=OrbitConfig)
+
+
+def demo_recording(cfg: DemoSceneConfig = DemoSceneConfig()) -> tuple[Recording, object]:
+    """Generate a cluttered scene and render an orbit around it; returns the recording and the scene."""
+    from ..data.grasps import GraspSamplerConfig, sample_object_grasps
+    from ..data.objects import make_procedural
+    from ..data.render import RenderConfig, render_trajectory
+    from ..data.scenes import LibraryObject, SceneConfig, build_scene, compute_stable_poses, scene_mesh
+
+    lib = []
+    for i in range(cfg.n_objects):
+        oid, mesh = make_procedural(i, 1000 + cfg.seed)
+        grasps = sample_object_grasps(mesh, np.random.default_rng([cfg.seed, i]), GraspSamplerConfig(n_candidates=500))
+        lib.append(LibraryObject(oid, mesh, grasps, *compute_stable_poses(mesh)))
+    rng = np.random.default_rng(cfg.seed)
+    scene = build_scene(lib, rng, SceneConfig())
+    poses = sample_orbit(cfg.frames, rng, cfg.orbit)
+    # replace the random yaw step by a steady sweep: same distance/elevation, θ_i = θ0 + i·step
+    from ..geometry import orbit_pose
+
+    d = float(np.linalg.norm(poses[0, :3, 3] - np.asarray(cfg.orbit.target)))
+    elev = float(np.arcsin((poses[0, 2, 3] - cfg.orbit.target[2]) / d))
+    theta0 = float(np.arctan2(poses[0, 1, 3], poses[0, 0, 3]))
+    step = np.radians(cfg.yaw_step_deg)
+    poses = np.stack([orbit_pose(np.asarray(cfg.orbit.target), d, elev, theta0 + i * step) for i in range(cfg.frames)])
+    render = RenderConfig()
+    depth = render_trajectory(scene_mesh(scene), poses, rng, render)
+    return Recording.from_metres(depth, render.camera.K, poses), scene
+
+
+def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False) -> GraspDetector:
+    from ..model.pretrained import load_pretrained
+
+    return GraspDetector(load_pretrained(model_name), cfg, keep_dense=keep_dense)

@@ -1,0 +1,57 @@
+"""Choosing grasps to execute: confidence threshold, top-k, farthest-point spread, optional collision check."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from ..data.grasps import gripper_collides
+from ..geometry import PandaGripper
+from ..model.pointnet2 import farthest_point_sample
+
+
+@dataclass(frozen=True)
+class SelectionConfig:
+    """Which predicted grasps are returned."""
+
+    threshold: float = 0.5
+    """Minimum confidence."""
+    top_k: int | None = 5000
+    """Keep at most this many of the most confident before spreading them out (None: no cap)."""
+    max_grasps: int = 500
+    """Farthest-point sample the grasp positions down to this many (the original node's 500)."""
+    collision_check: bool = False
+    """Drop grasps whose open gripper boxes contain observed points."""
+    collision_margin: float = 0.0
+    """Box inflation for the collision check, metres."""
+    extra_opening: float = 0.005
+    """Open the gripper this much wider than the predicted width in the collision check, metres."""
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.threshold <= 1:
+            raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
+        if self.max_grasps < 1 or (self.top_k is not None and self.top_k < 1):
+            raise ValueError("max_grasps and top_k must be >= 1")
+
+
+def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tensor, widths: torch.Tensor,
+                  cloud: torch.Tensor | None, cfg: SelectionConfig,
+                  gripper: PandaGripper = PandaGripper()) -> torch.Tensor:
+    """Indices of the chosen grasps, most confident first. ``positions (M, 3)``, ``conf (M,)``, ``poses (M, 4, 4)``."""
+    idx = torch.nonzero(conf >= cfg.threshold)[:, 0]
+    idx = idx[conf[idx].argsort(descending=True)]
+    if cfg.top_k is not None:
+        idx = idx[: cfg.top_k]
+    if cfg.collision_check and cloud is not None and len(idx) and len(cloud):
+        keep = np.zeros(len(idx), dtype=bool)
+        for i, j in enumerate(idx.tolist()):
+            w = float(min(widths[j] + cfg.extra_opening, gripper.max_width))
+            keep[i] = not gripper_collides(poses[j : j + 1].numpy(), cloud.numpy(), gripper, cfg.collision_margin, w)[0]
+        idx = idx[torch.from_numpy(keep)]
+    if len(idx) > cfg.max_grasps:
+        picks = farthest_point_sample(positions[idx][None].float(), cfg.max_grasps)[0]
+        idx = idx[picks]
+        idx = idx[conf[idx].argsort(descending=True)]
+    return idx
