@@ -1,0 +1,164 @@
+"""Sparse convolution as gather → matmul → scatter-add over a :class:`~tsgrasp.sparse.kmap.KernelMap`.
+
+For each kernel offset ``k`` with pairs ``(in_idx, out_idx)``: ``out[out_idx] += feats[in_idx] @ W[k]``; the
+identity offset of a submanifold map is one dense ``feats @ W[centre]``. Weights are ``(K, C_in, C_out)``
+with ``K = kernel_size**D`` in the order of :func:`~tsgrasp.sparse.kmap.kernel_offsets`.
+
+Gradients come from a custom ``autograd.Function`` whose backward is the same loop over the transposed map
+(``grad_in = conv(grad_out, W^T)``; for odd submanifold maps the map itself with reversed offsets) plus
+``grad_W[k] = feats[in_idx]^T @ grad_out[out_idx]``. It keeps no gathered features alive between forward
+and backward (autograd through ``index_select`` would store one ``(pairs, C_in)`` copy per layer).
+
+Scatter: ``index_add_`` of the products measured 2-3x slower on CPU than adding them with one CSR
+sparse-dense product per group of offsets (:meth:`KernelMap.scatter_plan`); maps whose outputs each get
+exactly one pair (transposes of non-overlapping strided maps) write the products with ``index_copy_``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import torch
+from torch import Tensor
+from torch.autograd.function import once_differentiable
+
+from .kmap import KernelMap, downsample, strided_map, submanifold_map
+from .tensor import SparseTensor
+
+log = logging.getLogger(__name__)
+
+
+def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+    """``out (n_out, C_out)`` with ``out[o] = Σ_k Σ_{(i, o) in map k} feats[i] @ weight[k]`` (no autograd).
+
+    Per group of offsets (:meth:`KernelMap.scatter_plan`): gather ``feats[in_k]``, multiply by ``W[k]`` into
+    one buffer, then add the buffer into ``out`` with one CSR product (module docstring).
+    """
+    c_out = weight.shape[2]
+    if kmap.out_once:  # a permutation of the products: write them in place, no accumulation
+        products = feats.new_empty((kmap.n_out, c_out))
+        b = kmap.bounds
+        for k in range(kmap.volume):
+            if b[k] < b[k + 1]:
+                torch.mm(feats.index_select(0, kmap.in_idx[b[k] : b[k + 1]]), weight[k], out=products[b[k] : b[k + 1]])
+        return torch.empty_like(products).index_copy_(0, kmap.out_idx, products)
+    if kmap.identity is not None:
+        out = feats @ weight[kmap.identity]
+    else:
+        out = feats.new_zeros((kmap.n_out, c_out))
+    b = kmap.bounds
+    for g in kmap.scatter_plan():
+        products = feats.new_empty((g.stop - g.start, c_out))
+        for k in range(g.k0, g.k1):
+            if b[k] == b[k + 1]:
+                continue
+            gathered = feats.index_select(0, kmap.in_idx[b[k] : b[k + 1]])
+            torch.mm(gathered, weight[k], out=products[b[k] - g.start : b[k + 1] - g.start])
+        out.addmm_(g.matrix(kmap.n_out, feats.dtype), products)
+    return out
+
+
+def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.Size) -> Tensor:
+    """``grad_W[k] = feats[in_k]^T @ grad_out[out_k]`` for every offset."""
+    grad = feats.new_zeros(shape)
+    if kmap.identity is not None:
+        grad[kmap.identity] = feats.T @ grad_out
+    b = kmap.bounds
+    for k in range(kmap.volume):
+        if b[k] == b[k + 1]:
+            continue
+        gathered = feats.index_select(0, kmap.in_idx[b[k] : b[k + 1]])
+        torch.mm(gathered.T, grad_out.index_select(0, kmap.out_idx[b[k] : b[k + 1]]), out=grad[k])
+    return grad
+
+
+def input_grad(grad_out: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+    """``grad_in = conv(grad_out, W^T)`` over the transposed map (for symmetric maps: the same map with the
+    offsets reversed, which reuses its scatter plan)."""
+    if kmap.symmetric:
+        return apply_kernel_map(grad_out, weight.flip(0).transpose(1, 2), kmap)
+    return apply_kernel_map(grad_out, weight.transpose(1, 2), kmap.transposed())
+
+
+class _KernelMapConv(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:  # type: ignore[override]
+        ctx.save_for_backward(feats, weight)
+        ctx.kmap = kmap
+        return apply_kernel_map(feats, weight, kmap)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
+        feats, weight = ctx.saved_tensors
+        kmap: KernelMap = ctx.kmap
+        grad_out = grad_out.contiguous()
+        grad_feats = input_grad(grad_out, weight, kmap) if ctx.needs_input_grad[0] else None
+        grad_weight = weight_grad(feats, grad_out, kmap, weight.shape) if ctx.needs_input_grad[1] else None
+        return grad_feats, grad_weight, None
+
+
+def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+    """Differentiable convolution of ``feats (n_in, C_in)`` by ``weight (K, C_in, C_out)`` over ``kmap``."""
+    if weight.ndim != 3 or weight.shape[0] != kmap.volume or weight.shape[1] != feats.shape[1]:
+        want = f"({kmap.volume}, {feats.shape[1]}, C_out)"
+        raise ValueError(f"weight: expected shape {want}, got {tuple(weight.shape)}")
+    if feats.shape[0] != kmap.n_in:
+        raise ValueError(f"feats: expected {kmap.n_in} rows (kernel map inputs), got {feats.shape[0]}")
+    if weight.dtype != feats.dtype:
+        raise ValueError(f"weight: expected dtype {feats.dtype} (feats), got {weight.dtype}")
+    return _KernelMapConv.apply(feats, weight, kmap)
+
+
+def _check_kernel(x: SparseTensor, weight: Tensor, kernel_size: int) -> None:
+    K = kernel_size**x.D
+    if weight.ndim != 3 or weight.shape[:2] != (K, x.feats.shape[1]):
+        want = f"({K}, {x.feats.shape[1]}, C_out)"
+        got = tuple(weight.shape)
+        raise ValueError(f"weight: expected shape {want} for kernel {kernel_size} in D={x.D}, got {got}")
+
+
+def conv(
+    x: SparseTensor, weight: Tensor, kernel_size: int, stride: int = 1, bias: Tensor | None = None
+) -> SparseTensor:
+    """Sparse convolution of ``x`` by ``weight (kernel_size**D, C_in, C_out)``.
+
+    ``stride == 1``: submanifold (output on ``x``'s sites, sharing its cache). ``stride > 1``: output on
+    ``unique(floor(c / stride))`` at tensor stride ``x.stride * stride``, reading ``stride·o + d``.
+    """
+    _check_kernel(x, weight, kernel_size)
+    if stride < 1:
+        raise ValueError(f"stride: expected >= 1, got {stride}")
+    if stride == 1:
+        out = sparse_conv(x.feats, weight, submanifold_map(x.cache, kernel_size))
+        y = x.replace(out)
+    else:
+        coarse, _ = downsample(x.cache, stride)
+        out = sparse_conv(x.feats, weight, strided_map(x.cache, coarse, kernel_size, stride))
+        y = SparseTensor(coarse.coords, out, coarse.stride, coarse)
+    return y if bias is None else y.replace(y.feats + bias)
+
+
+def conv_transpose(
+    x: SparseTensor,
+    weight: Tensor,
+    kernel_size: int,
+    stride: int,
+    target: SparseTensor,
+    bias: Tensor | None = None,
+) -> SparseTensor:
+    """Transposed convolution of coarse ``x`` onto the sites of the finer ``target`` (a U-Net skip tensor).
+
+    Uses the strided map ``target → x`` with inputs and outputs swapped, so fine site ``f`` receives
+    ``x[o] @ W[k]`` for every ``f = stride·o + d_k``. Requires ``target.stride * stride == x.stride``.
+    """
+    _check_kernel(x, weight, kernel_size)
+    if target.stride * stride != x.stride:
+        raise ValueError(
+            f"target: expected tensor stride {x.stride} / {stride} (x.stride / stride), got {target.stride}"
+        )
+    if target.D != x.D:
+        raise ValueError(f"target: expected D={x.D}, got D={target.D}")
+    kmap = strided_map(target.cache, x.cache, kernel_size, stride).transposed()
+    y = target.replace(sparse_conv(x.feats, weight, kmap))
+    return y if bias is None else y.replace(y.feats + bias)

@@ -1,0 +1,410 @@
+"""Coordinate hashing and kernel maps.
+
+**Keys.** Each coordinate row ``[b, x, y, z(, t)]`` is packed into one int64 by mixed-radix encoding over its
+bounding box widened by a margin (batch most significant, then x, y, z, t), so keys sort like the rows
+lexicographically and a kernel offset ``d`` is a constant key shift: ``key(c + d) = key(c) + Δ(d)`` for every
+``c + d`` inside the widened box. A ``ValueError`` is raised when the box needs more than 63 bits.
+
+**Look-up.** Neighbour queries are ``key + Δ(d)``, one offset at a time (cache-sized vectors; materialising
+all offsets' queries at once measured slower), answered either by a dense ``int32`` table over the box when
+it has at most :data:`TABLE_MAX_CELLS` cells (a reused all -1 table, one scatter of row numbers, one
+``take`` per offset, one reset) or by one ``torch.sort`` of the keys plus ``torch.searchsorted``.
+``benchmarks/sparse_conv.py`` measures both; the table was about 3x faster for the 3^4 map of a 4-frame
+scene (124k voxels, 9.7M cells), so ``"auto"`` picks it whenever it fits. Odd submanifold kernels query
+only the offsets after the centre: the pairs of ``-d`` are those of ``d`` swapped.
+
+**Kernel offsets** (:func:`kernel_offsets`) are ordered lexicographically, first axis (x) slowest, each axis
+ascending. Odd kernels are centred (``-r .. r``); even kernels are anchored at the output site and extend
+forward (``0 .. k-1``), so a 2-kernel with stride 2 reads exactly the fine sites ``2·o .. 2·o + 1``.
+
+**Maps.** A :class:`KernelMap` holds, for each offset ``k``, the pairs ``(in_idx, out_idx)`` such that output
+row ``out`` reads input row ``in`` through weight ``W[k]``:
+
+- submanifold (stride 1): out coords = in coords, pair when ``in = out + d``;
+- strided (stride ``s``): out coords = ``unique(floor(c / s))`` whatever the kernel, pair when ``in = s·out + d``
+  (a kernel equal to an even stride needs no look-up: each fine site is in exactly one block);
+- transposed: the strided map of (target fine set → coarse set) with ``in``/``out`` swapped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import logging
+import threading
+import warnings
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from .tensor import CoordCache
+
+log = logging.getLogger(__name__)
+
+TABLE_MAX_CELLS = 1 << 26
+"""Largest bounding-box volume (cells) answered with a dense look-up table (256 MB of int32)."""
+QUERY_CHUNK = 1 << 22
+"""Most neighbour queries materialised at once."""
+BACKENDS = ("auto", "table", "sort")
+
+
+def kernel_offsets(kernel_size: int, D: int, device: torch.device | str = "cpu") -> Tensor:
+    """Kernel offsets ``(kernel_size**D, D)`` int64 in lexicographic order (see the module docstring)."""
+    if kernel_size < 1:
+        raise ValueError(f"kernel_size: expected >= 1, got {kernel_size}")
+    lo = -(kernel_size // 2) if kernel_size % 2 else 0
+    axis = range(lo, lo + kernel_size)
+    return torch.tensor(list(itertools.product(axis, repeat=D)), dtype=torch.long, device=device).reshape(-1, D)
+
+
+@dataclass(frozen=True)
+class KeyLayout:
+    """Mixed-radix packing of coordinate rows inside ``[cmin - margin, cmax + margin]`` (batch: no margin)."""
+
+    cmin: tuple[int, ...]
+    cmax: tuple[int, ...]
+    margin: int
+    widths: tuple[int, ...]
+    mult: tuple[int, ...]
+
+    @classmethod
+    def fit(cls, coords: Tensor, margin: int = 0) -> KeyLayout:
+        """Layout for the bounding box of ``coords (N, 1 + D)`` widened by ``margin`` on spatial axes."""
+        n_cols = coords.shape[1]
+        if coords.shape[0] == 0:
+            cmin = cmax = (0,) * n_cols
+        else:
+            lo, hi = torch.aminmax(coords, dim=0)
+            cmin, cmax = tuple(lo.tolist()), tuple(hi.tolist())
+        spans = (hi - lo + 1 for lo, hi in zip(cmin, cmax, strict=True))
+        widths = tuple(w + (2 * margin if j else 0) for j, w in enumerate(spans))
+        mult, m = [0] * n_cols, 1
+        for j in reversed(range(n_cols)):
+            mult[j], m = m, m * widths[j]
+        if m >= 1 << 63:
+            raise ValueError(
+                f"coords: bounding box {widths} needs {(m - 1).bit_length()} bits, more than the 63 of an int64 key"
+            )
+        return cls(cmin, cmax, margin, widths, tuple(mult))
+
+    @property
+    def volume(self) -> int:
+        return self.widths[0] * self.mult[0]
+
+    def _base(self, device: torch.device) -> tuple[Tensor, Tensor]:
+        low = [c - (self.margin if j else 0) for j, c in enumerate(self.cmin)]
+        return torch.tensor(low, device=device), torch.tensor(self.mult, device=device)
+
+    def pack(self, coords: Tensor) -> Tensor:
+        """Keys ``(N,)`` of rows inside the widened box (Horner's scheme, one column at a time)."""
+        cols = coords.T
+        low = [c - (self.margin if j else 0) for j, c in enumerate(self.cmin)]
+        key = cols[0] - low[0]
+        for j in range(1, coords.shape[1]):
+            key = key * self.widths[j] + (cols[j] - low[j])
+        return key
+
+    def unpack(self, keys: Tensor) -> Tensor:
+        """Rows ``(N, 1 + D)`` from keys (inverse of :meth:`pack`)."""
+        low, mult = self._base(keys.device)
+        widths = torch.tensor(self.widths, device=keys.device)
+        return torch.div(keys[:, None], mult, rounding_mode="floor") % widths + low
+
+    def shift(self, offsets: Tensor) -> Tensor:
+        """Key shift ``Δ(d) (K,)`` of spatial offsets ``(K, D)`` (valid while ``|d| <= margin``)."""
+        return offsets @ torch.tensor(self.mult[1:], device=offsets.device)
+
+
+class CoordIndex:
+    """Packed keys of one coordinate set and the structure answering ``key -> row`` queries."""
+
+    def __init__(self, coords: Tensor, margin: int, backend: str = "auto") -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend: expected one of {BACKENDS}, got {backend!r}")
+        self.layout = KeyLayout.fit(coords, margin)
+        self.keys = self.layout.pack(coords)
+        self.n = coords.shape[0]
+        if backend == "auto":
+            backend = "table" if self.layout.volume <= TABLE_MAX_CELLS else "sort"
+        self.backend = backend
+        if backend == "sort":
+            self.sorted_keys, self.order = torch.sort(self.keys)
+
+    def find(self, base: Tensor, shifts: Tensor) -> Tensor:
+        """Rows ``(K, Q)`` holding ``base[q] + shifts[k]`` (or -1): every query must lie in the widened box.
+
+        One offset at a time: each query vector stays cache-sized, which measured faster than materialising
+        all ``K·Q`` queries at once.
+        """
+        K, Q = shifts.shape[0], base.shape[0]
+        dtype = torch.int32 if self.n < 2**31 else torch.long
+        if K == 0 or Q == 0 or self.n == 0:
+            return torch.full((K, Q), -1, dtype=dtype, device=base.device)
+        out = torch.empty((K, Q), dtype=dtype, device=base.device)
+        shift = shifts.tolist()
+        if self.backend == "table":
+            table = _scratch_table(self.layout.volume, dtype, base.device)
+            table[self.keys] = torch.arange(self.n, dtype=dtype, device=base.device)
+            try:
+                for k in range(K):
+                    torch.take(table, base + shift[k], out=out[k])
+            finally:
+                table[self.keys] = -1  # back to all -1 in O(N), not O(volume)
+            return out
+        last = self.n - 1
+        for k in range(K):
+            q = base + shift[k]
+            pos = torch.searchsorted(self.sorted_keys, q).clamp_(max=last)
+            out[k] = torch.where(self.sorted_keys[pos] == q, self.order[pos], -1)
+        return out
+
+
+_scratch = threading.local()
+
+
+def _scratch_table(volume: int, dtype: torch.dtype, device: torch.device) -> Tensor:
+    """A per-thread, per-device look-up table of ``volume`` cells, all -1, reused between calls.
+
+    Filling a fresh table cost more than all the look-ups (new pages: 39 ms for 9.7M cells on the benchmark
+    machine); callers reset the cells they set, so the table stays -1 between uses. It is kept for the
+    process's lifetime (at most :data:`TABLE_MAX_CELLS` cells); :func:`release_scratch` frees it.
+    """
+    tables = _scratch.__dict__.setdefault("tables", {})
+    table = tables.get((device, dtype))
+    if table is None or table.numel() < volume:
+        table = tables[(device, dtype)] = torch.full((volume,), -1, dtype=dtype, device=device)
+    return table[:volume]
+
+
+def release_scratch() -> None:
+    """Free this thread's look-up tables."""
+    _scratch.__dict__.pop("tables", None)
+
+
+def coord_index(cache: CoordCache, margin: int, backend: str = "auto") -> CoordIndex:
+    """The cached index of ``cache`` with at least ``margin`` (rebuilt when a larger one is needed)."""
+    idx = cache.index
+    if idx is None or idx.layout.margin < margin or (backend != "auto" and idx.backend != backend):
+        idx = cache.index = CoordIndex(cache.coords, margin, backend)
+    return idx
+
+
+class KernelMap:
+    """Pairs ``(in_idx, out_idx)`` per kernel offset, concatenated; offset ``k`` owns ``bounds[k]:bounds[k+1]``.
+
+    ``identity`` is the offset whose pairs are ``(i, i)`` for every row (the centre of a submanifold map); its
+    segment is empty and convolutions apply it as one dense matmul. ``symmetric`` marks maps whose offset
+    ``K-1-k`` holds the pairs of offset ``k`` swapped (odd submanifold kernels), so the transposed map is
+    the map itself with the offsets reversed.
+    """
+
+    def __init__(
+        self,
+        in_idx: Tensor,
+        out_idx: Tensor,
+        bounds: tuple[int, ...],
+        n_in: int,
+        n_out: int,
+        identity: int | None = None,
+        symmetric: bool = False,
+        in_once: bool = False,
+    ) -> None:
+        self.in_idx, self.out_idx, self.bounds = in_idx, out_idx, bounds
+        self.n_in, self.n_out, self.identity, self.symmetric = n_in, n_out, identity, symmetric
+        self.in_once = in_once
+        """Every input row is in exactly one pair (non-overlapping strided maps)."""
+        self.out_once = False
+        """Every output row is in exactly one pair (their transposes): outputs are written, not accumulated."""
+        self._plan: list[ScatterGroup] | None = None
+        self._transposed: KernelMap | None = None
+
+    @property
+    def volume(self) -> int:
+        """Number of kernel offsets K."""
+        return len(self.bounds) - 1
+
+    @property
+    def n_pairs(self) -> int:
+        return self.bounds[-1] + (self.n_in if self.identity is not None else 0)
+
+    def transposed(self) -> KernelMap:
+        """The same pairs with inputs and outputs swapped (for transposed convolution), cached."""
+        if self._transposed is None:
+            t = KernelMap(self.out_idx, self.in_idx, self.bounds, self.n_out, self.n_in, self.identity, self.symmetric)
+            t.out_once, t.in_once, t._transposed = self.in_once, self.out_once, self
+            self._transposed = t
+        return self._transposed
+
+    def scatter_plan(self) -> list[ScatterGroup]:
+        """Offsets grouped into runs of at most :data:`PAIR_CHUNK` pairs, each with its ``out`` CSR pattern.
+
+        A convolution writes the products of one group's pairs into a ``(pairs, C_out)`` buffer and adds it
+        into the output with one CSR sparse-dense product (``out += S @ Y``, ``S[o, p] = 1`` where pair ``p``
+        writes output ``o``), measured 2-3x faster on CPU than ``index_add_`` of the same rows.
+        """
+        if self._plan is None:
+            self._plan = _scatter_plan(self)
+        return self._plan
+
+
+@dataclass(frozen=True)
+class ScatterGroup:
+    """Offsets ``k0 .. k1-1`` (pairs ``start .. stop``) and the CSR pattern of their output rows."""
+
+    k0: int
+    k1: int
+    start: int
+    stop: int
+    crow: Tensor
+    col: Tensor
+
+    def matrix(self, n_out: int, dtype: torch.dtype) -> Tensor:
+        """``S (n_out, stop - start)`` CSR with unit values in ``dtype``."""
+        n = self.stop - self.start
+        ones = torch.ones(n, dtype=dtype, device=self.col.device)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+            return torch.sparse_csr_tensor(self.crow, self.col, ones, (n_out, n), check_invariants=False)
+
+
+PAIR_CHUNK = 1 << 17
+"""Most pairs whose products a convolution holds at once: scratch of PAIR_CHUNK·C_out values, small enough
+to be recycled by the allocator (larger buffers are fresh pages, measured 30% slower; smaller, more CSR passes)."""
+
+
+def _scatter_plan(kmap: KernelMap) -> list[ScatterGroup]:
+    """Group offsets and sort each group's pairs by output row with a counting sort.
+
+    Every offset is injective (an output reads at most one input through one offset), so the rank of a pair
+    among the pairs of its output row is the number of earlier offsets that reached that row: one gather
+    and two scatters per offset, about 3x faster than ``argsort`` of the group.
+    """
+    groups, b, k0, device = [], kmap.bounds, 0, kmap.out_idx.device
+    while k0 < kmap.volume:
+        k1 = k0 + 1
+        while k1 < kmap.volume and b[k1 + 1] - b[k0] <= PAIR_CHUNK:
+            k1 += 1
+        start, stop = b[k0], b[k1]
+        if stop > start:
+            crow = torch.zeros(kmap.n_out + 1, dtype=torch.long, device=device)
+            torch.cumsum(torch.bincount(kmap.out_idx[start:stop], minlength=kmap.n_out), 0, out=crow[1:])
+            fill = crow[:-1].clone()
+            col = torch.empty(stop - start, dtype=torch.long, device=device)
+            for k in range(k0, k1):
+                out = kmap.out_idx[b[k] : b[k + 1]]
+                pos = fill[out]
+                col[pos] = torch.arange(b[k] - start, b[k + 1] - start, device=device)
+                fill[out] = pos + 1
+            groups.append(ScatterGroup(k0, k1, start, stop, crow, col))
+        k0 = k1
+    return groups
+
+
+def _bounds(counts: list[int]) -> tuple[int, ...]:
+    return tuple(itertools.accumulate(counts, initial=0))
+
+
+def _pairs(found: Tensor) -> tuple[Tensor, Tensor, list[int]]:
+    """From ``found (K, Q)`` rows or -1: matched ``(found rows, query rows, count per k)`` in k-major order."""
+    hit = found >= 0
+    flat = hit.view(-1).nonzero()[:, 0]
+    counts = hit.sum(1).tolist()
+    return found.view(-1)[flat].long(), flat % found.shape[1], counts
+
+
+def _reverse_segments(values: Tensor, counts: list[int]) -> Tensor:
+    """``values`` split into consecutive segments of ``counts``, the segments in reverse order (one scatter)."""
+    if not counts:
+        return values
+    c = torch.tensor(counts, device=values.device)
+    end = c.cumsum(0)
+    seg = torch.repeat_interleave(torch.arange(len(counts), device=values.device), c, output_size=values.shape[0])
+    dest = torch.arange(values.shape[0], device=values.device) + (end[-1] - end - (end - c))[seg]
+    out = torch.empty_like(values)
+    out[dest] = values
+    return out
+
+
+def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "auto") -> KernelMap:
+    """Map of a stride-1 convolution whose outputs are the inputs' sites (see the module docstring)."""
+    n, D, device = cache.coords.shape[0], cache.D, cache.coords.device
+    offsets = kernel_offsets(kernel_size, D, device)
+    K = offsets.shape[0]
+    empty = torch.empty(0, dtype=torch.long, device=device)
+    if n == 0:
+        return KernelMap(empty, empty, (0,) * (K + 1), 0, 0)
+    index = coord_index(cache, kernel_size - 1 if kernel_size % 2 == 0 else kernel_size // 2, backend)
+    if kernel_size % 2 == 0:
+        found, rows, counts = _pairs(index.find(index.keys, index.layout.shift(offsets)))
+        return KernelMap(found, rows, _bounds(counts), n, n)
+    # Odd kernels are symmetric: offset K-1-k is -d_k, whose pairs are those of d_k swapped. Query half.
+    centre = K // 2
+    found, rows, counts = _pairs(index.find(index.keys, index.layout.shift(offsets[centre + 1 :])))
+    in_idx = torch.cat([_reverse_segments(rows, counts), found])
+    out_idx = torch.cat([_reverse_segments(found, counts), rows])
+    return KernelMap(in_idx, out_idx, _bounds([*counts[::-1], 0, *counts]), n, n, identity=centre, symmetric=True)
+
+
+def downsample(cache: CoordCache, stride: int) -> tuple[CoordCache, Tensor]:
+    """Coarse coordinate set ``unique(floor(c / stride))`` (sorted) and the fine-row -> coarse-row index."""
+    if stride in cache.children:
+        return cache.children[stride]
+    coords = cache.coords.clone()
+    coords[:, 1:] = torch.div(coords[:, 1:], stride, rounding_mode="floor")
+    layout = KeyLayout.fit(coords)
+    keys, inverse = torch.unique(layout.pack(coords), return_inverse=True)
+    child = CoordCache(layout.unpack(keys), cache.stride * stride)
+    cache.children[stride] = (child, inverse)
+    return child, inverse
+
+
+def build_strided_map(
+    fine: CoordCache, coarse: CoordCache, kernel_size: int, stride: int, backend: str = "auto"
+) -> KernelMap:
+    """Map from ``fine`` rows to ``coarse`` rows: output ``o`` reads ``stride·o + d`` (module docstring)."""
+    D, device = fine.D, fine.coords.device
+    offsets = kernel_offsets(kernel_size, D, device)
+    K = offsets.shape[0]
+    n_in, n_out = fine.coords.shape[0], coarse.coords.shape[0]
+    empty = torch.empty(0, dtype=torch.long, device=device)
+    if n_in == 0 or n_out == 0:
+        return KernelMap(empty, empty, (0,) * (K + 1), n_in, n_out)
+    child = fine.children.get(stride)
+    if kernel_size == stride and stride % 2 == 0 and child is not None and child[0] is coarse:
+        # Non-overlapping even kernel: each fine site belongs to exactly one (coarse site, offset); no look-up.
+        inverse = child[1]
+        rel = fine.coords[:, 1:] - stride * coarse.coords[inverse, 1:]
+        k = (rel * stride ** torch.arange(D - 1, -1, -1, device=device)).sum(1)
+        k, order = torch.sort(k, stable=True)
+        counts = torch.bincount(k, minlength=K).tolist()
+        return KernelMap(order, inverse[order], _bounds(counts), n_in, n_out, in_once=True)
+    index = coord_index(fine, kernel_size - 1, backend)
+    lay = index.layout
+    base = coarse.coords.clone()
+    base[:, 1:] *= stride
+    # Keep coarse sites whose kernel window can touch the fine box; their queries then stay in the widened box.
+    lo = torch.tensor(lay.cmin, device=device)
+    hi = torch.tensor(lay.cmax, device=device)
+    dmin, dmax = int(offsets.min()), int(offsets.max())
+    lo[1:] -= dmax
+    hi[1:] -= dmin
+    keep = ((base >= lo) & (base <= hi)).all(1).nonzero()[:, 0]
+    found, rows, counts = _pairs(index.find(lay.pack(base[keep]), lay.shift(offsets)))
+    return KernelMap(found, keep[rows], _bounds(counts), n_in, n_out)
+
+
+def submanifold_map(cache: CoordCache, kernel_size: int) -> KernelMap:
+    """Cached :func:`build_submanifold_map`."""
+    key = ("submanifold", kernel_size)
+    if key not in cache.maps:
+        cache.maps[key] = build_submanifold_map(cache, kernel_size)
+    return cache.maps[key]
+
+
+def strided_map(fine: CoordCache, coarse: CoordCache, kernel_size: int, stride: int) -> KernelMap:
+    """Cached :func:`build_strided_map` (stored on ``fine``; shared by a strided conv and its transpose)."""
+    key = ("strided", kernel_size, stride, id(coarse))
+    hit = fine.maps.get(key)
+    if hit is None or hit[0] is not coarse:
+        hit = fine.maps[key] = (coarse, build_strided_map(fine, coarse, kernel_size, stride))
+    return hit[1]

@@ -1,0 +1,201 @@
+import zlib
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tsgrasp.sparse import SparseTensor, conv, conv_transpose, kmap
+
+from . import oracle
+from .helpers import random_coords, random_tensor, random_weight, sort_rows
+
+# (D, kind, kernel, stride)
+CASES = [
+    *[(3, "sub", k, 1) for k in (1, 2, 3, 5)],
+    *[(4, "sub", k, 1) for k in (1, 3)],
+    *[(D, kind, k, 2) for D in (3, 4) for kind in ("strided", "transposed", "transposed-free") for k in (2, 3)],
+    (3, "strided", 3, 3),
+    (3, "transposed-free", 3, 3),
+]
+
+
+def _case_id(case):
+    return "D{}-{}-k{}s{}".format(*case)
+
+
+def run_case(rng, D, kind, k, s, c_in, c_out, batch, empty=False):
+    """Engine result and oracle result, both as (coords, feats) sorted by row."""
+    extent = 5 if D == 4 else 7
+    x = random_tensor(rng, D, c_in, batch, extent)
+    if empty:
+        x = SparseTensor(x.coords[:0], x.feats[:0])
+    W = random_weight(rng, k, D, c_in, c_out)
+    if kind == "sub":
+        y = conv(x, W, k)
+        return (x.coords, y.feats), (x.coords, oracle.submanifold(x.coords, x.feats, W, k))
+    if kind == "strided":
+        y = conv(x, W, k, stride=s)
+        return sort_rows(y.coords, y.feats), oracle.strided(x.coords, x.feats, W, k, s)
+    # transposed: fine target x; coarse input either from a strided conv of x or built independently
+    if kind == "transposed":
+        coarse = conv(x.replace(x.feats[:, :1]), random_weight(rng, k, D, 1, c_in), k, stride=s)
+    else:
+        sites = oracle.strided_sites(x.coords, s)
+        keep = torch.from_numpy(rng.random(len(sites)) < 0.8)  # also coarse sites with no fine child missing
+        sites = sites[keep]
+        coarse = SparseTensor(sites, torch.from_numpy(rng.normal(size=(len(sites), c_in))), stride=s)
+    y = conv_transpose(coarse, W, k, s, target=x)
+    want = oracle.transposed(coarse.coords, coarse.feats, W, k, s, x.coords)
+    return (x.coords, y.feats), (x.coords, want)
+
+
+@pytest.mark.parametrize("batch", [1, 2])
+@pytest.mark.parametrize(("c_in", "c_out"), [(1, 3), (3, 2)])
+@pytest.mark.parametrize("case", CASES, ids=_case_id)
+def test_conv_matches_dense_oracle(case, c_in, c_out, batch):
+    rng = np.random.default_rng(zlib.crc32(repr((case, c_in, batch)).encode()))
+    (coords, got), (want_coords, want) = run_case(rng, *case, c_in, c_out, batch)
+    torch.testing.assert_close((coords, got), (want_coords, want))
+
+
+@pytest.mark.parametrize("case", CASES, ids=_case_id)
+def test_conv_empty_input(case):
+    rng = np.random.default_rng(1)
+    (coords, got), (want_coords, want) = run_case(rng, *case, 2, 3, 1, empty=True)
+    torch.testing.assert_close((coords, got), (want_coords, want))
+
+
+@pytest.mark.parametrize("case", [(4, "sub", 3, 1), (4, "strided", 3, 2), (4, "transposed-free", 2, 2)], ids=_case_id)
+def test_sort_backend_matches_oracle(case, monkeypatch):
+    monkeypatch.setattr(kmap, "TABLE_MAX_CELLS", 0)
+    monkeypatch.setattr(kmap, "QUERY_CHUNK", 97)  # several offset chunks
+    rng = np.random.default_rng(2)
+    (coords, got), (want_coords, want) = run_case(rng, *case, 2, 3, 2)
+    torch.testing.assert_close((coords, got), (want_coords, want))
+
+
+def test_maps_are_cached_and_shared():
+    rng = np.random.default_rng(3)
+    x = random_tensor(rng, 4, 2)
+    W3, W2 = random_weight(rng, 3, 4, 2, 2), random_weight(rng, 2, 4, 2, 2)
+    y = conv(x, W3, 3)
+    assert y.cache is x.cache and len(x.cache.maps) == 1
+    conv(y, W3, 3)
+    assert len(x.cache.maps) == 1
+    down = conv(x, W2, 2, stride=2)
+    assert down.cache is conv(y, W2, 2, stride=2).cache
+    up = conv_transpose(down, W2, 2, 2, target=x)
+    assert up.cache is x.cache and len(x.cache.maps) == 2  # the transpose reused the strided map
+
+
+# ---- gradients ---------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        (3, "sub", 3, 1),
+        (4, "sub", 3, 1),
+        (4, "strided", 2, 2),
+        (3, "strided", 3, 2),
+        (4, "transposed", 2, 2),
+        (3, "transposed-free", 3, 2),
+    ],
+    ids=_case_id,
+)
+def test_gradcheck(case):
+    D, kind, k, s = case
+    rng = np.random.default_rng(4)
+    x = random_tensor(rng, D, 2, extent=3, density=0.5)
+    W = random_weight(rng, k, D, 2, 2).requires_grad_()
+    feats = x.feats.clone().requires_grad_()
+    if kind == "sub":
+        fn = lambda f, w: conv(x.replace(f), w, k).feats  # noqa: E731
+    elif kind == "strided":
+        fn = lambda f, w: conv(x.replace(f), w, k, stride=s).feats  # noqa: E731
+    else:
+        sites = oracle.strided_sites(x.coords, s)
+        coarse = SparseTensor(sites, torch.from_numpy(rng.normal(size=(len(sites), 2))), stride=s)
+        feats = coarse.feats.clone().requires_grad_()
+        fn = lambda f, w: conv_transpose(coarse.replace(f), w, k, s, target=x).feats  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (feats, W), eps=1e-6, atol=1e-5)
+
+
+# ---- properties --------------------------------------------------------------------------------------------
+
+seeds = st.integers(0, 2**31 - 1)
+
+
+@settings(max_examples=8, deadline=None)
+@given(seeds, st.sampled_from([(4, 3, 1), (4, 2, 2), (3, 3, 2)]))
+def test_output_independent_of_row_order(seed, dks):
+    D, k, s = dks
+    rng = np.random.default_rng(seed)
+    x = random_tensor(rng, D, 2, batch=2, extent=5)
+    W = random_weight(rng, k, D, 2, 3)
+    perm = torch.from_numpy(rng.permutation(len(x)))
+    xp = SparseTensor(x.coords[perm], x.feats[perm])
+    y, yp = conv(x, W, k, stride=s), conv(xp, W, k, stride=s)
+    if s == 1:
+        torch.testing.assert_close(yp.feats, y.feats[perm])
+    else:
+        torch.testing.assert_close(sort_rows(yp.coords, yp.feats), sort_rows(y.coords, y.feats))
+        up, upp = conv_transpose(y, W.transpose(1, 2), k, s, x), conv_transpose(yp, W.transpose(1, 2), k, s, xp)
+        torch.testing.assert_close(upp.feats, up.feats[perm])
+
+
+@settings(max_examples=8, deadline=None)
+@given(seeds, st.sampled_from([(4, 3, 1), (4, 2, 2), (3, 3, 2)]))
+def test_batches_never_interact(seed, dks):
+    D, k, s = dks
+    rng = np.random.default_rng(seed)
+    a = random_tensor(rng, D, 2, batch=1, extent=5)
+    b = random_tensor(rng, D, 2, batch=1, extent=5)
+    other = random_coords(rng, D, 1, extent=5)
+    b_coords, other = b.coords.clone(), other.clone()
+    b_coords[:, 0] = other[:, 0] = 1
+    W = random_weight(rng, k, D, 2, 3)
+    pair1 = SparseTensor(torch.cat([a.coords, b_coords]), torch.cat([a.feats, b.feats]))
+    pair2 = SparseTensor(torch.cat([a.coords, other]), torch.cat([a.feats, torch.ones(len(other), 2).double()]))
+    y1, y2 = conv(pair1, W, k, stride=s), conv(pair2, W, k, stride=s)
+    alone = conv(a, W, k, stride=s)
+    for y in (y1, y2):
+        mine = y.coords[:, 0] == 0
+        torch.testing.assert_close((y.coords[mine], y.feats[mine]), (alone.coords, alone.feats))
+
+
+@settings(max_examples=8, deadline=None)
+@given(seeds, st.sampled_from([(4, 3, 1), (4, 2, 2), (4, 3, 2), (3, 3, 2)]), st.lists(st.integers(-4, 4), min_size=4))
+def test_shift_by_stride_multiple_shifts_output(seed, dks, shift):
+    D, k, s = dks
+    rng = np.random.default_rng(seed)
+    x = random_tensor(rng, D, 2, batch=2, extent=5)
+    W = random_weight(rng, k, D, 2, 3)
+    m = torch.tensor([0, *shift[:D]])
+    xs = SparseTensor(x.coords + s * m, x.feats)
+    y, ys = conv(x, W, k, stride=s), conv(xs, W, k, stride=s)
+    torch.testing.assert_close((ys.coords, ys.feats), (y.coords + m, y.feats))
+
+
+# ---- CUDA ----------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("case", [(4, "sub", 3, 1), (4, "strided", 2, 2), (4, "strided", 3, 2)], ids=_case_id)
+def test_cuda_matches_cpu(case):
+    D, kind, k, s = case
+    rng = np.random.default_rng(5)
+    x = random_tensor(rng, D, 3, batch=2, extent=6)
+    W = random_weight(rng, k, D, 3, 4)
+    y = conv(x, W, k, stride=s)
+    xc = x.to("cuda")
+    Wc = W.cuda().requires_grad_()
+    yc = conv(xc, Wc, k, stride=s)
+    torch.testing.assert_close((yc.coords.cpu(), yc.feats.cpu()), (y.coords, y.feats))
+    yc.feats.square().sum().backward()
+    Wg = W.clone().requires_grad_()
+    conv(x, Wg, k, stride=s).feats.square().sum().backward()
+    torch.testing.assert_close(Wc.grad.cpu(), Wg.grad)
