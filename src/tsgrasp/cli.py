@@ -28,6 +28,7 @@ from rich.table import Table
 
 import tsgrasp
 from tsgrasp.data.generate import GenerateConfig
+from tsgrasp.eval.evaluate import EvaluateConfig
 from tsgrasp.stream.detector import DetectorConfig
 from tsgrasp.stream.run import DemoSceneConfig
 from tsgrasp.train.trainer import TrainConfig
@@ -252,6 +253,32 @@ def run_export(cfg: ExportConfig) -> None:
     console.print(f"{len(rec)} frames written to {write_recording(rec, cfg.out)}")
 
 
+def run_evaluate(cfg: EvaluateConfig) -> None:
+    from tsgrasp.eval.evaluate import load_methods, run_evaluation
+    from tsgrasp.eval.report import summary_rows, write_report
+
+    methods = load_methods(cfg.methods)
+    results = None
+    with progress_bar() as bar:
+        tasks: dict[str, int] = {}
+        for stage, done, total, res in run_evaluation(cfg, methods):
+            if stage == "done":
+                results = res
+                break
+            if stage not in tasks:
+                tasks[stage] = bar.add_task(stage, total=total)
+            bar.update(tasks[stage], completed=done)
+    path = write_report(results, cfg.out)
+    table = Table(title=f"{results['frames']} test frames")
+    for col in ("method", "AP", "time (s)", "consistency RMSE"):
+        table.add_column(col)
+    for r in summary_rows(results):
+        rmse = f"{r['consistency_rmse']:.4f}" if "consistency_rmse" in r else "-"
+        table.add_row(r["method"], f"{r['ap']:.4f}", f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f}", rmse)
+    console.print(table)
+    console.print(f"report written to {path}")
+
+
 def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
     """Subcommand name → (config class, runner, one-line description)."""
     return {
@@ -261,6 +288,7 @@ def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
         "stream": (StreamConfig, run_stream, "Detect grasps frame by frame in a recorded depth video."),
         "demo": (DemoConfig, run_demo, "Generate a scene, stream it through a shipped model, draw the grasps."),
         "export": (ExportConfig, run_export, "Export a generated trajectory as a recorded clip."),
+        "evaluate": (EvaluateConfig, run_evaluate, "Compare models on held-out scenes: curves, timing, consistency."),
     }
 
 

@@ -89,10 +89,11 @@ class GraspDataset(Dataset):
         if self.cfg.fresh_trajectories:
             rng = np.random.default_rng()
             rec["T_world_cams"] = sample_orbit(self.cfg.frames, rng, self.orbit)
-            rec["depth"] = render_trajectory(self._scene_mesh(rec), rec["T_world_cams"], rng, self.render)
+            rec["depth"] = render_trajectory(self.scene_mesh_of(rec), rec["T_world_cams"], rng, self.render)
         return make_example(rec, self.cfg, rng)
 
-    def _scene_mesh(self, rec: dict):
+    def scene_mesh_of(self, rec: dict):
+        """World-frame mesh (objects + table) of the scene a record belongs to, from the object library."""
         import trimesh
 
         from .library import load_library_object

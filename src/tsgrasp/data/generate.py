@@ -55,6 +55,8 @@ class GenerateConfig:
     """Scenes per shard file (the unit of resumption)."""
     preview: bool = False
     """Write preview.png (a scene, its grasps and depth frames) after generating."""
+    object_split: bool = True
+    """Scenes use only objects of their own split (False: every object, e.g. to evaluate on your meshes)."""
     library: LibraryConfig = LibraryConfig()
     scene: SceneConfig = SceneConfig()
     render: RenderConfig = RenderConfig()
@@ -149,7 +151,8 @@ def make_scene(cfg: GenerateConfig, index: int, timings: dict[str, float]) -> Sc
     split = scene_split(cfg, index)
     rng = np.random.default_rng([cfg.seed, 1, index])
     t0 = time.perf_counter()
-    objects = _LIB.get(split) or [o for objs in _LIB.values() for o in objs]
+    everything = [o for objs in _LIB.values() for o in objs]
+    objects = (_LIB.get(split) or everything) if cfg.object_split else everything
     scene = build_scene(objects, rng, cfg.scene)
     t1 = time.perf_counter()
     mesh = scene_mesh(scene, cfg.scene)

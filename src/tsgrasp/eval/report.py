@@ -1,0 +1,138 @@
+"""The evaluation report: PNG figures, CSV/JSON numbers and ``report.md`` embedding them."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..viz import plt, save_figure
+
+COLORS = {"tsgrasp-4": "tab:blue", "tsgrasp-1": "tab:orange", "contact-graspnet": "tab:green"}
+
+
+def plot_pr(results: dict, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    for name, m in results["methods"].items():
+        ax.plot(m["recall"], m["precision"], label=f"{name} (AP {m['ap']:.3f})", color=COLORS.get(name))
+    ax.axhline(results["positive_rate"], color="gray", ls=":", label=f"base rate {results['positive_rate']:.3f}")
+    ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1), title="Precision–recall (Fig. 3)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def plot_sc(results: dict, path: Path) -> Path:
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    for name, m in results["methods"].items():
+        ax.plot(m["coverage"], m["precision"], label=name, color=COLORS.get(name))
+    ax.axvline(results["coverage_upper_bound"], color="gray", ls="--",
+               label=f"visible-point bound {results['coverage_upper_bound']:.3f}")
+    ax.set(xlabel="coverage", ylabel="success", xlim=(0, 1), ylim=(0, 1), title="Success–coverage (Fig. 4)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def plot_timing(results: dict, path: Path) -> Path:
+    names = list(results["methods"])
+    mean = [results["methods"][n]["time_mean_s"] for n in names]
+    std = [results["methods"][n]["time_std_s"] for n in names]
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    ax.bar(names, mean, yerr=std, color=[COLORS.get(n, "gray") for n in names], capsize=6)
+    ax.set(ylabel="seconds per frame", title="Inference time (Fig. 5), this CPU")
+    ax.grid(axis="y", alpha=0.3)
+    return save_figure(fig, path)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_curves_csv(results: dict, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with tmp.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["method", "threshold", "precision", "recall", "coverage"])
+        for name, m in results["methods"].items():
+            for row in zip(results["thresholds"], m["precision"], m["recall"], m["coverage"], strict=True):
+                w.writerow([name, *row])
+    os.replace(tmp, path)
+
+
+def summary_rows(results: dict) -> list[dict]:
+    rows = []
+    for name, m in results["methods"].items():
+        row = {"method": name, "ap": m["ap"], "time_mean_s": m["time_mean_s"], "time_std_s": m["time_std_s"],
+               "max_coverage": float(np.nanmax(m["coverage"]))}
+        cons = results.get("consistency", {}).get(name)
+        if cons:
+            row.update({"consistency_rmse": cons["rmse"], "consistency_rmse_shared": cons["rmse_shared"]})
+        rows.append(row)
+    return rows
+
+
+def write_report(results: dict, out: Path) -> Path:
+    """Write every figure and table under ``out``; returns the path of ``report.md``."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_pr(results, out / "precision_recall.png")
+    plot_sc(results, out / "success_coverage.png")
+    plot_timing(results, out / "inference_time.png")
+    write_curves_csv(results, out / "curves.csv")
+    rows = summary_rows(results)
+    write_atomic(out / "metrics.json", json.dumps({"summary": rows, **results}, indent=1))
+    cfg = results["config"]
+    lines = [
+        "# tsgrasp evaluation report",
+        "",
+        f"{results['frames']} held-out test frames (each the newest frame of a 4-frame window), "
+        f"{results['scored_points']:,} scored points, positive rate {results['positive_rate']:.4f}; "
+        f"{cfg['points_per_frame']} points per frame, workspace crop {cfg['workspace']}, seed {cfg['seed']}.",
+        "TSGrasp-4 sees the 4-frame window, TSGrasp-1 and Contact-GraspNet the newest frame; all are scored on the "
+        "newest frame's points (labels: within 5 mm of a contact of a positive scene grasp). Curves sum counts over "
+        "frames (micro average).",
+        "",
+        "| method | AP | max coverage | time per frame (s) | consistency RMSE (all cells) | RMSE (shared cells) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        cons = (f"{r['consistency_rmse']:.4f} | {r['consistency_rmse_shared']:.4f}"
+                if "consistency_rmse" in r else "– | –")
+        lines.append(f"| {r['method']} | {r['ap']:.4f} | {r['max_coverage']:.4f} | "
+                     f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f} | {cons} |")
+    lines += [
+        "",
+        f"Coverage upper bound from the visible points: {results['coverage_upper_bound']:.4f}.",
+        "",
+        "![precision-recall](precision_recall.png) ![success-coverage](success_coverage.png)",
+        "",
+        "![inference time](inference_time.png)",
+        "",
+        "Inference time covers raw points to decoded grasps (voxelization and kernel-map hashing included), "
+        f"mean ± std over the frames after {cfg['warmup']} warm-up frames, in one process on this machine.",
+    ]
+    if "consistency" in results:
+        lines += [
+            "",
+            "## Sensor consistency (Table I)",
+            "",
+            "Each scene rendered twice — structured-light model vs noisy underwater-stereo model "
+            "(`tsgrasp.data.sensors`) — grasp contact positions binned into "
+            f"{cfg['consistency']['cell']} m world cells, mean confidence per cell, RMSE between the sensors. "
+            "A cell seen by one sensor only counts with confidence 0 for the other (column 'all cells'); "
+            "'shared cells' uses cells both sensors produced.",
+            "",
+            "| method | RMSE (all cells) | RMSE (shared) | cells | shared cells |",
+            "|---|---|---|---|---|",
+        ]
+        for name, c in results["consistency"].items():
+            lines.append(f"| {name} | {c['rmse']:.4f} | {c['rmse_shared']:.4f} | {c['cells']} | {c['shared_cells']} |")
+    path = out / "report.md"
+    write_atomic(path, "\n".join(lines) + "\n")
+    return path

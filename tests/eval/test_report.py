@@ -1,0 +1,71 @@
+import json
+import time
+
+import pytest
+import torch
+
+from tsgrasp.data.generate import generate
+from tsgrasp.eval.consistency import ConsistencyConfig, cell_means, rmse_between
+from tsgrasp.eval.evaluate import EvaluateConfig, load_methods, run_evaluation
+from tsgrasp.eval.report import write_report
+from tsgrasp.model.cgn import CGNConfig, ContactGraspNet
+from tsgrasp.model.heads import HeadConfig
+from tsgrasp.model.net import TSGraspConfig, TSGraspNet
+from tsgrasp.model.pointnet2 import PointNet2MSGConfig
+from tsgrasp.model.unet import UNetConfig
+
+from ..data.conftest import tiny_config
+
+
+def tiny_loader(name: str) -> torch.nn.Module:
+    torch.manual_seed(0)
+    heads = HeadConfig(in_dim=16, hidden=16)
+    if name == "contact-graspnet":
+        bb = PointNet2MSGConfig(num_points=512, n_centres=(128, 32), radii=((0.02, 0.04), (0.04, 0.08)),
+                                n_samples=((8, 16), (8, 16)), sa_mlps=(((8, 16), (8, 16)), ((16, 16), (16, 16))),
+                                global_mlp=(32,), fp_mlps=((32,), (16,)))
+        return ContactGraspNet(CGNConfig(backbone=bb, heads=heads))
+    frames = 4 if name == "tsgrasp-4" else 1
+    unet = UNetConfig(widths=(8,) * 8, init_dim=8, out_dim=16, stem_kernel=3, D=4 if frames > 1 else 3)
+    return TSGraspNet(TSGraspConfig(frames=frames, unet=unet, heads=heads))
+
+
+@pytest.fixture(scope="module")
+def test_set(tmp_path_factory):
+    cfg = tiny_config(tmp_path_factory.mktemp("eval") / "data", scenes=2, frames=4, split_fractions=(0, 0, 1.0))
+    for _ in generate(cfg):
+        pass
+    return cfg.out
+
+
+def test_report_builds_on_two_scenes(tmp_path, test_set):
+    t0 = time.perf_counter()
+    cfg = EvaluateConfig(data=test_set, out=tmp_path / "report", methods=("tsgrasp-4,tsgrasp-1,contact-graspnet",),
+                         scenes=2, points_per_frame=1500, workspace=None, warmup=0, n_thresholds=50,
+                         consistency=ConsistencyConfig(scenes=2))
+    methods = load_methods(cfg.methods, tiny_loader)
+    results = [r for *_, r in run_evaluation(cfg, methods)][-1]
+    path = write_report(results, cfg.out)
+    assert time.perf_counter() - t0 < 120  # generous bound; the issue asks for < 1 min on an idle machine
+    text = path.read_text()
+    for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet"):
+        assert name in text and name in results["consistency"]
+    for png in ("precision_recall.png", "success_coverage.png", "inference_time.png"):
+        assert (cfg.out / png).read_bytes()[:4] == b"\x89PNG"
+    metrics = json.loads((cfg.out / "metrics.json").read_text())
+    assert metrics["frames"] == 2 and 0 <= metrics["coverage_upper_bound"] <= 1
+    # deterministic for a seed
+    again = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
+    for name in results["methods"]:
+        assert again["methods"][name]["ap"] == results["methods"][name]["ap"]
+
+
+def test_consistency_counts_one_sided_cells_as_zero():
+    import numpy as np
+
+    a = cell_means(np.array([[0.01, 0, 0], [0.02, 0, 0], [0.5, 0, 0]]), np.array([0.2, 0.4, 1.0]), 0.03)
+    b = cell_means(np.array([[0.015, 0, 0]]), np.array([0.5]), 0.03)
+    r_all, r_shared, n_all, n_shared = rmse_between(a, b)
+    assert (n_all, n_shared) == (2, 1)
+    assert r_shared == pytest.approx(0.2)
+    assert r_all == pytest.approx(np.sqrt((0.2**2 + 1.0**2) / 2))
