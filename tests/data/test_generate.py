@@ -133,3 +133,15 @@ def test_camera_frames_consistent(tiny_dataset):
         world = np.asarray(f[ds.index[0][1]]["grasps"], dtype=np.float64)
     T = ex["T_world_latest"].double().numpy()
     np.testing.assert_allclose(invert(T) @ world, ex["grasps"].double().numpy(), atol=1e-4)
+
+
+def test_sensor_augmentation_changes_depth(tiny_dataset):
+    base = DatasetConfig(frames=2, points_per_frame=1500)
+    from dataclasses import replace
+
+    plain = GraspDataset(tiny_dataset.out, split=None, cfg=base)[0]
+    noisy = GraspDataset(tiny_dataset.out, split=None, cfg=replace(base, sensor="underwater-stereo"))[0]
+    assert plain["points"].shape == noisy["points"].shape
+    assert not torch.equal(plain["points"], noisy["points"])
+    with pytest.raises(ValueError, match="sensor must be"):
+        DatasetConfig(sensor="lidar")

@@ -15,8 +15,10 @@ the original trained (rendering is cheap next to a training step).
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import h5py
 import numpy as np
@@ -26,6 +28,7 @@ from torch.utils.data import Dataset
 from ..geometry import OrbitConfig, PinholeCamera, invert, points_to_latest_frame, sample_orbit, transform_points
 from .labels import label_points
 from .render import RenderConfig, render_trajectory, sample_points
+from .sensors import SENSORS
 from .shards import list_examples, read_trajectory
 
 
@@ -43,10 +46,15 @@ class DatasetConfig:
     """Render a new random orbit of the stored scene on every read."""
     seed: int = 0
     """Seed of point sampling (and of fresh trajectories)."""
+    sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
+    """Augment with a sensor model (``sensors.py``): applied to the clean render with fresh trajectories,
+    else on top of the stored depth."""
     workspace: tuple[float, float, float, float, float, float] | None = None
     """Keep only points inside this world box (x_min, y_min, z_min, x_max, y_max, z_max) before sampling."""
 
     def __post_init__(self) -> None:
+        if self.sensor != "none" and self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be 'none' or one of {sorted(SENSORS)}, got {self.sensor!r}")
         if self.frames < 1 or self.points_per_frame < 1:
             raise ValueError(f"frames and points_per_frame must be >= 1, got {self.frames}, {self.points_per_frame}")
         ws = self.workspace
@@ -86,10 +94,14 @@ class GraspDataset(Dataset):
         path, scene_key, traj_key, start = self.index[i]
         rec = read_trajectory(self._file(path), scene_key, traj_key, slice(start, start + self.cfg.frames))
         rng = np.random.default_rng([self.cfg.seed, i])
+        sensor = SENSORS[self.cfg.sensor]() if self.cfg.sensor != "none" else None
         if self.cfg.fresh_trajectories:
             rng = np.random.default_rng()
             rec["T_world_cams"] = sample_orbit(self.cfg.frames, rng, self.orbit)
-            rec["depth"] = render_trajectory(self.scene_mesh_of(rec), rec["T_world_cams"], rng, self.render)
+            render = dataclasses.replace(self.render, noise_std=0.0) if sensor is not None else self.render
+            rec["depth"] = render_trajectory(self.scene_mesh_of(rec), rec["T_world_cams"], rng, render)
+        if sensor is not None:
+            rec["depth"] = np.stack([sensor.apply(d, rng) for d in rec["depth"]])
         return make_example(rec, self.cfg, rng)
 
     def scene_mesh_of(self, rec: dict):
