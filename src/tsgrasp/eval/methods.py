@@ -12,9 +12,8 @@ from dataclasses import dataclass
 
 import torch
 
-from ..geometry import grasp_from_contact
 from ..model.cgn import ContactGraspNet, nearest_index
-from ..model.net import TSGraspNet
+from ..model.net import predict_newest
 
 
 @dataclass
@@ -48,13 +47,5 @@ class Method:
         return pred
 
     def predict_tsgrasp(self, frames: list[torch.Tensor]) -> Prediction:
-        model: TSGraspNet = self.model
-        first_t = model.cfg.frames - len(frames)
-        points = torch.cat(frames)
-        t = torch.cat([torch.full((len(f),), first_t + k, dtype=torch.long) for k, f in enumerate(frames)])
-        out = model.forward_points(points, torch.zeros_like(t), t)
-        newest = t == model.cfg.frames - 1
-        conf = torch.sigmoid(out["logit"][newest])
-        pts = points[newest]
-        poses = grasp_from_contact(pts, out["baseline"][newest], out["approach"][newest], out["width"][newest])
+        pts, poses, conf, _ = predict_newest(self.model, frames)
         return Prediction(conf, pts, conf, poses, 0.0)

@@ -61,7 +61,9 @@ def resample(points: Tensor, n: int, generator: torch.Generator | None = None) -
 
 def nearest_index(query: Tensor, points: Tensor, chunk: int = 1024) -> Tensor:
     """For each ``query (Q, 3)`` the index of the nearest of ``points (P, 3)`` (chunked exact search)."""
-    out = [torch.cdist(query[i : i + chunk], points).argmin(1) for i in range(0, len(query), chunk)]
+    # exact differences, not the matmul expansion, whose float32 error (~0.1 mm at 1 m) can pick the wrong row
+    out = [torch.cdist(query[i : i + chunk], points, compute_mode="donot_use_mm_for_euclid_dist").argmin(1)
+           for i in range(0, len(query), chunk)]
     return torch.cat(out) if out else torch.zeros(0, dtype=torch.long, device=query.device)
 
 
@@ -95,11 +97,14 @@ class ContactGraspNet(nn.Module):
     @torch.no_grad()
     def predict(self, points_cam: Tensor, generator: torch.Generator | None = None) -> dict[str, Tensor]:
         """Grasps for one camera-frame cloud ``(P, 3)``: ``points (S, 3)``, ``poses (S, 4, 4)``, ``conf (S,)``,
-        ``width (S,)`` in the camera frame, at CGN's prediction points."""
+        ``width (S,)`` in the camera frame, at CGN's prediction points, and ``selected``: the indices CGN's own
+        selection keeps (``select_grasps_cgn``)."""
         xyz, out = self(self.preprocess(points_cam, generator)[None])
         out = {k: v[0] for k, v in out.items()}
         poses = grasp_from_contact(xyz[0], out["baseline"], out["approach"], out["width"])
-        return {"points": xyz[0], "poses": poses, "conf": torch.sigmoid(out["logit"]), "width": out["width"]}
+        conf = torch.sigmoid(out["logit"])
+        return {"points": xyz[0], "poses": poses, "conf": conf, "width": out["width"],
+                "selected": select_grasps_cgn(xyz[0], conf)}
 
 
 def select_grasps_cgn(points: Tensor, conf: Tensor, first_thresh: float = 0.23, second_thresh: float = 0.19,

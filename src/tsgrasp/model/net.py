@@ -71,6 +71,40 @@ class TSGraspNet(nn.Module):
         return {k: v.reshape(B, T, P, *v.shape[1:]) for k, v in out.items()}
 
 
+def stamp_window(frames: list[Tensor], window: int) -> tuple[Tensor, Tensor]:
+    """Concatenate per-frame clouds ``(P_i, 3)`` (oldest first) with time indices; the newest gets ``window - 1``,
+    so a window that is still filling uses ``window - k … window - 1`` like the end of a full one."""
+    first = window - len(frames)
+    t = torch.cat([torch.full((len(f),), first + k, dtype=torch.long, device=f.device) for k, f in enumerate(frames)])
+    return torch.cat(frames), t
+
+
+@torch.no_grad()
+def predict_newest(model: TSGraspNet, frames: list[Tensor],
+                   timings: dict[str, float] | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Grasps at the newest frame's points of a window (clouds in the newest camera frame, oldest first).
+
+    Returns ``points (P, 3)``, ``poses (P, 4, 4)``, ``conf (P,)``, ``width (P,)``; fills ``timings`` (seconds)
+    with the voxelize / backbone / heads stages when given.
+    """
+    import time
+
+    clock = {} if timings is None else timings
+    t0 = time.perf_counter()
+    points, t = stamp_window(frames[-model.cfg.frames :], model.cfg.frames)
+    x = model.voxelize(points, torch.zeros_like(t), t)
+    t1 = time.perf_counter()
+    feats = model.backbone(x)
+    t2 = time.perf_counter()
+    newest = t == model.cfg.frames - 1
+    out = model.heads(sp.slice(feats, x.cache.point_index[newest]))
+    pts = points[newest]
+    poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+    t3 = time.perf_counter()
+    clock.update(voxelize=t1 - t0, backbone=t2 - t1, heads=t3 - t2)
+    return pts, poses, torch.sigmoid(out["logit"]), out["width"]
+
+
 def decode_grasps(points: Tensor, out: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
     """Grasp poses ``(..., 4, 4)`` (t = p + (w/2)·b − d·a), confidences ``(...)`` and widths from outputs."""
     T = grasp_from_contact(points, out["baseline"], out["approach"], out["width"])

@@ -20,7 +20,7 @@ import torch
 
 from ..geometry import PinholeCamera, check_rigid, compose, depth_from_uint16, invert, transform_points
 from ..model.cgn import ContactGraspNet
-from ..model.net import TSGraspNet
+from ..model.net import TSGraspNet, predict_newest
 from .selection import SelectionConfig, select_grasps
 
 log = logging.getLogger(__name__)
@@ -151,16 +151,11 @@ class GraspDetector:
 
     # -- prediction -------------------------------------------------------------------------------------
 
-    def fused_window(self) -> tuple[torch.Tensor, torch.Tensor]:
-        """Window points in the newest camera frame ``(M, 3)`` and their time indices ``(M,)``."""
+    def window_in_newest_frame(self) -> list[torch.Tensor]:
+        """Every window frame's points expressed in the newest camera frame (Eq. 5), oldest first."""
         T_latest_world = invert(self.window[-1].T_world_cam)
-        first_t = self.frames - len(self.window)
-        pts, ts = [], []
-        for k, frame in enumerate(self.window):
-            T_latest_i = torch.from_numpy(compose(T_latest_world, frame.T_world_cam)).float()
-            pts.append(transform_points(T_latest_i, frame.points_cam))
-            ts.append(torch.full((len(frame.points_cam),), first_t + k, dtype=torch.long))
-        return torch.cat(pts), torch.cat(ts)
+        return [transform_points(torch.from_numpy(compose(T_latest_world, f.T_world_cam)).float(), f.points_cam)
+                for f in self.window]
 
     @torch.no_grad()
     def predict_window(self, timings: dict[str, float]) -> Grasps:
@@ -186,25 +181,8 @@ class GraspDetector:
         return res
 
     def run_tsgrasp(self, timings: dict[str, float]):
-        from .. import sparse as sp
-        from ..geometry import grasp_from_contact
-
-        t = time.perf_counter()
-        points, frame = self.fused_window()
-        points, frame = points.to(self.device), frame.to(self.device)
-        x = self.model.voxelize(points, torch.zeros_like(frame), frame)
-        timings["voxelize"] = time.perf_counter() - t
-        t = time.perf_counter()
-        feats = self.model.backbone(x)
-        timings["backbone"] = time.perf_counter() - t
-        t = time.perf_counter()
-        newest = frame == self.frames - 1
-        rows = x.cache.point_index[newest]
-        out = self.model.heads(sp.slice(feats, rows))
-        pts = points[newest]
-        poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
-        timings["heads"] = time.perf_counter() - t
-        return pts, poses, torch.sigmoid(out["logit"]), out["width"]
+        frames = [f.to(self.device) for f in self.window_in_newest_frame()]
+        return predict_newest(self.model, frames, timings)
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
         z4, z = np.zeros((0, 4, 4)), np.zeros(0)
