@@ -39,3 +39,12 @@ def test_mesh_dir_errors_are_clear(tmp_path):
         list(iter_mesh_dir(tmp_path / "missing"))
     with pytest.raises(ValueError, match="no mesh files"):
         list(iter_mesh_dir(tmp_path))
+
+
+def test_random_urdfs_are_unioned_and_scaled():
+    pytest.importorskip("pybullet_data")
+    from tsgrasp.data.objects import make_random_urdf
+
+    object_id, mesh = make_random_urdf(5)
+    assert object_id == "urdf_005" and mesh.is_watertight
+    assert np.sort(mesh.extents)[0] <= 0.075 + 1e-9

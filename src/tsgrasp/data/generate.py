@@ -194,7 +194,7 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
         for i, _ in enumerate(ids):
             yield Progress("objects", i + 1, 0)
         return
-    tasks = [(i, lib, cfg.seed, str(objects_dir)) for i in range(lib.n_objects)]
+    tasks = [(i, lib, cfg.seed, str(objects_dir)) for i in range(lib.n_objects + lib.n_random_urdfs)]
     results = pool.imap_unordered(_library_task, tasks) if pool else map(_library_task, tasks)
     for i, _ in enumerate(results):
         yield Progress("objects", i + 1, len(tasks))

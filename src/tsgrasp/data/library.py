@@ -18,7 +18,7 @@ import numpy as np
 import trimesh
 
 from .grasps import GraspSamplerConfig, ObjectGrasps, read_acronym, sample_object_grasps, write_acronym
-from .objects import ObjectConfig, iter_mesh_dir, load_mesh, make_procedural, split_of
+from .objects import ObjectConfig, iter_mesh_dir, load_mesh, make_procedural, make_random_urdf, split_of
 from .scenes import LibraryObject, compute_stable_poses
 
 log = logging.getLogger(__name__)
@@ -30,6 +30,8 @@ class LibraryConfig:
 
     n_objects: int = 100
     """Procedural objects to make (ignored with mesh_dir or acronym_dir)."""
+    n_random_urdfs: int = 0
+    """Also add this many of pybullet_data's 1 000 random_urdfs (box unions; optional extra `pybullet`)."""
     mesh_dir: Path | None = None
     """A directory of your own meshes (obj/stl/ply/off/glb) to use instead of procedural ones."""
     acronym_dir: Path | None = None
@@ -40,6 +42,8 @@ class LibraryConfig:
     def __post_init__(self) -> None:
         if self.n_objects < 1:
             raise ValueError(f"n_objects must be >= 1, got {self.n_objects}")
+        if not 0 <= self.n_random_urdfs <= 1000:
+            raise ValueError(f"n_random_urdfs must be in [0, 1000], got {self.n_random_urdfs}")
         if self.mesh_dir is not None and self.acronym_dir is not None:
             raise ValueError("give mesh_dir or acronym_dir, not both")
 
@@ -66,8 +70,17 @@ def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: Ob
 
 
 def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path) -> str | None:
-    """Create procedural object ``index`` (or skip it if already on disk); returns its id."""
-    object_id, mesh = make_procedural(index, seed, cfg.objects)
+    """Create object ``index`` (or skip it if already on disk); returns its id.
+
+    Indices below ``n_objects`` are procedural; the next ``n_random_urdfs`` are pybullet's random_urdfs.
+    """
+    if index >= cfg.n_objects:
+        made = make_random_urdf(index - cfg.n_objects, cfg.objects)
+        if made is None:
+            return None
+        object_id, mesh = made
+    else:
+        object_id, mesh = make_procedural(index, seed, cfg.objects)
     if (out_dir / f"{object_id}.h5").exists():
         return object_id
     grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, index]), cfg.grasps)

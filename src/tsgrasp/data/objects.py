@@ -189,6 +189,38 @@ def make_procedural(object_id: int, seed: int, cfg: ObjectConfig = ObjectConfig(
     raise RuntimeError(f"could not make a graspable {family} for id {object_id}")
 
 
+def random_urdf_dir() -> Path:
+    """pybullet_data's ``random_urdfs`` folder (optional extra ``pybullet``)."""
+    try:
+        import pybullet_data
+    except ImportError as err:
+        raise ValueError("random_urdfs objects need the optional extra: pip install 'tsgrasp[pybullet]'") from err
+    return Path(pybullet_data.getDataPath()) / "random_urdfs"
+
+
+def make_random_urdf(index: int, cfg: ObjectConfig = ObjectConfig()) -> tuple[str, trimesh.Trimesh] | None:
+    """Object ``index`` (0–999) of pybullet's random_urdfs: its overlapping boxes boolean-unioned into one
+    watertight mesh, scaled to the gripper. ``None`` (with a logged reason) when the mesh is unusable."""
+    name = f"{index:03d}"
+    path = random_urdf_dir() / name / f"{name}.obj"
+    mesh = load_mesh(path)
+    if mesh is None:
+        return None
+    parts = mesh.split(only_watertight=False)
+    if len(parts) > 1:
+        try:
+            mesh = trimesh.boolean.union(list(parts))
+        except Exception as err:  # noqa: BLE001 - a failed union means "skip this object"
+            log.warning("skipping %s: boolean union of %d parts failed (%s)", path, len(parts), err)
+            return None
+    reason = check_mesh(mesh, name)
+    fitted = fit_to_gripper(mesh, cfg) if reason is None else None
+    if fitted is None:
+        log.warning("skipping %s: %s", path, reason or "cannot be scaled to fit the gripper")
+        return None
+    return f"urdf_{name}", fitted
+
+
 def iter_mesh_dir(root: Path, cfg: ObjectConfig = ObjectConfig(),
                   rescale: bool = True) -> Iterator[tuple[str, trimesh.Trimesh]]:
     """Yield ``(id, mesh)`` for every mesh file under ``root``; broken files are skipped with a logged reason."""
