@@ -124,6 +124,10 @@ class StreamConfig:
     """Where to write every frame's grasps."""
     model: str = "tsgrasp-4"
     """Shipped model: tsgrasp-4, tsgrasp-1 or contact-graspnet."""
+    training_crop: bool = True
+    """Use the model's training points-per-frame and tabletop workspace (world frame with the table top at z = 0,
+    centred on the origin, as generated clips have). Turn off for your own world frames and set
+    --detector.workspace instead."""
     detector: DetectorConfig = DetectorConfig()
 
 
@@ -144,7 +148,7 @@ def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.stream.run import detector_for, save_results, stream_recording
 
     rec = read_recording(cfg.input)
-    detector = detector_for(cfg.model, cfg.detector)
+    detector = detector_for(cfg.model, cfg.detector, training_crop=cfg.training_crop)
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
         results = stream_recording(detector, rec, lambda i, r: bar.update(task, completed=i + 1))

@@ -73,6 +73,7 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     state = {k: v.float() if v.is_floating_point() else v for k, v in stored.items()}
     model.load_state_dict(state)
     model.pretrained_name = name
+    model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     return model.to(device).eval()
 
 
@@ -91,7 +92,7 @@ def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights
              for k, v in tensors.items() if k.startswith(prefix)}
     run_cfg = json.loads((Path(run_dir) / "config.json").read_text())
     meta = {"name": name, "model_type": run_cfg["model_type"], "model_config": run_cfg["preset"]["model"],
-            "preset": run_cfg["preset"]["name"], **record}
+            "data_config": run_cfg["preset"]["data"], "preset": run_cfg["preset"]["name"], **record}
     for suffix, write in ((".safetensors", lambda p: save_file(state, str(p))),
                           (".json", lambda p: p.write_text(json.dumps(meta, indent=2))),
                           (".md", lambda p: p.write_text(card))):

@@ -99,7 +99,18 @@ def demo_recording(cfg: DemoSceneConfig = DemoSceneConfig()) -> tuple[Recording,
     return Recording.from_metres(depth, render.camera.K, poses), scene
 
 
-def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False) -> GraspDetector:
+def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
+                 training_crop: bool = True) -> GraspDetector:
+    """A detector around a shipped model. With ``training_crop`` the points per frame and the world-frame
+    workspace default to what the model was trained on (the generator's table: top at z = 0, centred on
+    the origin) unless ``cfg`` sets a workspace; point density changes the voxel features, so it matters."""
+    import dataclasses
+
     from ..model.pretrained import load_pretrained
 
-    return GraspDetector(load_pretrained(model_name), cfg, keep_dense=keep_dense)
+    model = load_pretrained(model_name)
+    data = getattr(model, "training_data", {}) or {}
+    if training_crop and data:
+        ws = tuple(data["workspace"]) if data.get("workspace") and cfg.workspace is None else cfg.workspace
+        cfg = dataclasses.replace(cfg, workspace=ws, max_points_per_frame=data["points_per_frame"])
+    return GraspDetector(model, cfg, keep_dense=keep_dense)
