@@ -205,7 +205,8 @@ def run_demo(cfg: DemoConfig) -> None:
     print_latency(results)
     frames = rec.depth[-detector.frames :].astype(np.float32) * rec.depth_unit
     path = plot_detections(frames, last.all_points_cam, last.all_confidences, last.poses_cam, last.widths, cfg.out,
-                           title=f"{cfg.model}: {len(last)} grasps, newest frame")
+                           T_world_cam=rec.T_world_cams[-1],
+                           title=f"{cfg.model}: newest frame coloured by confidence, top {min(40, len(last))} grasps")
     console.print(f"figure written to {path}")
     if logger is not None:
         console.print(f"rerun recording written to {cfg.rerun_file}")

@@ -109,11 +109,12 @@ def plot_example(example: dict, path: Path, max_grasps: int = 60, title: str = "
 
 
 def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.ndarray, poses_cam: np.ndarray,
-                    widths: np.ndarray, path: Path, title: str = "", max_grasps: int = 40) -> Path:
+                    widths: np.ndarray, path: Path, T_world_cam: np.ndarray | None = None, title: str = "",
+                    max_grasps: int = 40) -> Path:
     """Streaming result figure: the window's depth frames, the newest cloud coloured by confidence and the most
-    confident grasps as gripper wireframes (camera frame, viewed from behind the camera)."""
+    confident grasps as gripper wireframes, drawn in the world frame (z up) when ``T_world_cam`` is given."""
     n = len(depth_frames)
-    cols = min(n, 4)
+    cols = int(np.ceil(np.sqrt(n)))
     rows = int(np.ceil(n / cols))
     fig = plt.figure(figsize=(4 * cols + 9, 4 * max(rows, 2)))
     grid = fig.add_gridspec(max(rows, 2), cols + 2)
@@ -121,21 +122,18 @@ def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.n
         ax = fig.add_subplot(grid[i // cols, i % cols])
         d = np.asarray(d, dtype=float)
         ax.imshow(np.where(d > 0, d, np.nan), cmap="magma")
-        ax.set_title(f"depth frame {i}")
+        ax.set_title(f"depth frame {i - n + 1} (dark = near)" if i < n - 1 else "newest depth frame")
         ax.set_axis_off()
     ax = fig.add_subplot(grid[:, cols:], projection="3d")
-    k = min(max_grasps, len(poses_cam))
-    # camera frame with y down: flip y and z for display so "up" in the picture is up in the image
-    flip = np.diag([1.0, -1.0, -1.0, 1.0])
-    pts = points_cam @ flip[:3, :3].T
+    T = np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, dtype=float)
+    pts = transform_points(T, np.asarray(points_cam, dtype=float))
+    poses = T @ np.asarray(poses_cam, dtype=float)
+    k = min(max_grasps, len(poses))
     if k:
-        centre = np.median(pts[np.argsort(-conf)[: max(50, k)]], axis=0)
-        near = np.linalg.norm(pts - centre, axis=1) < 0.45
-        pts_show, conf_show = pts[near], conf[near]
-    else:
-        pts_show, conf_show = pts, conf
-    plot_cloud_with_grasps(ax, pts_show, conf_show, flip @ poses_cam[:k], widths[:k],
-                           plt.cm.autumn(np.linspace(0, 0.8, max(k, 1)))[:k], title or f"top {k} grasps",
-                           cmap="viridis")
-    ax.view_init(elev=60, azim=-90)
+        centre = np.median(poses[:k, :3, 3], axis=0)
+        near = np.linalg.norm(pts[:, :2] - centre[:2], axis=1) < 0.4
+        pts, conf = pts[near], np.asarray(conf)[near]
+    colors = plt.cm.autumn(np.linspace(0, 0.8, max(k, 1)))[:k]
+    plot_cloud_with_grasps(ax, pts, conf, poses[:k], widths[:k], colors, title or f"top {k} grasps")
+    ax.view_init(elev=35, azim=-60)
     return save_figure(fig, path)
