@@ -98,5 +98,6 @@ def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights
                           (".md", lambda p: p.write_text(card))):
         tmp = root / f".{name}{suffix}.tmp{os.getpid()}"
         write(tmp)
+        os.chmod(tmp, 0o644)  # safetensors creates its file owner-only; weights ship world-readable
         os.replace(tmp, root / f"{name}{suffix}")
     return root / f"{name}.safetensors"
