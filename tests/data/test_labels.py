@@ -23,3 +23,5 @@ def test_batched_shape_and_empty_contacts():
     lab = label_points(pts, np.zeros((0, 2, 3)))
     assert lab.positive.shape == (2, 5) and not lab.positive.any()
     assert (lab.grasp_index == -1).all()
+    far = label_points(np.ones((1, 3)), np.zeros((1, 2, 3)))
+    assert far.grasp_index[0] == -1 and far.width[0] == 0

@@ -6,6 +6,8 @@ Naming: ``T_a_b`` maps points expressed in frame ``b`` into frame ``a``, so comp
 
 from __future__ import annotations
 
+import numpy as np
+
 from . import _backend as B
 from ._backend import Array
 
@@ -54,7 +56,10 @@ def transform_points(T_a_b: Array, points_b: Array) -> Array:
     check_shape(points_b, (3,), "points")
     R = T_a_b[..., :3, :3]
     t = T_a_b[..., None, :3, 3]
-    return points_b @ B.transpose(R) + t
+    Rt = B.transpose(R)
+    if not B.is_torch(Rt):
+        Rt = np.ascontiguousarray(Rt)  # numpy's matmul takes a slow path on a transposed view
+    return points_b @ Rt + t
 
 
 def rotate_vectors(T_a_b: Array, vectors_b: Array) -> Array:
