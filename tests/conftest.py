@@ -1,9 +1,15 @@
 import os
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from hypothesis import HealthCheck, settings
+
+from tsgrasp.data.generate import GenerateConfig, generate
+from tsgrasp.data.grasps import GraspSamplerConfig
+from tsgrasp.data.library import LibraryConfig
+from tsgrasp.data.render import RenderConfig
 
 settings.register_profile(
     "ci", derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow]
@@ -17,3 +23,22 @@ torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
+
+
+def tiny_config(out: Path, **overrides) -> GenerateConfig:
+    """A data set small enough for unit tests: few objects, few candidates, small images."""
+    base = dict(
+        out=out, scenes=3, frames=2, trajectories_per_scene=1, scenes_per_shard=2, seed=3,
+        library=LibraryConfig(n_objects=10, grasps=GraspSamplerConfig(n_candidates=300)),
+        render=RenderConfig(width=96, height=96),
+    )
+    base.update(overrides)
+    return GenerateConfig(**base)
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset(tmp_path_factory) -> GenerateConfig:
+    cfg = tiny_config(tmp_path_factory.mktemp("tiny") / "data")
+    for _ in generate(cfg):
+        pass
+    return cfg

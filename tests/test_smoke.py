@@ -11,7 +11,7 @@ from tsgrasp.model.pretrained import export_pretrained, load_pretrained
 from tsgrasp.train import presets
 from tsgrasp.train.trainer import TrainConfig, train
 
-from .data.conftest import tiny_config
+from .conftest import tiny_config
 from .train.test_trainer import tiny_preset
 
 

@@ -11,7 +11,7 @@ from tsgrasp.data.library import load_library
 from tsgrasp.data.scenes import hits_table
 from tsgrasp.geometry import PandaGripper, invert, transform_points
 
-from .conftest import tiny_config
+from ..conftest import tiny_config
 
 
 def test_layout_and_meta(tiny_dataset):

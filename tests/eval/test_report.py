@@ -14,7 +14,7 @@ from tsgrasp.model.net import TSGraspConfig, TSGraspNet
 from tsgrasp.model.pointnet2 import PointNet2MSGConfig
 from tsgrasp.model.unet import UNetConfig
 
-from ..data.conftest import tiny_config
+from ..conftest import tiny_config
 
 
 def tiny_loader(name: str) -> torch.nn.Module:

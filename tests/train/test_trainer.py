@@ -13,7 +13,7 @@ from tsgrasp.data.generate import generate
 from tsgrasp.train import presets
 from tsgrasp.train.trainer import TrainConfig, train
 
-from ..data.conftest import tiny_config
+from ..conftest import tiny_config
 
 TINY_UNET = presets.UNetConfig(widths=(8, 8, 8, 8, 8, 8, 8, 8), init_dim=8, out_dim=16, stem_kernel=3)
 
@@ -104,3 +104,26 @@ def test_two_process_gloo_run(tmp_path, data_dir):
     assert res.returncode == 0, res.stderr[-3000:]
     assert "WORLD 2 STEPS 2" in res.stdout
     assert (tmp_path / "ddp" / "checkpoints" / "step-0000002.safetensors").exists()
+
+
+def test_cgn_training_steps_reduce_the_loss(data_dir):
+    from tests.model.test_cgn import tiny_cgn
+    from tsgrasp.data.dataset import DatasetConfig, GraspDataset, collate
+    from tsgrasp.model.losses import LossConfig
+    from tsgrasp.train.tasks import build_task
+
+    cfg = tiny_cgn().cfg
+    torch.manual_seed(0)
+    task = build_task(cfg, LossConfig(bce_top_fraction=0.25))
+    ds = GraspDataset(data_dir, "train", DatasetConfig(frames=1, points_per_frame=1500))
+    batch = collate([ds[i] for i in range(2)])
+    opt = torch.optim.Adam(task.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(10):
+        torch.manual_seed(1)  # same resampling every step: the loss is compared on one fixed input
+        loss = task(batch)["total"]
+        losses.append(float(loss.detach()))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert min(losses[-3:]) < losses[0]

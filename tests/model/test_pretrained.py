@@ -1,0 +1,43 @@
+import pytest
+import torch
+
+import tsgrasp
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset
+from tsgrasp.eval.methods import Method
+from tsgrasp.geometry import check_rigid
+from tsgrasp.model.pretrained import available
+
+SHIPPED = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
+
+
+def test_all_three_models_are_shipped():
+    assert set(SHIPPED) <= set(available())
+
+
+@pytest.mark.parametrize("name", SHIPPED)
+def test_load_pretrained_runs_on_a_generated_example(name, tiny_dataset):
+    model = tsgrasp.load_pretrained(name)
+    assert not model.training
+    ds = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=3000))
+    ex = ds[0]
+    window = [ex["points"][t][ex["point_valid"][t]] for t in range(2)]
+    pred = Method(name, model).predict(window, torch.Generator().manual_seed(0))
+    assert pred.conf.shape == (len(window[-1]),)
+    assert torch.isfinite(pred.conf).all() and ((pred.conf >= 0) & (pred.conf <= 1)).all()
+    check_rigid(pred.poses.double().numpy())
+    assert (pred.positions[:, 2] > 0).all()  # camera frame: in front of the camera
+
+
+def test_unknown_model_is_named():
+    with pytest.raises(ValueError, match="no shipped model 'nope'"):
+        tsgrasp.load_pretrained("nope")
+
+
+def test_model_cards_state_validation_ap():
+    from tsgrasp.model.pretrained import WEIGHTS_DIR
+
+    for name in SHIPPED:
+        card = (WEIGHTS_DIR / f"{name}.md").read_text()
+        assert "validation AP" in card and "wall time" in card
+        size = (WEIGHTS_DIR / f"{name}.safetensors").stat().st_size
+        assert size <= 25 * 2**20
