@@ -2,8 +2,10 @@
 
 ``paper`` presets follow the paper (MinkUNet14A widths, 45 000 points per frame, batch as the original).
 ``cpu`` presets are what the shipped weights were trained with on a 2-core CPU in about an hour: a
-narrower U-Net, a 3^D stem (see ``benchmarks/model.py`` for the 5 vs 3 stem timing), fewer points per frame
-and a crop to the tabletop workspace, which raises the share of points that lie on objects.
+narrower U-Net, a 3^D stem (see ``benchmarks/model.py`` for the 5 vs 3 stem timing), 12 000 points per frame
+and a crop to the tabletop workspace, which doubles the share of points that lie on objects (~1 % → ~2 %
+positives), and Adam at 1e-3 instead of the paper's 2.5e-4: the paper's rate is tuned for 100 GPU epochs,
+an hour on a CPU is a few epochs.
 """
 
 from __future__ import annotations
