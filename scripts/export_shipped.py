@@ -50,8 +50,11 @@ workspace crop {p['data']['workspace']}) |
 ADD-S {extra.get('val_adds', float('nan')):.4f}, width {extra.get('val_width', float('nan')):.4f}) |
 | validation AP (point level) | {extra.get('val_ap', float('nan')):.4f} |
 
-Numbers are measured by the run itself (final validation at its last step). Weights are stored in fp16
-and loaded as fp32 by `tsgrasp.load_pretrained("{name}")`.
+Numbers are measured by the run itself (final validation at its last step). Validation AP is over the
+points the model predicts at: every point for TSGrasp, the FPS prediction points for Contact-GraspNet, so
+it does not compare methods; `tsgrasp evaluate` scores all of them on the same points. Other jobs (tests,
+a benchmark) shared the machine for part of the run. Weights are stored in fp16 and loaded as fp32 by
+`tsgrasp.load_pretrained("{name}")`.
 """
 
 
