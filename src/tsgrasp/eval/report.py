@@ -65,11 +65,17 @@ def write_curves_csv(results: dict, path: Path) -> None:
     os.replace(tmp, path)
 
 
+def at_threshold(results: dict, values: list[float], th: float = 0.5) -> float:
+    """A curve's value at the threshold closest to ``th``."""
+    return float(values[int(np.argmin(np.abs(np.asarray(results["thresholds"]) - th)))])
+
+
 def summary_rows(results: dict) -> list[dict]:
     rows = []
     for name, m in results["methods"].items():
         row = {"method": name, "ap": m["ap"], "time_mean_s": m["time_mean_s"], "time_std_s": m["time_std_s"],
-               "max_coverage": float(np.nanmax(m["coverage"]))}
+               "success_at_0.5": at_threshold(results, m["precision"]),
+               "coverage_at_0.5": at_threshold(results, m["coverage"])}
         cons = results.get("consistency", {}).get(name)
         if cons:
             row.update({"consistency_rmse": cons["rmse"], "consistency_rmse_shared": cons["rmse_shared"]})
@@ -98,13 +104,14 @@ def write_report(results: dict, out: Path) -> Path:
         "newest frame's points (labels: within 5 mm of a contact of a positive scene grasp). Curves sum counts over "
         "frames (micro average).",
         "",
-        "| method | AP | max coverage | time per frame (s) | consistency RMSE (all cells) | RMSE (shared cells) |",
-        "|---|---|---|---|---|---|",
+        "| method | AP | success @ 0.5 | coverage @ 0.5 | time per frame (s) | consistency RMSE (all cells) "
+        "| RMSE (shared cells) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         cons = (f"{r['consistency_rmse']:.4f} | {r['consistency_rmse_shared']:.4f}"
                 if "consistency_rmse" in r else "– | –")
-        lines.append(f"| {r['method']} | {r['ap']:.4f} | {r['max_coverage']:.4f} | "
+        lines.append(f"| {r['method']} | {r['ap']:.4f} | {r['success_at_0.5']:.4f} | {r['coverage_at_0.5']:.4f} | "
                      f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f} | {cons} |")
     lines += [
         "",
