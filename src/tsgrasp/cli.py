@@ -118,7 +118,7 @@ def run_train(cfg: TrainConfig) -> None:
 class StreamConfig:
     """Run streaming grasp detection over a recorded depth video and save the grasps."""
 
-    input: Path
+    input: tyro.conf.Positional[Path]
     """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording)."""
     out: Path = Path("grasps.npz")
     """Where to write every frame's grasps."""
