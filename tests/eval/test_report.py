@@ -69,3 +69,17 @@ def test_consistency_counts_one_sided_cells_as_zero():
     assert (n_all, n_shared) == (2, 1)
     assert r_shared == pytest.approx(0.2)
     assert r_all == pytest.approx(np.sqrt((0.2**2 + 1.0**2) / 2))
+
+
+def test_objects_dir_generates_scenes_on_the_fly(tmp_path):
+    import trimesh
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=[0.05, 0.08, 0.12]).export(meshes / "box.stl")
+    trimesh.creation.cylinder(radius=0.03, height=0.1).export(meshes / "can.obj")
+    cfg = EvaluateConfig(data=None, objects=meshes, out=tmp_path / "report", methods=("tsgrasp-1",), scenes=1,
+                         points_per_frame=1500, warmup=0, n_thresholds=20, consistency=ConsistencyConfig(enabled=False))
+    results = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
+    assert results["frames"] == 1 and "tsgrasp-1" in results["methods"]
+    assert (tmp_path / "report" / "scenes" / "meta.json").exists()
