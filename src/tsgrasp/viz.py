@@ -75,20 +75,25 @@ def save_figure(fig, path: Path) -> Path:
     return path
 
 
-def plot_example(example: dict, path: Path, max_grasps: int = 60, title: str = "") -> Path:
-    """Preview of one data-set example: depth frames, the fused cloud coloured by label, GT grasps."""
-    depth_frames = example["depth"]
+def depth_grid_with_3d(depth_frames: np.ndarray):
+    """A figure with the depth frames in a grid on the left and a 3-D axis on the right; returns both."""
     n = len(depth_frames)
     cols = int(np.ceil(np.sqrt(n)))
     rows = int(np.ceil(n / cols))
-    fig = plt.figure(figsize=(5 * cols + 9, 4.5 * max(rows, 2)))
+    fig = plt.figure(figsize=(4.5 * cols + 9, 4.2 * max(rows, 2)))
     grid = fig.add_gridspec(max(rows, 2), cols + 2)
     for i, d in enumerate(depth_frames):
         ax = fig.add_subplot(grid[i // cols, i % cols])
+        d = np.asarray(d, dtype=float)
         ax.imshow(np.where(d > 0, d, np.nan), cmap="magma")
-        ax.set_title(f"depth frame {i} (dark = near)")
+        ax.set_title(f"depth frame {i - n + 1} (dark = near)" if i < n - 1 else "newest depth frame (dark = near)")
         ax.set_axis_off()
-    ax = fig.add_subplot(grid[:, cols:], projection="3d")
+    return fig, fig.add_subplot(grid[:, cols:], projection="3d")
+
+
+def plot_example(example: dict, path: Path, max_grasps: int = 60, title: str = "") -> Path:
+    """Preview of one data-set example: depth frames, the fused cloud coloured by label, GT grasps."""
+    fig, ax = depth_grid_with_3d(example["depth"])
     # the scene is drawn in the world frame (z up), cropped to where the grasps are, so objects fill the view
     T_world_latest = example["T_world_latest"]
     pts = transform_points(T_world_latest, example["points"].reshape(-1, 3))
@@ -113,18 +118,7 @@ def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.n
                     max_grasps: int = 40) -> Path:
     """Streaming result figure: the window's depth frames, the newest cloud coloured by confidence and the most
     confident grasps as gripper wireframes, drawn in the world frame (z up) when ``T_world_cam`` is given."""
-    n = len(depth_frames)
-    cols = int(np.ceil(np.sqrt(n)))
-    rows = int(np.ceil(n / cols))
-    fig = plt.figure(figsize=(4 * cols + 9, 4 * max(rows, 2)))
-    grid = fig.add_gridspec(max(rows, 2), cols + 2)
-    for i, d in enumerate(depth_frames):
-        ax = fig.add_subplot(grid[i // cols, i % cols])
-        d = np.asarray(d, dtype=float)
-        ax.imshow(np.where(d > 0, d, np.nan), cmap="magma")
-        ax.set_title(f"depth frame {i - n + 1} (dark = near)" if i < n - 1 else "newest depth frame")
-        ax.set_axis_off()
-    ax = fig.add_subplot(grid[:, cols:], projection="3d")
+    fig, ax = depth_grid_with_3d(depth_frames)
     T = np.eye(4) if T_world_cam is None else np.asarray(T_world_cam, dtype=float)
     pts = transform_points(T, np.asarray(points_cam, dtype=float))
     poses = T @ np.asarray(poses_cam, dtype=float)
