@@ -145,3 +145,33 @@ def test_sensor_augmentation_changes_depth(tiny_dataset):
     assert not torch.equal(plain["points"], noisy["points"])
     with pytest.raises(ValueError, match="sensor must be"):
         DatasetConfig(sensor="lidar")
+
+
+def test_generate_from_a_real_acronym_layout_tree(tmp_path):
+    """A miniature ACRONYM tree (grasps/*.h5 + meshes/...) goes through the same generator."""
+    import trimesh
+
+    from tsgrasp.data.library import LibraryConfig
+
+    root = tmp_path / "acronym"
+    (root / "grasps").mkdir(parents=True)
+    (root / "meshes" / "Box").mkdir(parents=True)
+    trimesh.creation.box(extents=[4.0, 8.0, 10.0]).export(root / "meshes" / "Box" / "abc.obj")  # centimetres
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[0, :3, 3] = [0, 0, -0.1034]  # approach +z, closes across the 4 cm side
+    # closes along z across the 10 cm side (approach +x): the pads start inside the box, no valid contacts
+    T[1, :3, :3] = np.array([[0, 0, 1.0], [0, -1.0, 0], [1.0, 0, 0]]).T
+    T[1, :3, 3] = [-0.1034, 0, 0]
+    with h5py.File(root / "grasps" / "Box_abc_0.01.h5", "w") as f:
+        f["object/file"] = np.bytes_("meshes/Box/abc.obj")
+        f["object/scale"] = 0.01
+        f["grasps/transforms"] = T
+        f["grasps/qualities/flex/object_in_gripper"] = np.array([1, 1])
+    cfg = tiny_config(tmp_path / "out", scenes=1, library=LibraryConfig(acronym_dir=root), object_split=False)
+    for _ in generate(cfg):
+        pass
+    lib = load_library(cfg.out / "objects")
+    assert [o.object_id for o in lib] == ["Box_abc_0.01"]
+    assert np.allclose(lib[0].mesh.extents, [0.04, 0.08, 0.1])
+    assert lib[0].grasps.positives.transforms.shape == (1, 4, 4)  # the second grasp has no valid contacts
+    assert shard_path(cfg.out, 0).exists()
