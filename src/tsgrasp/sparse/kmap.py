@@ -158,6 +158,31 @@ class CoordIndex:
             out[k] = torch.where(self.sorted_keys[pos] == q, self.order[pos], -1)
         return out
 
+    def find_pairs(self, base: Tensor, shifts: Tensor) -> tuple[list[Tensor], list[Tensor]]:
+        """Per offset ``k``: the rows found for ``base + shifts[k]`` and the query indices that matched.
+
+        With the table backend each offset is looked up and compacted while its ``Q`` results are still in
+        cache, instead of writing the whole ``K x Q`` result and scanning it again (measured faster).
+        """
+        K, Q = shifts.shape[0], base.shape[0]
+        if self.backend != "table" or K == 0 or Q == 0 or self.n == 0:
+            found = self.find(base, shifts)
+            rows = [(f >= 0).nonzero()[:, 0] for f in found]
+            return [f[r].long() for f, r in zip(found, rows, strict=True)], rows
+        dtype = torch.int32 if self.n < 2**31 else torch.long
+        table = _scratch_table(self.layout.volume, dtype, base.device)
+        table[self.keys] = torch.arange(self.n, dtype=dtype, device=base.device)
+        hits, rows = [], []
+        try:
+            for shift in shifts.tolist():
+                f = torch.take(table, base + shift)
+                r = (f >= 0).nonzero()[:, 0]
+                hits.append(f[r].long())
+                rows.append(r)
+        finally:
+            table[self.keys] = -1
+        return hits, rows
+
 
 _scratch = threading.local()
 
@@ -304,25 +329,12 @@ def _bounds(counts: list[int]) -> tuple[int, ...]:
     return tuple(itertools.accumulate(counts, initial=0))
 
 
-def _pairs(found: Tensor) -> tuple[Tensor, Tensor, list[int]]:
-    """From ``found (K, Q)`` rows or -1: matched ``(found rows, query rows, count per k)`` in k-major order."""
-    hit = found >= 0
-    flat = hit.view(-1).nonzero()[:, 0]
-    counts = hit.sum(1).tolist()
-    return found.view(-1)[flat].long(), flat % found.shape[1], counts
-
-
-def _reverse_segments(values: Tensor, counts: list[int]) -> Tensor:
-    """``values`` split into consecutive segments of ``counts``, the segments in reverse order (one scatter)."""
-    if not counts:
-        return values
-    c = torch.tensor(counts, device=values.device)
-    end = c.cumsum(0)
-    seg = torch.repeat_interleave(torch.arange(len(counts), device=values.device), c, output_size=values.shape[0])
-    dest = torch.arange(values.shape[0], device=values.device) + (end[-1] - end - (end - c))[seg]
-    out = torch.empty_like(values)
-    out[dest] = values
-    return out
+def _concat_pairs(hits: list[Tensor], rows: list[Tensor], device: torch.device) -> tuple[Tensor, Tensor, list[int]]:
+    """Per-offset pair lists → concatenated ``(found rows, query rows, count per k)`` in k-major order."""
+    if not rows:
+        empty = torch.empty(0, dtype=torch.long, device=device)
+        return empty, empty, []
+    return torch.cat(hits), torch.cat(rows), [len(r) for r in rows]
 
 
 def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "auto") -> KernelMap:
@@ -335,13 +347,15 @@ def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "a
         return KernelMap(empty, empty, (0,) * (K + 1), 0, 0)
     index = coord_index(cache, kernel_size - 1 if kernel_size % 2 == 0 else kernel_size // 2, backend)
     if kernel_size % 2 == 0:
-        found, rows, counts = _pairs(index.find(index.keys, index.layout.shift(offsets)))
+        found, rows, counts = _concat_pairs(*index.find_pairs(index.keys, index.layout.shift(offsets)), device)
         return KernelMap(found, rows, _bounds(counts), n, n)
-    # Odd kernels are symmetric: offset K-1-k is -d_k, whose pairs are those of d_k swapped. Query half.
+    # Odd kernels are symmetric: offset K-1-k is -d_k, whose pairs are those of d_k swapped. Query half; the
+    # mirrored half is the same per-offset lists in reverse order with in and out exchanged.
     centre = K // 2
-    found, rows, counts = _pairs(index.find(index.keys, index.layout.shift(offsets[centre + 1 :])))
-    in_idx = torch.cat([_reverse_segments(rows, counts), found])
-    out_idx = torch.cat([_reverse_segments(found, counts), rows])
+    hits, rows = index.find_pairs(index.keys, index.layout.shift(offsets[centre + 1 :]))
+    counts = [len(r) for r in rows]
+    in_idx = torch.cat([*rows[::-1], *hits]) if rows else torch.empty(0, dtype=torch.long, device=device)
+    out_idx = torch.cat([*hits[::-1], *rows]) if rows else torch.empty(0, dtype=torch.long, device=device)
     return KernelMap(in_idx, out_idx, _bounds([*counts[::-1], 0, *counts]), n, n, identity=centre, symmetric=True)
 
 
@@ -389,7 +403,7 @@ def build_strided_map(
     lo[1:] -= dmax
     hi[1:] -= dmin
     keep = ((base >= lo) & (base <= hi)).all(1).nonzero()[:, 0]
-    found, rows, counts = _pairs(index.find(lay.pack(base[keep]), lay.shift(offsets)))
+    found, rows, counts = _concat_pairs(*index.find_pairs(lay.pack(base[keep]), lay.shift(offsets)), device)
     return KernelMap(found, keep[rows], _bounds(counts), n_in, n_out)
 
 
