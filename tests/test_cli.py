@@ -21,3 +21,16 @@ def test_export_then_stream_a_clip(tmp_path, tiny_dataset):
     main(["stream", str(clip), "--out", str(out), "--model", "tsgrasp-1"])
     z = np.load(out)
     assert len(z["stamps"]) == 2 and z["poses_cam"].shape[1:] == (4, 4)
+
+
+def test_atomic_path_leaves_no_partial_file(tmp_path):
+    from tsgrasp.atomic import atomic_path
+
+    target = tmp_path / "out.json"
+    with pytest.raises(RuntimeError), atomic_path(target) as tmp:
+        tmp.write_text("half")
+        raise RuntimeError("writer died")
+    assert not target.exists() and not list(tmp_path.iterdir())
+    with atomic_path(target) as tmp:
+        tmp.write_text("whole")
+    assert target.read_text() == "whole"

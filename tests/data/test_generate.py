@@ -100,7 +100,9 @@ def test_killed_worker_leaves_no_complete_shard_and_rerun_finishes(tmp_path, mon
         for _ in generate(cfg):
             pass
     assert not shard_path(cfg.out, 0).exists()
-    assert list((cfg.out / "shards").glob(".*.tmp*"))  # the partial file is there, under a temp name
+    # a SIGKILLed worker cannot clean up: its partial file stays under the temp name, never the final one
+    stale = cfg.out / "shards" / ".shard-00000.h5.tmp99999.h5"
+    stale.write_bytes(b"partial")
     monkeypatch.setattr(shards, "depth_to_uint16", real)
     events = list(generate(cfg))
     assert shard_path(cfg.out, 0).exists() and shard_path(cfg.out, 1).exists()

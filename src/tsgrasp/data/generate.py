@@ -16,7 +16,6 @@ import dataclasses
 import json
 import logging
 import multiprocessing as mp
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,6 +24,7 @@ import numpy as np
 
 import tsgrasp
 
+from ..atomic import write_text_atomic
 from ..geometry import OrbitConfig, sample_orbit
 from .library import LibraryConfig, import_acronym, import_user_meshes, load_library, make_library_object
 from .objects import split_of
@@ -91,12 +91,6 @@ class Progress:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-def write_json_atomic(path: Path, obj: dict) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True))
-    os.replace(tmp, path)
-
-
 def check_meta(cfg: GenerateConfig) -> None:
     """Write ``meta.json`` or, when resuming, refuse a config that would mix two data sets."""
     meta_path = cfg.out / "meta.json"
@@ -109,7 +103,7 @@ def check_meta(cfg: GenerateConfig) -> None:
             raise ValueError(f"{cfg.out} was generated with a different config (differs in {diff}); "
                              "use a new --out directory")
     meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": 1}
-    write_json_atomic(meta_path, meta)
+    write_text_atomic(meta_path, json.dumps(meta, indent=2, sort_keys=True))
 
 
 def scene_split(cfg: GenerateConfig, index: int) -> str:

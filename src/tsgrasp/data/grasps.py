@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import numpy as np
 import torch
 import trimesh
 
+from ..atomic import atomic_path
 from ..geometry import PANDA_MAX_WIDTH, PandaGripper, contacts_from_grasp, transform_points
 from ..geometry.grasp import grasp_rotation
 
@@ -183,15 +183,17 @@ def sample_object_grasps(mesh: trimesh.Trimesh, rng: np.random.Generator,
 
 def write_acronym(path: Path, grasps: ObjectGrasps, mesh_file: str, scale: float = 1.0) -> None:
     """Write grasps in the ACRONYM layout (+ ``grasps/contact_points``), atomically (temp name, rename)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + f".tmp{os.getpid()}")
-    with h5py.File(tmp, "w") as f:
-        f["object/file"] = mesh_file
-        f["object/scale"] = float(scale)
-        f["grasps/transforms"] = grasps.transforms.astype(np.float64)
-        f["grasps/qualities/flex/object_in_gripper"] = grasps.success.astype(np.int64)
-        f["grasps/contact_points"] = grasps.contacts.astype(np.float32)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
+        fill_acronym(f, grasps, mesh_file, scale)
+
+
+def fill_acronym(f: h5py.File, grasps: ObjectGrasps, mesh_file: str, scale: float = 1.0) -> None:
+    """Write the ACRONYM datasets into an open file (``write_acronym`` wraps this atomically)."""
+    f["object/file"] = mesh_file
+    f["object/scale"] = float(scale)
+    f["grasps/transforms"] = grasps.transforms.astype(np.float64)
+    f["grasps/qualities/flex/object_in_gripper"] = grasps.success.astype(np.int64)
+    f["grasps/contact_points"] = grasps.contacts.astype(np.float32)
 
 
 def read_acronym(path: Path, mesh: trimesh.Trimesh | None = None,

@@ -8,7 +8,6 @@ written under a temporary name and renamed, so a killed worker never leaves a fi
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -17,7 +16,8 @@ import h5py
 import numpy as np
 import trimesh
 
-from .grasps import GraspSamplerConfig, ObjectGrasps, read_acronym, sample_object_grasps, write_acronym
+from ..atomic import atomic_path
+from .grasps import GraspSamplerConfig, ObjectGrasps, fill_acronym, read_acronym, sample_object_grasps
 from .objects import ObjectConfig, iter_mesh_dir, load_mesh, make_procedural, make_random_urdf, split_of
 from .scenes import LibraryObject, compute_stable_poses
 
@@ -48,24 +48,17 @@ class LibraryConfig:
             raise ValueError("give mesh_dir or acronym_dir, not both")
 
 
-def write_stable_poses(h5_path: Path, poses: np.ndarray, probs: np.ndarray) -> None:
-    with h5py.File(h5_path, "a") as f:
-        f["object/stable_poses"] = poses
-        f["object/stable_probs"] = probs
-
-
 def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps) -> Path:
     """Write mesh + grasp file for one object atomically; returns the h5 path."""
     mesh_path = out_dir / f"{object_id}.ply"
-    tmp_mesh = out_dir / f".{object_id}.ply.tmp{os.getpid()}"
-    mesh.export(tmp_mesh, file_type="ply")
-    os.replace(tmp_mesh, mesh_path)
+    with atomic_path(mesh_path) as tmp:
+        mesh.export(tmp, file_type="ply")
     poses, probs = compute_stable_poses(mesh)
     h5_path = out_dir / f"{object_id}.h5"
-    tmp = out_dir / f".{object_id}.h5.tmp{os.getpid()}"
-    write_acronym(tmp, grasps, mesh_path.name)
-    write_stable_poses(tmp, poses, probs)
-    os.replace(tmp, h5_path)
+    with atomic_path(h5_path) as tmp, h5py.File(tmp, "w") as f:
+        fill_acronym(f, grasps, mesh_path.name)
+        f["object/stable_poses"] = poses
+        f["object/stable_probs"] = probs
     return h5_path
 
 

@@ -13,13 +13,13 @@ Depth is stored as integers of 0.1 mm, never float16 (whose step is 1 mm at 1 m 
 
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import h5py
 import numpy as np
 
+from ..atomic import atomic_path
 from ..geometry import depth_from_uint16, depth_to_uint16
 from .scenes import Scene
 
@@ -44,9 +44,7 @@ class SceneRecord:
 
 def write_shard(path: Path, records: list[SceneRecord]) -> None:
     """Write scenes to ``path`` under a temporary name, then rename: no partial shard looks complete."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with h5py.File(tmp, "w") as f:
+    with atomic_path(path) as tmp, h5py.File(tmp, "w") as f:
         f.attrs["format"] = FORMAT
         f.attrs["version"] = 1
         for rec in records:
@@ -65,7 +63,6 @@ def write_shard(path: Path, records: list[SceneRecord]) -> None:
                                  compression_opts=1, chunks=(1, *tr.depth.shape[1:]))
                 t["T_world_cams"] = tr.T_world_cams
                 t["K"] = tr.K
-    os.replace(tmp, path)
 
 
 def list_examples(path: Path, split: str | None) -> list[tuple[str, str, int]]:

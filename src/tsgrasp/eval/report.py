@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path, write_text_atomic
 from ..viz import plt, save_figure
 
 COLORS = {"tsgrasp-4": "tab:blue", "tsgrasp-1": "tab:orange", "contact-graspnet": "tab:green"}
@@ -48,21 +48,13 @@ def plot_timing(results: dict, path: Path) -> Path:
     return save_figure(fig, path)
 
 
-def write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def write_curves_csv(results: dict, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with tmp.open("w", newline="") as f:
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["method", "threshold", "precision", "recall", "coverage"])
         for name, m in results["methods"].items():
             for row in zip(results["thresholds"], m["precision"], m["recall"], m["coverage"], strict=True):
                 w.writerow([name, *row])
-    os.replace(tmp, path)
 
 
 def at_threshold(results: dict, values: list[float], th: float = 0.5) -> float:
@@ -92,7 +84,7 @@ def write_report(results: dict, out: Path) -> Path:
     plot_timing(results, out / "inference_time.png")
     write_curves_csv(results, out / "curves.csv")
     rows = summary_rows(results)
-    write_atomic(out / "metrics.json", json.dumps({"summary": rows, **results}, indent=1))
+    write_text_atomic(out / "metrics.json", json.dumps({"summary": rows, **results}, indent=1))
     cfg = results["config"]
     lines = [
         "# tsgrasp evaluation report",
@@ -141,5 +133,5 @@ def write_report(results: dict, out: Path) -> Path:
         for name, c in results["consistency"].items():
             lines.append(f"| {name} | {c['rmse']:.4f} | {c['rmse_shared']:.4f} | {c['cells']} | {c['shared_cells']} |")
     path = out / "report.md"
-    write_atomic(path, "\n".join(lines) + "\n")
+    write_text_atomic(path, "\n".join(lines) + "\n")
     return path

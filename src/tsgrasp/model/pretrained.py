@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import types
 import typing
 from pathlib import Path
@@ -18,6 +17,7 @@ import torch
 from safetensors.torch import load_file, save_file
 from torch import nn
 
+from ..atomic import atomic_path
 from .cgn import CGNConfig, ContactGraspNet
 from .net import TSGraspConfig, TSGraspNet
 
@@ -96,8 +96,7 @@ def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights
     for suffix, write in ((".safetensors", lambda p: save_file(state, str(p))),
                           (".json", lambda p: p.write_text(json.dumps(meta, indent=2))),
                           (".md", lambda p: p.write_text(card))):
-        tmp = root / f".{name}{suffix}.tmp{os.getpid()}"
-        write(tmp)
-        os.chmod(tmp, 0o644)  # safetensors creates its file owner-only; weights ship world-readable
-        os.replace(tmp, root / f"{name}{suffix}")
+        # 0o644: safetensors creates its file owner-only; weights ship world-readable
+        with atomic_path(root / f"{name}{suffix}", mode=0o644) as tmp:
+            write(tmp)
     return root / f"{name}.safetensors"

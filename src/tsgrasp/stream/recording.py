@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from ..atomic import atomic_path
 from ..geometry import depth_to_uint16
 
 FORMAT = "tsgrasp-recording"
@@ -67,10 +68,9 @@ def write_recording(rec: Recording, path: Path) -> Path:
     """Write ``rec`` to ``path``: a ``.npz`` file if the name ends so, else a PNG directory."""
     path = Path(path)
     if path.suffix == ".npz":
-        tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
-        np.savez_compressed(tmp, depth=rec.depth, K=rec.K, T_world_cams=rec.T_world_cams, stamps=rec.stamps,
-                            depth_unit=np.float64(rec.depth_unit))
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            np.savez_compressed(tmp, depth=rec.depth, K=rec.K, T_world_cams=rec.T_world_cams, stamps=rec.stamps,
+                                depth_unit=np.float64(rec.depth_unit))
         return path
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import logging
-import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from ..atomic import atomic_path
 from ..geometry import OrbitConfig, sample_orbit
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
@@ -47,12 +47,11 @@ def save_results(results: list[Grasps], path: Path) -> Path:
     def cat(attr: str, shape: tuple[int, ...]) -> np.ndarray:
         parts = [getattr(r, attr) for r in results]
         return np.concatenate(parts) if parts else np.zeros((0, *shape))
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.npz")
-    np.savez_compressed(tmp, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
-                        poses_world=cat("poses_world", (4, 4)), widths=cat("widths", ()),
-                        confidences=cat("confidences", ()), contacts_cam=cat("contacts_cam", (3,)),
-                        stamps=np.array([r.stamp for r in results]))
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
+                            poses_world=cat("poses_world", (4, 4)), widths=cat("widths", ()),
+                            confidences=cat("confidences", ()), contacts_cam=cat("contacts_cam", (3,)),
+                            stamps=np.array([r.stamp for r in results]))
     return path
 
 

@@ -9,17 +9,17 @@ last, so a crash mid-save leaves the previous checkpoint as the one to resume fr
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import torch
 from safetensors.torch import load_file, save_file
 
+from ..atomic import atomic_path
+
 
 def _atomic(path: Path, write) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        write(tmp)
 
 
 def save_checkpoint(run_dir: Path, step: int, epoch: int, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
