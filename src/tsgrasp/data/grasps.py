@@ -22,7 +22,7 @@ import torch
 import trimesh
 
 from ..atomic import atomic_path
-from ..geometry import PANDA_MAX_WIDTH, PandaGripper, contacts_from_grasp, transform_points
+from ..geometry import PANDA_MAX_WIDTH, PandaGripper, transform_points
 from ..geometry.grasp import grasp_rotation
 
 log = logging.getLogger(__name__)
@@ -220,8 +220,3 @@ def read_acronym(path: Path, mesh: trimesh.Trimesh | None = None,
             raise ValueError(f"{path} has no grasps/contact_points; pass its mesh to compute them")
         contacts, _ = finger_contacts(mesh, T, gripper)
     return ObjectGrasps(T, success, contacts), mesh_file, scale
-
-
-def contacts_of_grasps(T_obj_grasp: np.ndarray, widths: np.ndarray) -> np.ndarray:
-    """Pad positions ``(M, 2, 3)`` of closed grasps; a convenience for hand-made test scenes."""
-    return contacts_from_grasp(T_obj_grasp, widths)

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -258,8 +257,3 @@ def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh | None:
     if scale != 1.0:
         loaded.apply_scale(scale)
     return loaded
-
-
-def support_footprint_radius(mesh: trimesh.Trimesh) -> float:
-    """Radius of the smallest origin-centred circle holding the mesh's xy projection."""
-    return float(math.sqrt((mesh.vertices[:, :2] ** 2).sum(axis=1).max()))

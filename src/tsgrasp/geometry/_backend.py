@@ -62,14 +62,6 @@ def stack(xs: list[Array], axis: int) -> Array:
     return torch.stack(xs, dim=axis) if is_torch(xs[0]) else np.stack(xs, axis=axis)
 
 
-def concat(xs: list[Array], axis: int) -> Array:
-    return torch.cat(xs, dim=axis) if is_torch(xs[0]) else np.concatenate(xs, axis=axis)
-
-
-def zeros(shape: tuple[int, ...], like: Array) -> Array:
-    if is_torch(like):
-        return torch.zeros(shape, dtype=like.dtype, device=like.device)
-    return np.zeros(shape, dtype=like.dtype)
 
 
 def eye4(batch_shape: tuple[int, ...], like: Array) -> Array:

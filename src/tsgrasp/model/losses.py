@@ -14,7 +14,7 @@ import torch
 from torch import Tensor
 from torch.nn import functional as F
 
-from ..geometry import CONTROL_POINTS, SYMMETRIC_CONTROL_POINTS, grasp_from_contact
+from ..geometry import control_points, grasp_from_contact
 from .heads import WIDTH_BIN_WEIGHTS, width_to_bin
 
 
@@ -49,18 +49,10 @@ def bce_loss(logit: Tensor, label: Tensor, top_fraction: float) -> Tensor:
     return per_point.mean()
 
 
-def control_points_of(T: Tensor) -> tuple[Tensor, Tensor]:
-    """Control points ``(..., 5, 3)`` of poses ``(..., 4, 4)`` and of their finger-swapped twins."""
-    cp = torch.as_tensor(CONTROL_POINTS, dtype=T.dtype, device=T.device)
-    cps = torch.as_tensor(SYMMETRIC_CONTROL_POINTS, dtype=T.dtype, device=T.device)
-    R, t = T[..., :3, :3], T[..., None, :3, 3]
-    return cp @ R.transpose(-1, -2) + t, cps @ R.transpose(-1, -2) + t
-
-
 def adds_distance(T_pred: Tensor, T_gt: Tensor) -> Tensor:
     """Symmetric ADD-S: ``min`` over the finger swap of the Frobenius norm of the 5 × 3 control-point gap."""
-    pred, _ = control_points_of(T_pred)
-    gt, gt_sym = control_points_of(T_gt)
+    pred = control_points(T_pred)
+    gt, gt_sym = control_points(T_gt), control_points(T_gt, symmetric=True)
     d = torch.linalg.norm((pred - gt).flatten(-2), dim=-1)
     d_sym = torch.linalg.norm((pred - gt_sym).flatten(-2), dim=-1)
     return torch.minimum(d, d_sym)
