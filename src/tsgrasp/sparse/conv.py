@@ -11,12 +11,18 @@ and backward (autograd through ``index_select`` would store one ``(pairs, C_in)`
 
 Scatter: ``index_add_`` of the products measured 2-3x slower on CPU than adding them with one CSR
 sparse-dense product per group of offsets (:meth:`KernelMap.scatter_plan`); maps whose outputs each get
-exactly one pair (transposes of non-overlapping strided maps) write the products with ``index_copy_``.
+exactly one pair (transposes of non-overlapping strided maps) gather the products back into output order
+with the map's inverse permutation (faster than scattering them with ``index_copy_``).
+
+Scratch: on CPU the gathered rows and the products live in per-thread buffers reused by every call
+(:func:`scratch`). Fresh multi-megabyte tensors come from ``mmap`` and are paid again in page faults on
+every touch: a cold 3^4 convolution of the benchmark scene took 37 000 minor faults and ~25% of its time.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 
 import torch
 from torch import Tensor
@@ -27,6 +33,47 @@ from .tensor import SparseTensor
 
 log = logging.getLogger(__name__)
 
+SCRATCH_MAX_ELEMS = 1 << 23
+"""Largest buffer (elements, 32 MB of float32) :func:`scratch` keeps per slot; larger requests are allocated."""
+_scratch = threading.local()
+
+
+def scratch(slot: str, rows: int, cols: int, like: Tensor) -> Tensor:
+    """An uninitialised ``(rows, cols)`` tensor of ``like``'s dtype, on CPU a view of a buffer kept per thread.
+
+    The caller must be done with the view before the next request for the same slot on this thread.
+    """
+    n = rows * cols
+    if like.device.type != "cpu" or n > SCRATCH_MAX_ELEMS:
+        return like.new_empty((rows, cols))
+    buffers = _scratch.__dict__.setdefault("buffers", {})
+    buf = buffers.get((slot, like.dtype))
+    if buf is None or buf.numel() < n:
+        buf = buffers[(slot, like.dtype)] = like.new_empty(max(n, 1 << 16))
+    return buf[:n].view(rows, cols)
+
+
+def release_scratch() -> None:
+    """Free this thread's convolution buffers."""
+    _scratch.__dict__.pop("buffers", None)
+
+
+def gather(feats: Tensor, idx: Tensor, slot: str) -> Tensor:
+    """``feats[idx]`` written into scratch ``slot``."""
+    return torch.index_select(feats, 0, idx, out=scratch(slot, idx.shape[0], feats.shape[1], feats))
+
+
+GATHER_BYTES = 1 << 19
+"""Size of the gathered block multiplied at once on CPU: small enough to stay in L2 between the gather and
+the matmul (benchmark transposed conv: 5.4 ms for gather + mm in 512 kB blocks vs 6.2 ms in one block)."""
+
+
+def gather_mm(feats: Tensor, idx: Tensor, weight: Tensor, out: Tensor) -> None:
+    """``out = feats[idx] @ weight``, gathering ``feats`` block by block."""
+    step = idx.shape[0] if feats.device.type != "cpu" else max(256, GATHER_BYTES // feats[:1].nbytes)
+    for s in range(0, idx.shape[0], step):
+        torch.mm(gather(feats, idx[s : s + step], "gathered"), weight, out=out[s : s + step])
+
 
 def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     """``out (n_out, C_out)`` with ``out[o] = Σ_k Σ_{(i, o) in map k} feats[i] @ weight[k]`` (no autograd).
@@ -35,25 +82,23 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     one buffer, then add the buffer into ``out`` with one CSR product (module docstring).
     """
     c_out = weight.shape[2]
-    if kmap.out_once:  # a permutation of the products: write them in place, no accumulation
-        products = feats.new_empty((kmap.n_out, c_out))
-        b = kmap.bounds
+    b = kmap.bounds
+    if kmap.out_once:  # a permutation of the products: no accumulation, gather them into output order
+        products = scratch("products", kmap.n_out, c_out, feats)
         for k in range(kmap.volume):
             if b[k] < b[k + 1]:
-                torch.mm(feats.index_select(0, kmap.in_idx[b[k] : b[k + 1]]), weight[k], out=products[b[k] : b[k + 1]])
-        return torch.empty_like(products).index_copy_(0, kmap.out_idx, products)
+                gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] : b[k + 1]])
+        return products.index_select(0, kmap.out_order())
     if kmap.identity is not None:
         out = feats @ weight[kmap.identity]
     else:
         out = feats.new_zeros((kmap.n_out, c_out))
-    b = kmap.bounds
     for g in kmap.scatter_plan():
-        products = feats.new_empty((g.stop - g.start, c_out))
+        products = scratch("products", g.stop - g.start, c_out, feats)
         for k in range(g.k0, g.k1):
             if b[k] == b[k + 1]:
                 continue
-            gathered = feats.index_select(0, kmap.in_idx[b[k] : b[k + 1]])
-            torch.mm(gathered, weight[k], out=products[b[k] - g.start : b[k + 1] - g.start])
+            gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] - g.start : b[k + 1] - g.start])
         out.addmm_(g.matrix(kmap.n_out, feats.dtype), products)
     return out
 
@@ -67,8 +112,8 @@ def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.S
     for k in range(kmap.volume):
         if b[k] == b[k + 1]:
             continue
-        gathered = feats.index_select(0, kmap.in_idx[b[k] : b[k + 1]])
-        torch.mm(gathered.T, grad_out.index_select(0, kmap.out_idx[b[k] : b[k + 1]]), out=grad[k])
+        gathered = gather(feats, kmap.in_idx[b[k] : b[k + 1]], "gathered")
+        torch.mm(gathered.T, gather(grad_out, kmap.out_idx[b[k] : b[k + 1]], "products"), out=grad[k])
     return grad
 
 

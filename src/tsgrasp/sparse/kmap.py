@@ -137,7 +137,7 @@ class CoordIndex:
         all ``K·Q`` queries at once.
         """
         K, Q = shifts.shape[0], base.shape[0]
-        dtype = torch.int32 if self.n < 2**31 else torch.long
+        dtype = index_dtype(max(self.n, Q))
         if K == 0 or Q == 0 or self.n == 0:
             return torch.full((K, Q), -1, dtype=dtype, device=base.device)
         out = torch.empty((K, Q), dtype=dtype, device=base.device)
@@ -159,7 +159,8 @@ class CoordIndex:
         return out
 
     def find_pairs(self, base: Tensor, shifts: Tensor) -> tuple[list[Tensor], list[Tensor]]:
-        """Per offset ``k``: the rows found for ``base + shifts[k]`` and the query indices that matched.
+        """Per offset ``k``: the rows found for ``base + shifts[k]`` and the query indices that matched
+        (both :func:`index_dtype`).
 
         With the table backend each offset is looked up and compacted while its ``Q`` results are still in
         cache, instead of writing the whole ``K x Q`` result and scanning it again (measured faster).
@@ -167,9 +168,9 @@ class CoordIndex:
         K, Q = shifts.shape[0], base.shape[0]
         if self.backend != "table" or K == 0 or Q == 0 or self.n == 0:
             found = self.find(base, shifts)
-            rows = [(f >= 0).nonzero()[:, 0] for f in found]
-            return [f[r].long() for f, r in zip(found, rows, strict=True)], rows
-        dtype = torch.int32 if self.n < 2**31 else torch.long
+            rows = [(f >= 0).nonzero()[:, 0].to(found.dtype) for f in found]
+            return [f[r] for f, r in zip(found, rows, strict=True)], rows
+        dtype = index_dtype(max(self.n, Q))
         table = _scratch_table(self.layout.volume, dtype, base.device)
         table[self.keys] = torch.arange(self.n, dtype=dtype, device=base.device)
         hits, rows = [], []
@@ -177,11 +178,17 @@ class CoordIndex:
             for shift in shifts.tolist():
                 f = torch.take(table, base + shift)
                 r = (f >= 0).nonzero()[:, 0]
-                hits.append(f[r].long())
-                rows.append(r)
+                hits.append(f[r])
+                rows.append(r.to(dtype))
         finally:
             table[self.keys] = -1
         return hits, rows
+
+
+def index_dtype(n: int) -> torch.dtype:
+    """Row-index dtype of maps over at most ``n`` rows: int32 (half the memory traffic of int64; MKL's CSR
+    product takes it without conversion) unless ``n`` needs 64 bits."""
+    return torch.int32 if n < 2**31 else torch.long
 
 
 _scratch = threading.local()
@@ -217,6 +224,8 @@ def coord_index(cache: CoordCache, margin: int, backend: str = "auto") -> CoordI
 class KernelMap:
     """Pairs ``(in_idx, out_idx)`` per kernel offset, concatenated; offset ``k`` owns ``bounds[k]:bounds[k+1]``.
 
+    Indices are :func:`index_dtype` (int32 below 2^31 rows).
+
     ``identity`` is the offset whose pairs are ``(i, i)`` for every row (the centre of a submanifold map); its
     segment is empty and convolutions apply it as one dense matmul. ``symmetric`` marks maps whose offset
     ``K-1-k`` holds the pairs of offset ``k`` swapped (odd submanifold kernels), so the transposed map is
@@ -242,6 +251,7 @@ class KernelMap:
         """Every output row is in exactly one pair (their transposes): outputs are written, not accumulated."""
         self._plan: list[ScatterGroup] | None = None
         self._transposed: KernelMap | None = None
+        self._out_order: Tensor | None = None
 
     @property
     def volume(self) -> int:
@@ -259,6 +269,16 @@ class KernelMap:
             t.out_once, t.in_once, t._transposed = self.in_once, self.out_once, self
             self._transposed = t
         return self._transposed
+
+    def out_order(self) -> Tensor:
+        """For ``out_once`` maps: the pair writing each output row (the inverse permutation of ``out_idx``)."""
+        if not self.out_once:
+            raise ValueError("out_order: expected a map whose every output row is in exactly one pair")
+        if self._out_order is None:
+            order = torch.empty_like(self.out_idx)
+            order[self.out_idx] = torch.arange(self.n_out, dtype=order.dtype, device=order.device)
+            self._out_order = order
+        return self._out_order
 
     def scatter_plan(self) -> list[ScatterGroup]:
         """Offsets grouped into runs of at most :data:`PAIR_CHUNK` pairs, each with its ``out`` CSR pattern.
@@ -311,14 +331,15 @@ def _scatter_plan(kmap: KernelMap) -> list[ScatterGroup]:
             k1 += 1
         start, stop = b[k0], b[k1]
         if stop > start:
-            crow = torch.zeros(kmap.n_out + 1, dtype=torch.long, device=device)
-            torch.cumsum(torch.bincount(kmap.out_idx[start:stop], minlength=kmap.n_out), 0, out=crow[1:])
+            dtype = index_dtype(max(kmap.n_out, stop - start) + 1)
+            crow = torch.zeros(kmap.n_out + 1, dtype=dtype, device=device)
+            crow[1:] = torch.cumsum(torch.bincount(kmap.out_idx[start:stop], minlength=kmap.n_out), 0)
             fill = crow[:-1].clone()
-            col = torch.empty(stop - start, dtype=torch.long, device=device)
+            col = torch.empty(stop - start, dtype=dtype, device=device)
             for k in range(k0, k1):
                 out = kmap.out_idx[b[k] : b[k + 1]]
                 pos = fill[out]
-                col[pos] = torch.arange(b[k] - start, b[k + 1] - start, device=device)
+                col[pos] = torch.arange(b[k] - start, b[k + 1] - start, dtype=dtype, device=device)
                 fill[out] = pos + 1
             groups.append(ScatterGroup(k0, k1, start, stop, crow, col))
         k0 = k1
@@ -332,7 +353,7 @@ def _bounds(counts: list[int]) -> tuple[int, ...]:
 def _concat_pairs(hits: list[Tensor], rows: list[Tensor], device: torch.device) -> tuple[Tensor, Tensor, list[int]]:
     """Per-offset pair lists → concatenated ``(found rows, query rows, count per k)`` in k-major order."""
     if not rows:
-        empty = torch.empty(0, dtype=torch.long, device=device)
+        empty = torch.empty(0, dtype=torch.int32, device=device)
         return empty, empty, []
     return torch.cat(hits), torch.cat(rows), [len(r) for r in rows]
 
@@ -342,7 +363,7 @@ def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "a
     n, D, device = cache.coords.shape[0], cache.D, cache.coords.device
     offsets = kernel_offsets(kernel_size, D, device)
     K = offsets.shape[0]
-    empty = torch.empty(0, dtype=torch.long, device=device)
+    empty = torch.empty(0, dtype=torch.int32, device=device)
     if n == 0:
         return KernelMap(empty, empty, (0,) * (K + 1), 0, 0)
     index = coord_index(cache, kernel_size - 1 if kernel_size % 2 == 0 else kernel_size // 2, backend)
@@ -354,8 +375,8 @@ def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "a
     centre = K // 2
     hits, rows = index.find_pairs(index.keys, index.layout.shift(offsets[centre + 1 :]))
     counts = [len(r) for r in rows]
-    in_idx = torch.cat([*rows[::-1], *hits]) if rows else torch.empty(0, dtype=torch.long, device=device)
-    out_idx = torch.cat([*hits[::-1], *rows]) if rows else torch.empty(0, dtype=torch.long, device=device)
+    in_idx = torch.cat([*rows[::-1], *hits]) if rows else empty
+    out_idx = torch.cat([*hits[::-1], *rows]) if rows else empty
     return KernelMap(in_idx, out_idx, _bounds([*counts[::-1], 0, *counts]), n, n, identity=centre, symmetric=True)
 
 
@@ -380,7 +401,8 @@ def build_strided_map(
     offsets = kernel_offsets(kernel_size, D, device)
     K = offsets.shape[0]
     n_in, n_out = fine.coords.shape[0], coarse.coords.shape[0]
-    empty = torch.empty(0, dtype=torch.long, device=device)
+    dtype = index_dtype(max(n_in, n_out))
+    empty = torch.empty(0, dtype=dtype, device=device)
     if n_in == 0 or n_out == 0:
         return KernelMap(empty, empty, (0,) * (K + 1), n_in, n_out)
     child = fine.children.get(stride)
@@ -391,7 +413,7 @@ def build_strided_map(
         k = (rel * stride ** torch.arange(D - 1, -1, -1, device=device)).sum(1)
         k, order = torch.sort(k, stable=True)
         counts = torch.bincount(k, minlength=K).tolist()
-        return KernelMap(order, inverse[order], _bounds(counts), n_in, n_out, in_once=True)
+        return KernelMap(order.to(dtype), inverse[order].to(dtype), _bounds(counts), n_in, n_out, in_once=True)
     index = coord_index(fine, kernel_size - 1, backend)
     lay = index.layout
     base = coarse.coords.clone()
@@ -404,7 +426,7 @@ def build_strided_map(
     hi[1:] -= dmin
     keep = ((base >= lo) & (base <= hi)).all(1).nonzero()[:, 0]
     found, rows, counts = _concat_pairs(*index.find_pairs(lay.pack(base[keep]), lay.shift(offsets)), device)
-    return KernelMap(found, keep[rows], _bounds(counts), n_in, n_out)
+    return KernelMap(found, keep.to(dtype)[rows], _bounds(counts), n_in, n_out)
 
 
 def submanifold_map(cache: CoordCache, kernel_size: int) -> KernelMap:
