@@ -3,8 +3,10 @@
 Input: 4 frames x ~45 000 surface points (a 1 m x 1 m table plus boxes and spheres, each frame seen from a
 slightly different viewpoint), voxelized at 0.005 m into ``[b, x, y, z, t]``. Times are medians of
 ``--reps`` runs after one warm-up. "cold" rebuilds every map (a fresh coordinate cache / a fresh spconv
-tensor), "warm" reuses cached maps (as every layer after the first on a level does). Peak memory is the
-rise of resident memory during one call (sampled every ~0.2 ms after ``malloc_trim``). spconv's backward
+tensor), "warm" reuses cached maps (as every layer after the first on a level does). "U-Net level" chains
+a cold 3^4 conv, the k2s2 down, a cold 3^4 64->64 conv on the coarse sites and the transposed conv back up.
+Peak memory is the rise of resident memory during one call (sampled every ~0.2 ms after ``malloc_trim``; the
+per-thread scratch buffers of ``tsgrasp.sparse.conv`` persist between calls and are not counted). spconv's backward
 does not run on a CPU-only PyTorch (traveller59/spconv#366), so it is timed forward only.
 
 Run: ``python benchmarks/sparse_conv.py`` (about a minute on 2 cores); ``--threads 2`` adds a column for
@@ -189,7 +191,7 @@ def compare_with_spconv(x, xs, f32, f64, W_sub, W_down, W_up, make, lo, layers) 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--reps", type=int, default=5)
+    parser.add_argument("--reps", type=int, default=9)
     parser.add_argument("--frames", type=int, default=4)
     parser.add_argument("--points", type=int, default=45_000, help="points per frame")
     parser.add_argument("--device", default="cpu")
@@ -264,7 +266,15 @@ def main() -> None:
     def loss_backward(y: sp.SparseTensor) -> None:
         y.feats.square().sum().backward()
 
+    W_mid = torch.randn(81, 64, 64, device=dev) / 40
+
+    def level(x0: sp.SparseTensor) -> sp.SparseTensor:
+        """One U-Net level, every map built: subm, down, subm on the coarse sites, up onto the fine sites."""
+        y = sp.conv(x0, W_sub, 3)
+        return sp.conv_transpose(sp.conv(sp.conv(y, W_down, 2, 2), W_mid, 3), W_up, 2, 2, y)
+
     specs = [
+        ("U-Net level (4 layers above), cold", no_grad(lambda: level(fresh())), "level"),
         ("subm 3^4 32->32 fwd, cold (maps built)", no_grad(lambda: sp.conv(fresh(), W_sub, 3)), "sub cold"),
         ("subm 3^4 32->32 fwd, warm (maps cached)", no_grad(lambda: sp.conv(xs, W_sub, 3)), "sub warm"),
         ("k2s2 32->64 fwd, cold", no_grad(lambda: sp.conv(fresh(), W_down, 2, stride=2)), "down cold"),
@@ -293,7 +303,8 @@ def main() -> None:
         sp_sub = spc.SubMConv4d(32, 32, 3, bias=False, indice_key="subm")
         sp_down = spc.SparseConv4d(32, 64, 2, 2, bias=False, indice_key="down")
         sp_up = spc.SparseInverseConv4d(64, 32, 2, indice_key="down", bias=False)
-        for m, W, k in ((sp_sub, W_sub, 3), (sp_down, W_down, 2), (sp_up, W_up, 2)):
+        sp_mid = spc.SubMConv4d(64, 64, 3, bias=False, indice_key="mid")
+        for m, W, k in ((sp_sub, W_sub, 3), (sp_down, W_down, 2), (sp_up, W_up, 2), (sp_mid, W_mid, 3)):
             m.weight.data.copy_(to_spconv_weight(W, k, 4))
         with torch.no_grad():
             st_warm = make()
@@ -304,6 +315,7 @@ def main() -> None:
                 "sub warm": lambda: sp_sub(st_warm),
                 "down cold": lambda: sp_down(make()),
                 "up": lambda: sp_up(sp_coarse),
+                "level": lambda: sp_up(sp_mid(sp_down(sp_sub(make())))),
             }
             for t in sorted({threads, 1}, reverse=True):
                 torch.set_num_threads(t)

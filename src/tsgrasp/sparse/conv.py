@@ -33,8 +33,8 @@ from .tensor import SparseTensor
 
 log = logging.getLogger(__name__)
 
-SCRATCH_MAX_ELEMS = 1 << 23
-"""Largest buffer (elements, 32 MB of float32) :func:`scratch` keeps per slot; larger requests are allocated."""
+SCRATCH_MAX_ELEMS = 1 << 24
+"""Largest buffer (elements, 64 MB of float32) :func:`scratch` keeps per slot; larger requests are allocated."""
 _scratch = threading.local()
 
 
@@ -70,9 +70,12 @@ the matmul (benchmark transposed conv: 5.4 ms for gather + mm in 512 kB blocks v
 
 def gather_mm(feats: Tensor, idx: Tensor, weight: Tensor, out: Tensor) -> None:
     """``out = feats[idx] @ weight``, gathering ``feats`` block by block."""
-    step = idx.shape[0] if feats.device.type != "cpu" else max(256, GATHER_BYTES // feats[:1].nbytes)
-    for s in range(0, idx.shape[0], step):
-        torch.mm(gather(feats, idx[s : s + step], "gathered"), weight, out=out[s : s + step])
+    n = idx.shape[0]
+    step = n if feats.device.type != "cpu" else max(256, GATHER_BYTES // max(1, feats[:1].nbytes))
+    buf = scratch("gathered", min(n, step), feats.shape[1], feats)
+    for s in range(0, n, step):
+        rows = idx[s : s + step]
+        torch.mm(torch.index_select(feats, 0, rows, out=buf[: rows.shape[0]]), weight, out=out[s : s + step])
 
 
 def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:

@@ -12,7 +12,7 @@ import logging
 import torch
 from torch import Tensor
 
-from .kmap import KeyLayout
+from .kmap import unique_rows
 from .tensor import SparseTensor
 
 log = logging.getLogger(__name__)
@@ -52,9 +52,9 @@ def voxelize(
     if frame is not None:
         cols.append(frame.long()[:, None])
     coords = torch.cat(cols, 1)
-    layout = KeyLayout.fit(coords)
-    keys, inverse, counts = torch.unique(layout.pack(coords), return_inverse=True, return_counts=True)
-    x = SparseTensor(layout.unpack(keys), counts.to(points.dtype)[:, None])
+    unique, inverse = unique_rows(coords)
+    counts = torch.bincount(inverse, minlength=unique.shape[0])
+    x = SparseTensor(unique, counts.to(points.dtype)[:, None])
     x.cache.point_index = inverse
     return x
 
