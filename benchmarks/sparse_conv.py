@@ -239,7 +239,7 @@ def main() -> None:
 
     # map construction
     row("voxelize (floor, unique, counts)", median_ms(lambda: sp.voxelize(points, frame=frame), reps, dev))
-    for backend in ("table", "sort"):
+    for backend in ("table", "hash", "sort"):
         ms = median_ms(lambda b=backend: kmap.build_submanifold_map(fresh().cache, 3, b), reps, dev)
         row(f"kmap 3^4 submanifold, {backend}", ms)
     row("  + scatter plan (CSR, once per map)", median_ms(lambda: kmap._scatter_plan(sub_map), reps, dev))

@@ -67,10 +67,11 @@ def test_conv_empty_input(case):
     torch.testing.assert_close((coords, got), (want_coords, want))
 
 
+@pytest.mark.parametrize("backend", ["hash", "sort"])
 @pytest.mark.parametrize("case", [(4, "sub", 3, 1), (4, "strided", 3, 2), (4, "transposed-free", 2, 2)], ids=_case_id)
-def test_sort_backend_matches_oracle(case, monkeypatch):
+def test_large_box_backends_match_oracle(case, backend, monkeypatch):
     monkeypatch.setattr(kmap, "TABLE_MAX_CELLS", 0)
-    monkeypatch.setattr(kmap, "QUERY_CHUNK", 97)  # several offset chunks
+    monkeypatch.setattr(kmap, "LARGE_BOX_BACKEND", backend)
     rng = np.random.default_rng(2)
     (coords, got), (want_coords, want) = run_case(rng, *case, 2, 3, 2)
     torch.testing.assert_close((coords, got), (want_coords, want))

@@ -67,12 +67,25 @@ def test_key_overflow_raises():
 
 def test_backends_build_identical_maps():
     x = random_tensor(np.random.default_rng(1), 4, 1, batch=2, extent=7)
-    maps = [kmap.build_submanifold_map(x.cache, 3, backend) for backend in ("table", "sort", "table")]
+    maps = [kmap.build_submanifold_map(x.cache, 3, backend) for backend in ("table", "sort", "table", "hash")]
     assert bool((kmap._scratch_table(1000, torch.int32, torch.device("cpu")) == -1).all())  # reset after use
-    assert torch.equal(maps[0].in_idx, maps[2].in_idx)
-    torch.testing.assert_close(maps[0].in_idx, maps[1].in_idx)
-    torch.testing.assert_close(maps[0].out_idx, maps[1].out_idx)
-    assert maps[0].bounds == maps[1].bounds
+    for m in maps[1:]:
+        assert torch.equal(maps[0].in_idx, m.in_idx)
+        assert torch.equal(maps[0].out_idx, m.out_idx)
+        assert maps[0].bounds == m.bounds
+
+
+def test_hash_table_finds_every_key_through_collisions():
+    rng = np.random.default_rng(0)
+    keys = torch.from_numpy(rng.choice(1 << 40, 3000, replace=False))
+    # runs of consecutive keys (like time steps of one voxel) plus shifted copies force long probe chains
+    keys = torch.unique(torch.cat([keys, keys[:500] + 1, keys[:500] + 2, torch.arange(700) * 4096]))
+    table = kmap.HashTable(keys)
+    queries = torch.cat([keys, keys + 3, torch.from_numpy(rng.integers(0, 1 << 41, 5000))])
+    got = table.find(queries, table.hash(queries))
+    row_of = {int(k): i for i, k in enumerate(keys)}
+    want = torch.tensor([row_of.get(int(q), -1) for q in queries], dtype=got.dtype)
+    assert torch.equal(got, want)
 
 
 def test_modules_chain_as_unet_step():
