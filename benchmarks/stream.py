@@ -3,6 +3,8 @@
 Stages: points (back-projection, crop, cap), voxelize (voxels + point→voxel index), backbone (kernel-map
 hashing + convolutions), heads (+ grasp decoding), selection (threshold, top-k, farthest-point spread); CGN
 has one "model" stage. 45 000 points per frame, the shipped models (untrained presets if none are shipped).
+Then the 4-frame window computed in full vs with the decoder restricted to what the newest frame's outputs
+read (``SparseUNet.forward_rows``), on the same windows, for the shipped and the paper-width network.
 
     python benchmarks/stream.py [--frames 10] [--threads 2]
 """
@@ -10,10 +12,13 @@ has one "model" stage. 45 000 points per frame, the shipped models (untrained pr
 from __future__ import annotations
 
 import argparse
+import time
+from collections import deque
 
 import numpy as np
 import torch
 
+from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.stream import DetectorConfig, GraspDetector
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording, stream_recording
@@ -50,6 +55,39 @@ def main() -> None:
     t4 = table["tsgrasp-4"]
     share = (t4["voxelize"] + t4["backbone"]) / t4["total"]
     print(f"\nTSGrasp-4: voxelize + backbone (incl. hashing) = {100 * share:.0f}% of the frame")
+    window_gain(rec, args.points)
+
+
+def window_gain(rec, points: int) -> None:
+    """The whole 4-frame window recomputed (full decoder) vs the decoder restricted to the newest frame, on
+    the same windows, alternating; for the shipped CPU model and the paper-width network (random weights)."""
+    nets = {"tsgrasp-4 (shipped)": load_pretrained("tsgrasp-4") if "tsgrasp-4" in available() else None,
+            "tsgrasp-4-paper (untrained)": build_task(get_preset("tsgrasp-4-paper").model,
+                                                      get_preset("tsgrasp-4-paper").loss).net.eval()}
+    cheap = load_pretrained("tsgrasp-1") if "tsgrasp-1" in available() else nets["tsgrasp-4-paper (untrained)"]
+    det = GraspDetector(cheap, DetectorConfig(max_points_per_frame=points))
+    det.window = deque(maxlen=4)  # the windows a 4-frame model would see
+    windows = []
+    for i in range(min(len(rec), 7)):
+        det.push(rec.depth[i], rec.K, rec.T_world_cams[i], float(rec.stamps[i]))
+        if len(det.window) == 4:
+            windows.append(det.window_in_newest_frame())
+    print(f"\nfull window vs newest-frame decoder (predict_newest, median s over {len(windows)} windows)")
+    print("| model | full | newest-frame decoder | ratio | max |conf diff| |\n|---|---|---|---|---|")
+    for name, net in nets.items():
+        if net is None:
+            continue
+        full, rows, diff = [], [], 0.0
+        for frames in windows:
+            t = time.perf_counter()
+            ref = predict_newest(net, frames, restrict=False)[2]
+            t1 = time.perf_counter()
+            conf = predict_newest(net, frames, restrict=True)[2]
+            full.append(t1 - t)
+            rows.append(time.perf_counter() - t1)
+            diff = max(diff, float((conf - ref).abs().max()))
+        f, r = float(np.median(full)), float(np.median(rows))
+        print(f"| {name} | {f:.3f} | {r:.3f} | {r / f:.2f} | {diff:.1e} |")
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tsgrasp.sparse import SparseTensor, conv, conv_transpose, kmap
+from tsgrasp.sparse import SparseTensor, apply_kernel_map, conv, conv_transpose, kmap
 
 from . import oracle
 from .helpers import random_coords, random_tensor, random_weight, sort_rows
@@ -200,3 +200,23 @@ def test_cuda_matches_cpu(case):
     Wg = W.clone().requires_grad_()
     conv(x, Wg, k, stride=s).feats.square().sum().backward()
     torch.testing.assert_close(Wc.grad.cpu(), Wg.grad)
+
+
+@pytest.mark.parametrize("kind", ["sub", "transposed"])
+def test_restricted_map_computes_the_selected_outputs_from_their_support(kind):
+    rng = np.random.default_rng(5)
+    x = random_tensor(rng, 4, 3, batch=2, extent=5)
+    if kind == "sub":
+        km, feats, W = kmap.submanifold_map(x.cache, 3), x.feats, random_weight(rng, 3, 4, 3, 2)
+    else:
+        coarse = conv(x, random_weight(rng, 2, 4, 3, 3), 2, stride=2)
+        km, feats = kmap.strided_map(x.cache, coarse.cache, 2, 2).transposed(), coarse.feats
+        W = random_weight(rng, 2, 4, 3, 2)
+    full = apply_kernel_map(feats, W, km)
+    out_rows = torch.from_numpy(np.flatnonzero(rng.random(km.n_out) < 0.3))
+    sub, in_rows = km.restricted(out_rows)
+    pairs_read = km.in_idx[torch.isin(km.out_idx.long(), out_rows)].long()
+    if km.identity is not None:
+        pairs_read = torch.cat([pairs_read, out_rows])
+    assert torch.equal(in_rows, torch.unique(pairs_read))  # exactly the inputs those outputs read
+    torch.testing.assert_close(apply_kernel_map(feats[in_rows], W, sub), full[out_rows])

@@ -80,12 +80,15 @@ def stamp_window(frames: list[Tensor], window: int) -> tuple[Tensor, Tensor]:
 
 
 @torch.no_grad()
-def predict_newest(model: TSGraspNet, frames: list[Tensor],
-                   timings: dict[str, float] | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, float] | None = None,
+                   restrict: bool = True) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Grasps at the newest frame's points of a window (clouds in the newest camera frame, oldest first).
 
     Returns ``points (P, 3)``, ``poses (P, 4, 4)``, ``conf (P,)``, ``width (P,)``; fills ``timings`` (seconds)
-    with the voxelize / backbone / heads stages when given.
+    with the voxelize / backbone / heads stages when given. The backbone runs
+    :meth:`~tsgrasp.model.unet.SparseUNet.forward_rows` on the newest frame's voxels: the same outputs as the
+    full forward without computing older frames' outputs in the last decoder stage (``restrict=False``: the
+    full forward, for comparison).
     """
     import time
 
@@ -94,10 +97,15 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor],
     points, t = stamp_window(frames[-model.cfg.frames :], model.cfg.frames)
     x = model.voxelize(points, torch.zeros_like(t), t)
     t1 = time.perf_counter()
-    feats = model.backbone(x)
-    t2 = time.perf_counter()
     newest = t == model.cfg.frames - 1
-    out = model.heads(sp.slice(feats, x.cache.point_index[newest]))
+    voxel_of_point = x.cache.point_index[newest]
+    if restrict and model.cfg.unet.D == 4:  # decoder only where the newest frame's outputs depend on it
+        rows = (x.coords[:, -1] == model.cfg.frames - 1).nonzero()[:, 0]
+        feats = model.backbone.forward_rows(x, rows)[torch.searchsorted(rows, voxel_of_point)]
+    else:
+        feats = sp.slice(model.backbone(x), voxel_of_point)
+    t2 = time.perf_counter()
+    out = model.heads(feats)
     pts = points[newest]
     poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
     t3 = time.perf_counter()

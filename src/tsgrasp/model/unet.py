@@ -3,15 +3,21 @@
 Stem conv → 4 × (kernel-2 stride-2 conv + BN + ReLU + BasicBlock) → 4 × (transposed conv + BN + ReLU,
 concatenate the skip, BasicBlock) → 1 × 1 conv. Time is convolved and strided like space: with 4 frames
 t ∈ {0..3} becomes {0, 1} at stride 2 and a single slice from stride 4 on.
+
+:meth:`SparseUNet.forward_rows` computes the output at a subset of the input sites only (a streaming window
+needs its newest frame): working back from those rows, each decoder layer is evaluated only at the sites the
+next layer reads (the :meth:`~tsgrasp.sparse.KernelMap.support` of its restricted kernel map), which is exact.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from torch import nn
+import torch
+from torch import Tensor, nn
 
 from .. import sparse as sp
+from ..sparse import kmap
 
 
 @dataclass(frozen=True)
@@ -66,6 +72,31 @@ class UpBNReLU(nn.Module):
         return self.relu(self.bn(self.conv(x, target)))
 
 
+Rows = Tensor | None
+"""Sorted row indices into a level's sites; None means every site."""
+
+
+def conv_on(conv: sp.Conv | sp.ConvTranspose, feats: Tensor, km: kmap.KernelMap) -> Tensor:
+    """``conv`` applied with kernel map ``km`` (e.g. a restricted one) to plain feature rows."""
+    out = sp.sparse_conv(feats, conv.weight, km)
+    return out if conv.bias is None else out + conv.bias
+
+
+def pointwise(conv: sp.Conv, feats: Tensor) -> Tensor:
+    """A 1 x 1 convolution of plain feature rows."""
+    out = feats @ conv.weight[0]
+    return out if conv.bias is None else out + conv.bias
+
+
+def _select(feats: Tensor, rows: Rows, within: Rows) -> Tensor:
+    """Rows ``rows`` of features given at ``within`` (both sorted; None = all)."""
+    if rows is None:
+        return feats
+    if within is None:
+        return feats[rows]
+    return feats[torch.searchsorted(within, rows)]
+
+
 class BasicBlock(nn.Module):
     """conv → BN → ReLU → conv → BN, plus the (1 × 1-projected when widths differ) input, → ReLU."""
 
@@ -84,6 +115,32 @@ class BasicBlock(nn.Module):
         out = self.bn2(self.conv2(self.relu(self.bn1(self.conv1(x)))))
         skip = x if self.project is None else self.project["bn"](self.project["conv"](x))
         return self.relu(out.replace(out.feats + skip.feats))
+
+    def forward_rows(self, feats: Tensor, stage: Stage) -> Tensor:
+        """Output at ``stage.out_rows`` from input ``feats`` given at ``stage.in_rows``."""
+        h = torch.relu(nn.BatchNorm1d.forward(self.bn1, conv_on(self.conv1, feats, stage.map1)))
+        h = nn.BatchNorm1d.forward(self.bn2, conv_on(self.conv2, h, stage.map2))
+        skip = _select(feats, stage.out_rows, stage.in_rows)
+        if self.project is not None:
+            skip = nn.BatchNorm1d.forward(self.project["bn"], pointwise(self.project["conv"], skip))
+        return torch.relu(h + skip)
+
+
+@dataclass
+class Stage:
+    """One decoder stage restricted to the rows a later stage reads (None rows: every site)."""
+
+    out_rows: Rows
+    map2: kmap.KernelMap  # conv2: mid rows -> out rows
+    map1: kmap.KernelMap  # conv1: block-input rows -> mid rows
+    in_rows: Rows  # block input (up-conv output and skip) rows
+    up_map: kmap.KernelMap  # transposed conv: coarse rows -> block-input rows
+    coarse_rows: Rows  # what the stage reads from the coarser level
+
+
+RESTRICT_MAX_FRACTION = 0.6
+"""A decoder stage is restricted only when its outputs are at most this share of the level's sites (the
+restricted maps and their scatter plans are built per call and must cost less than the work they skip)."""
 
 
 class SparseUNet(nn.Module):
@@ -113,13 +170,56 @@ class SparseUNet(nn.Module):
         self.final = sp.Conv(c, cfg.out_dim, 1, D=D, bias=True)
 
     def forward(self, x: sp.SparseTensor) -> sp.SparseTensor:
-        out = self.stem(x)
-        skips = [out]
-        for down, enc in zip(self.down, self.enc, strict=True):
-            out = enc(down(out))
-            skips.append(out)
-        skips.pop()  # the bottleneck is not a skip
+        skips = self.encode(x)
+        out = skips.pop()  # the bottleneck is not a skip
         for up, dec in zip(self.up, self.dec, strict=True):
             skip = skips.pop()
             out = dec(sp.cat(up(out, skip), skip))
         return self.final(out)
+
+    def encode(self, x: sp.SparseTensor) -> list[sp.SparseTensor]:
+        """Stem and encoder outputs, finest first (the skips and the bottleneck)."""
+        levels = [self.stem(x)]
+        for down, enc in zip(self.down, self.enc, strict=True):
+            levels.append(enc(down(levels[-1])))
+        return levels
+
+    def plan_rows(self, levels: list[sp.SparseTensor], rows: Tensor) -> list[Stage | None]:
+        """Decoder stages restricted backwards from the final ``rows`` (None: compute the stage fully)."""
+        plan: list[Stage | None] = []
+        need: Rows = rows
+        for j in reversed(range(4)):
+            fine, coarse = levels[3 - j], levels[4 - j]
+            if need is None or len(need) > RESTRICT_MAX_FRACTION * len(fine):
+                plan.extend([None] * (j + 1))
+                break
+            km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel)
+            map2, mid = km.restricted(need)
+            map1, block_in = km.restricted(mid)
+            up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)
+            plan.append(Stage(need, map2, map1, block_in, up_map, coarse_in))
+            need = coarse_in
+        return plan[::-1]
+
+    def forward_rows(self, x: sp.SparseTensor, rows: Tensor) -> Tensor:
+        """``forward(x).feats[rows]`` for sorted unique ``rows``, computing the decoder only where needed.
+
+        Eval mode only: batch-norm over a subset of the sites would use other statistics in training.
+        """
+        if self.training:
+            raise RuntimeError("forward_rows: expected eval mode (batch statistics need every site)")
+        levels = self.encode(x)
+        out = levels.pop()
+        feats, feats_rows = out.feats, None
+        for j, stage in enumerate(self.plan_rows([*levels, out], rows)):
+            skip = levels.pop()
+            if stage is None:  # the whole level, as in forward()
+                out = self.dec[j](sp.cat(self.up[j](out.replace(feats), skip), skip))
+                feats = out.feats
+                continue
+            up = self.up[j]
+            h = torch.relu(nn.BatchNorm1d.forward(up.bn, conv_on(up.conv, _select(feats, stage.coarse_rows, feats_rows),
+                                                                  stage.up_map)))
+            h = torch.cat([h, _select(skip.feats, stage.in_rows, None)], 1)
+            feats, feats_rows = self.dec[j].forward_rows(h, stage), stage.out_rows
+        return pointwise(self.final, _select(feats, rows, feats_rows))

@@ -92,6 +92,8 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
             if b[k] < b[k + 1]:
                 gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] : b[k + 1]])
         return products.index_select(0, kmap.out_order())
+    if feats.shape[1] == 1 and kmap.n_out * kmap.volume <= IM2COL_MAX_ELEMS:
+        return im2col_conv(feats, weight, kmap)
     if kmap.identity is not None:
         out = feats @ weight[kmap.identity]
     else:
@@ -104,6 +106,27 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
             gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] - g.start : b[k + 1] - g.start])
         out.addmm_(g.matrix(kmap.n_out, feats.dtype), products)
     return out
+
+
+IM2COL_MAX_ELEMS = 1 << 25
+"""Largest ``(n_out, K)`` neighbour matrix :func:`im2col_conv` builds (128 MB of float32)."""
+
+
+def im2col_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
+    """Single-channel input (the voxel counts entering the stem): scatter each output's neighbours into a
+    dense ``(n_out, K)`` matrix and multiply once by ``weight (K, 1, C_out)``. A per-offset matmul with an
+    inner dimension of 1 is all overhead, and the map's scatter plan is not needed (the TSGrasp-4 stem on
+    a 155k-voxel window: 48 ms with plan and per-offset products)."""
+    K, b, values = kmap.volume, kmap.bounds, feats[:, 0]
+    cols = feats.new_zeros((kmap.n_out, K))
+    flat = cols.view(-1)
+    if kmap.identity is not None:
+        cols[:, kmap.identity] = values
+    for k in range(K):
+        if b[k] < b[k + 1]:
+            out_k = kmap.out_idx[b[k] : b[k + 1]].long()
+            flat.index_put_((out_k * K + k,), values.index_select(0, kmap.in_idx[b[k] : b[k + 1]]))
+    return cols @ weight[:, 0, :]
 
 
 def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.Size) -> Tensor:

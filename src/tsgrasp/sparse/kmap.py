@@ -372,6 +372,37 @@ class KernelMap:
     def n_pairs(self) -> int:
         return self.bounds[-1] + (self.n_in if self.identity is not None else 0)
 
+    def restricted(self, out_rows: Tensor) -> tuple[KernelMap, Tensor]:
+        """The pairs writing ``out_rows`` (sorted, unique) and the sorted input rows they read.
+
+        In the returned map output ``j`` is ``out_rows[j]`` and input ``i`` is ``in_rows[i]``. Used to evaluate
+        a layer only where later layers read it (the newest frame of a streaming window). One pass over each
+        offset's pairs; the identity offset of a submanifold map becomes explicit pairs.
+        """
+        device, dtype = self.in_idx.device, self.in_idx.dtype
+        m = len(out_rows)
+        out_pos = torch.full((self.n_out,), -1, dtype=dtype, device=device)
+        out_pos[out_rows] = torch.arange(m, dtype=dtype, device=device)
+        b, ins, outs = self.bounds, [], []
+        for k in range(self.volume):
+            if k == self.identity:
+                ins.append(out_rows.to(dtype))
+                outs.append(torch.arange(m, dtype=dtype, device=device))
+                continue
+            pos = out_pos[self.out_idx[b[k] : b[k + 1]]]
+            keep = (pos >= 0).nonzero()[:, 0]
+            outs.append(pos[keep])
+            ins.append(self.in_idx[b[k] : b[k + 1]][keep])
+        in_idx = torch.cat(ins)
+        needed = torch.zeros(self.n_in, dtype=torch.bool, device=device)
+        needed[in_idx] = True
+        in_rows = needed.nonzero()[:, 0]
+        in_pos = torch.empty(self.n_in, dtype=dtype, device=device)
+        in_pos[in_rows] = torch.arange(len(in_rows), dtype=dtype, device=device)
+        sub = KernelMap(in_pos[in_idx], torch.cat(outs), _bounds([len(o) for o in outs]), len(in_rows), m)
+        sub.out_once = self.out_once
+        return sub, in_rows
+
     def transposed(self) -> KernelMap:
         """The same pairs with inputs and outputs swapped (for transposed convolution), cached."""
         if self._transposed is None:
