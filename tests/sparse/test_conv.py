@@ -124,6 +124,17 @@ def test_gradcheck(case):
     assert torch.autograd.gradcheck(fn, (feats, W), eps=1e-6, atol=1e-5)
 
 
+@pytest.mark.parametrize("kind", ["sub", "strided"])
+def test_gradcheck_single_channel_input(kind):
+    """The 1-channel forward (the stem's voxel counts) takes the im2col path; its gradients must match."""
+    rng = np.random.default_rng(6)
+    x = random_tensor(rng, 4, 1, extent=3, density=0.5)
+    k, s = (3, 1) if kind == "sub" else (2, 2)
+    W = random_weight(rng, k, 4, 1, 2).requires_grad_()
+    feats = x.feats.clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda f, w: conv(x.replace(f), w, k, stride=s).feats, (feats, W), eps=1e-6)
+
+
 # ---- properties --------------------------------------------------------------------------------------------
 
 seeds = st.integers(0, 2**31 - 1)
