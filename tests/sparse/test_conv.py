@@ -188,7 +188,8 @@ def test_shift_by_stride_multiple_shifts_output(seed, dks, shift):
     m = torch.tensor([0, *shift[:D]])
     xs = SparseTensor(x.coords + s * m, x.feats)
     y, ys = conv(x, W, k, stride=s), conv(xs, W, k, stride=s)
-    torch.testing.assert_close((ys.coords, ys.feats), (y.coords + m, y.feats))
+    # as sets of (site, features): the row order is parity-major, which an odd coarse shift permutes
+    torch.testing.assert_close(sort_rows(ys.coords, ys.feats), sort_rows(y.coords + m, y.feats))
 
 
 # ---- CUDA ----------------------------------------------------------------------------------------------------
@@ -231,3 +232,28 @@ def test_restricted_map_computes_the_selected_outputs_from_their_support(kind):
         pairs_read = torch.cat([pairs_read, out_rows])
     assert torch.equal(in_rows, torch.unique(pairs_read))  # exactly the inputs those outputs read
     torch.testing.assert_close(apply_kernel_map(feats[in_rows], W, sub), full[out_rows])
+
+
+def parity_major(x: SparseTensor) -> SparseTensor:
+    """``x`` with its rows in the order voxelize and downsample emit (kmap.unique_rows)."""
+    rows, inverse = kmap.unique_rows(x.coords)
+    feats = torch.empty_like(x.feats)
+    feats[inverse] = x.feats
+    return SparseTensor(rows, feats, x.stride)
+
+
+@pytest.mark.parametrize("D", [3, 4])
+def test_parity_major_rows_give_sequential_down_and_up_maps(D):
+    rng = np.random.default_rng(7)
+    x = parity_major(random_tensor(rng, D, 3, batch=2, extent=6))
+    W_down, W_up = random_weight(rng, 2, D, 3, 4), random_weight(rng, 2, D, 4, 2)
+    down = conv(x, W_down, 2, stride=2)
+    km = kmap.strided_map(x.cache, down.cache, 2, 2)
+    assert km.in_sequential and km.transposed().out_sequential
+    torch.testing.assert_close(sort_rows(down.coords, down.feats), oracle.strided(x.coords, x.feats, W_down, 2, 2))
+    up = conv_transpose(down, W_up, 2, 2, target=x)
+    torch.testing.assert_close(up.feats, oracle.transposed(down.coords, down.feats, W_up, 2, 2, x.coords))
+    feats, W = x.feats.clone().requires_grad_(), W_down.clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda f, w: conv(x.replace(f), w, 2, stride=2).feats, (feats, W), eps=1e-6)
+    c, Wu = down.feats.clone().requires_grad_(), W_up.clone().requires_grad_()
+    assert torch.autograd.gradcheck(lambda f, w: conv_transpose(down.replace(f), w, 2, 2, x).feats, (c, Wu), eps=1e-6)

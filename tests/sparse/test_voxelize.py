@@ -1,7 +1,10 @@
+import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from tsgrasp.sparse import SparseTensor, check_unique, slice, voxelize
+from tsgrasp.sparse import SparseTensor, check_unique, kmap, slice, voxelize
 
 
 def test_floor_at_negative_coordinates():
@@ -50,3 +53,17 @@ def test_voxelize_validates_inputs():
 def test_empty_points():
     x = voxelize(torch.zeros(0, 3), frame=torch.zeros(0, dtype=torch.long))
     assert x.coords.shape == (0, 5) and x.feats.shape == (0, 1)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_voxels_are_unique_and_parity_major(seed):
+    rng = np.random.default_rng(seed)
+    points = torch.from_numpy(rng.uniform(-0.05, 0.05, (300, 3)))
+    x = voxelize(points, frame=torch.from_numpy(rng.integers(0, 4, 300)), voxel_size=0.01)
+    assert len({tuple(r) for r in x.coords.tolist()}) == len(x)
+    parity = kmap.parity_code(x.coords).long()
+    assert bool((parity[1:] >= parity[:-1]).all())  # grouped by stride-2 offset...
+    same = parity[1:] == parity[:-1]
+    rows = x.coords.tolist()
+    assert all(rows[i] < rows[i + 1] for i in range(len(rows) - 1) if same[i])  # ...lexicographic inside

@@ -87,11 +87,12 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     c_out = weight.shape[2]
     b = kmap.bounds
     if kmap.out_once:  # a permutation of the products: no accumulation, gather them into output order
-        products = scratch("products", kmap.n_out, c_out, feats)
+        sequential = kmap.out_sequential  # products already in output order: write them in place
+        products = feats.new_empty((kmap.n_out, c_out)) if sequential else scratch("products", kmap.n_out, c_out, feats)
         for k in range(kmap.volume):
             if b[k] < b[k + 1]:
                 gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] : b[k + 1]])
-        return products.index_select(0, kmap.out_order())
+        return products if sequential else products.index_select(0, kmap.out_order())
     if feats.shape[1] == 1 and kmap.n_out * kmap.volume <= IM2COL_MAX_ELEMS:
         return im2col_conv(feats, weight, kmap)
     if kmap.identity is not None:
@@ -103,7 +104,11 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
         for k in range(g.k0, g.k1):
             if b[k] == b[k + 1]:
                 continue
-            gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] - g.start : b[k + 1] - g.start])
+            rows = products[b[k] - g.start : b[k + 1] - g.start]
+            if kmap.in_sequential:  # offset k reads a contiguous run of input rows
+                torch.mm(feats[b[k] : b[k + 1]], weight[k], out=rows)
+            else:
+                gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], rows)
         out.addmm_(g.matrix(kmap.n_out, feats.dtype), products)
     return out
 
@@ -138,8 +143,9 @@ def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.S
     for k in range(kmap.volume):
         if b[k] == b[k + 1]:
             continue
-        gathered = gather(feats, kmap.in_idx[b[k] : b[k + 1]], "gathered")
-        torch.mm(gathered.T, gather(grad_out, kmap.out_idx[b[k] : b[k + 1]], "products"), out=grad[k])
+        rows = slice(b[k], b[k + 1])
+        gathered = feats[rows] if kmap.in_sequential else gather(feats, kmap.in_idx[rows], "gathered")
+        torch.mm(gathered.T, gather(grad_out, kmap.out_idx[rows], "products"), out=grad[k])
     return grad
 
 

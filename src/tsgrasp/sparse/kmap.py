@@ -15,6 +15,13 @@ sort; on the streaming scene's window (155k voxels, 90M cells) table 39 ms, hash
 ``"auto"`` picks the table whenever it fits and the hash otherwise. Odd submanifold kernels query
 only the offsets after the centre: the pairs of ``-d`` are those of ``d`` swapped.
 
+**Row order.** Only uniqueness is required of a coordinate set, but the sets this package makes
+(:func:`~tsgrasp.sparse.voxelize`, :func:`downsample`) are *parity-major*: sorted by the parity of the
+spatial coordinates (:func:`parity_code`, e.g. ``x&1, y&1, z&1, t&1`` read as a binary number), then
+lexicographically. The sites with one stride-2 offset then form one contiguous run, so a 2-kernel stride-2
+convolution reads its input without a gather and its transpose writes its output without a permutation
+(``KernelMap.in_sequential``; the benchmark's k2s2 conv 7.5 -> 5.9 ms, its transpose 7.0 -> 5.6 ms).
+
 **Kernel offsets** (:func:`kernel_offsets`) are ordered lexicographically, first axis (x) slowest, each axis
 ascending. Odd kernels are centred (``-r .. r``); even kernels are anchored at the output site and extend
 forward (``0 .. k-1``), so a 2-kernel with stride 2 reads exactly the fine sites ``2·o .. 2·o + 1``.
@@ -296,19 +303,38 @@ UNIQUE_TABLE_CELLS_PER_ROW = 32
 """:func:`unique_rows` marks a dense table instead of sorting when the box has at most this many cells per row."""
 
 
+def parity_code(coords: Tensor) -> Tensor:
+    """``(N,)`` uint8: the spatial coordinates' lowest bits as a binary number, first axis (x) most significant.
+
+    It is the offset index ``k`` (:func:`kernel_offsets` order) of each site inside its stride-2 block.
+    """
+    code = torch.zeros(coords.shape[0], dtype=torch.uint8, device=coords.device)
+    for j in range(1, coords.shape[1]):
+        code = (code << 1) | (coords[:, j] & 1).to(torch.uint8)
+    return code
+
+
 def unique_rows(coords: Tensor) -> tuple[Tensor, Tensor]:
-    """Sorted unique rows of ``coords (N, 1 + D)`` and the row -> unique-row index ``(N,)`` int64.
+    """Unique rows of ``coords (N, 1 + D)`` in parity-major order and the row -> unique-row index ``(N,)``.
+
+    Parity-major (see the module docstring): sorted by :func:`parity_code`, then lexicographically, so the
+    sites of each stride-2 offset are one contiguous run of rows.
 
     A small bounding box (:data:`UNIQUE_TABLE_CELLS_PER_ROW`) is answered by marking the rows' cells in the
     scratch table and reading the marked cells back in key order, which needs no sort (the downsampling of
-    the benchmark scene: 1.1 ms vs 3.9 ms for ``torch.unique``); a sparse box by ``torch.unique``.
+    the benchmark scene: 1.1 ms vs 3.9 ms for ``torch.unique``), then a byte-key sort by parity; a sparse box
+    by ``torch.unique`` of keys with the parity code as their most significant digit (one sort for both).
     """
     layout = KeyLayout.fit(coords)
     keys = layout.pack(coords)
-    n = keys.shape[0]
+    n, spatial = keys.shape[0], coords.shape[1] - 1
     if n == 0:
         return coords[:0], keys
+    parity_done = False
     if layout.volume > min(TABLE_MAX_CELLS, UNIQUE_TABLE_CELLS_PER_ROW * n):
+        if spatial and layout.volume < 1 << (63 - spatial):
+            keys = keys + parity_code(coords).long() * layout.volume
+            parity_done = True
         cells, inverse = torch.unique(keys, return_inverse=True)
     else:
         table = _scratch_table(layout.volume, torch.int32, keys.device)
@@ -320,7 +346,13 @@ def unique_rows(coords: Tensor) -> tuple[Tensor, Tensor]:
     # Gathering one row per cell is cheaper than unpacking the keys (a division and a modulo per column).
     first = torch.empty(cells.shape[0], dtype=torch.long, device=keys.device)
     first[inverse] = torch.arange(n, device=keys.device)  # any row of each cell: they all hold its coordinates
-    return coords.index_select(0, first), inverse
+    rows = coords.index_select(0, first)
+    if spatial and not parity_done:  # lexicographic so far
+        _, order = torch.sort(parity_code(rows), stable=True)  # a byte key: radix sort, ~0.4 ms for 124k rows
+        rank = torch.empty_like(order)
+        rank[order] = torch.arange(order.shape[0], device=order.device)
+        rows, inverse = rows.index_select(0, order), rank.index_select(0, inverse)
+    return rows, inverse
 
 
 def coord_index(cache: CoordCache, margin: int, backend: str = "auto") -> CoordIndex:
@@ -359,6 +391,11 @@ class KernelMap:
         """Every input row is in exactly one pair (non-overlapping strided maps)."""
         self.out_once = False
         """Every output row is in exactly one pair (their transposes): outputs are written, not accumulated."""
+        self.in_sequential = False
+        """``in_idx`` is ``arange(n_in)``: offset ``k`` reads the contiguous input rows ``bounds[k]:bounds[k+1]``
+        (a 2-kernel stride-2 map of parity-major rows)."""
+        self.out_sequential = False
+        """``out_idx`` is ``arange(n_out)`` (the transpose of such a map): products land in output order."""
         self._plan: list[ScatterGroup] | None = None
         self._transposed: KernelMap | None = None
         self._out_order: Tensor | None = None
@@ -408,6 +445,7 @@ class KernelMap:
         if self._transposed is None:
             t = KernelMap(self.out_idx, self.in_idx, self.bounds, self.n_out, self.n_in, self.identity, self.symmetric)
             t.out_once, t.in_once, t._transposed = self.in_once, self.out_once, self
+            t.out_sequential, t.in_sequential = self.in_sequential, self.out_sequential
             self._transposed = t
         return self._transposed
 
@@ -522,7 +560,7 @@ def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "a
 
 
 def downsample(cache: CoordCache, stride: int) -> tuple[CoordCache, Tensor]:
-    """Coarse coordinate set ``unique(floor(c / stride))`` (sorted) and the fine-row -> coarse-row index."""
+    """Coarse coordinate set ``unique(floor(c / stride))`` (parity-major) and the fine-row -> coarse-row index."""
     if stride in cache.children:
         return cache.children[stride]
     coords = cache.coords.clone()
@@ -554,10 +592,15 @@ def build_strided_map(
         inverse = child[1]
         rel = fine.coords[:, 1:] - stride * coarse.coords[inverse, 1:]
         k = (rel * stride ** torch.arange(D - 1, -1, -1, device=device)).sum(1)
+        counts = torch.bincount(k, minlength=K).tolist()
+        if bool((k[1:] >= k[:-1]).all()):  # parity-major rows (voxelize, downsample): already grouped by offset
+            km = KernelMap(torch.arange(n_in, dtype=dtype, device=device), inverse.to(dtype), _bounds(counts),
+                           n_in, n_out, in_once=True)
+            km.in_sequential = True
+            return km
         if K <= 256:  # a byte key gets PyTorch's radix sort: 0.4 ms vs 3.5 ms for int64 on 124k rows
             k = k.to(torch.uint8)
-        k, order = torch.sort(k, stable=True)
-        counts = torch.bincount(k, minlength=K).tolist()
+        _, order = torch.sort(k, stable=True)
         return KernelMap(order.to(dtype), inverse[order].to(dtype), _bounds(counts), n_in, n_out, in_once=True)
     index = coord_index(fine, kernel_size - 1, backend)
     lay = index.layout

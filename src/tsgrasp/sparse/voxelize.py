@@ -2,7 +2,8 @@
 
 Voxel ``floor(p / s)`` per axis: ``floor``, not truncation toward zero (the original's ``int()`` cast merged
 ``(-s, s)`` into one doubled voxel at 0). Rows are ``[batch, x, y, z, t]`` with ``t`` the frame index
-(``[batch, x, y, z]`` without frames), sorted lexicographically; the feature is the point count.
+(``[batch, x, y, z]`` without frames), unique, in parity-major order (:mod:`tsgrasp.sparse.kmap`); the feature
+is the point count.
 """
 
 from __future__ import annotations
