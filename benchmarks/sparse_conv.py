@@ -4,7 +4,9 @@ Input: 4 frames x ~45 000 surface points (a 1 m x 1 m table plus boxes and spher
 slightly different viewpoint), voxelized at 0.005 m into ``[b, x, y, z, t]``. Times are medians of
 ``--reps`` runs after one warm-up. "cold" rebuilds every map (a fresh coordinate cache / a fresh spconv
 tensor), "warm" reuses cached maps (as every layer after the first on a level does). "U-Net level" chains
-a cold 3^4 conv, the k2s2 down, a cold 3^4 64->64 conv on the coarse sites and the transposed conv back up.
+a cold 3^4 conv, the k2s2 down, a cold 3^4 64->64 conv on the coarse sites and the transposed conv back up;
+"2 convs per map" runs each 3^4 conv twice on its map, as the network's BasicBlocks do (spconv reuses its
+pairs through the same indice_key).
 Peak memory is the rise of resident memory during one call (sampled every ~0.2 ms after ``malloc_trim``; the
 per-thread scratch buffers of ``tsgrasp.sparse.conv`` persist between calls and are not counted). spconv's backward
 does not run on a CPU-only PyTorch (traveller59/spconv#366), so it is timed forward only.
@@ -268,13 +270,18 @@ def main() -> None:
 
     W_mid = torch.randn(81, 64, 64, device=dev) / 40
 
-    def level(x0: sp.SparseTensor) -> sp.SparseTensor:
-        """One U-Net level, every map built: subm, down, subm on the coarse sites, up onto the fine sites."""
+    def level(x0: sp.SparseTensor, twice: bool) -> sp.SparseTensor:
+        """One U-Net level, every map built: subm, down, subm on the coarse sites, up onto the fine sites; with
+        ``twice`` each subm is two convs on one map, as in a BasicBlock."""
         y = sp.conv(x0, W_sub, 3)
-        return sp.conv_transpose(sp.conv(sp.conv(y, W_down, 2, 2), W_mid, 3), W_up, 2, 2, y)
+        y = sp.conv(y, W_sub, 3) if twice else y
+        c = sp.conv(sp.conv(y, W_down, 2, 2), W_mid, 3)
+        c = sp.conv(c, W_mid, 3) if twice else c
+        return sp.conv_transpose(c, W_up, 2, 2, y)
 
     specs = [
-        ("U-Net level (4 layers above), cold", no_grad(lambda: level(fresh())), "level"),
+        ("U-Net level (1 conv per map), cold", no_grad(lambda: level(fresh(), False)), "level"),
+        ("U-Net level (2 convs per map), cold", no_grad(lambda: level(fresh(), True)), "level2"),
         ("subm 3^4 32->32 fwd, cold (maps built)", no_grad(lambda: sp.conv(fresh(), W_sub, 3)), "sub cold"),
         ("subm 3^4 32->32 fwd, warm (maps cached)", no_grad(lambda: sp.conv(xs, W_sub, 3)), "sub warm"),
         ("k2s2 32->64 fwd, cold", no_grad(lambda: sp.conv(fresh(), W_down, 2, stride=2)), "down cold"),
@@ -316,6 +323,7 @@ def main() -> None:
                 "down cold": lambda: sp_down(make()),
                 "up": lambda: sp_up(sp_coarse),
                 "level": lambda: sp_up(sp_mid(sp_down(sp_sub(make())))),
+                "level2": lambda: sp_up(sp_mid(sp_mid(sp_down(sp_sub(sp_sub(make())))))),
             }
             for t in sorted({threads, 1}, reverse=True):
                 torch.set_num_threads(t)
