@@ -32,7 +32,7 @@ import numpy as np
 import torch
 
 from tsgrasp import sparse as sp
-from tsgrasp.sparse import kmap
+from tsgrasp.sparse import index, kmap
 
 try:
     with warnings.catch_warnings():
@@ -222,7 +222,7 @@ def main() -> None:
     sub_map = kmap.submanifold_map(xs.cache, 3)
     coarse = sp.conv(xs, W_down, 2, stride=2)
     f64 = torch.randn(len(coarse), 64, device=dev)
-    lay = kmap.CoordIndex(x.coords, 1).layout
+    lay = index.CoordIndex(x.coords, 1).layout
 
     print(
         f"torch {torch.__version__}, {torch.get_num_threads()} thread(s), device {dev}, "

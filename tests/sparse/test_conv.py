@@ -6,7 +6,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tsgrasp.sparse import SparseTensor, apply_kernel_map, conv, conv_transpose, kmap
+from tsgrasp.sparse import SparseTensor, apply_kernel_map, conv, conv_transpose, index, kmap
 
 from . import oracle
 from .helpers import random_coords, random_tensor, random_weight, sort_rows
@@ -70,8 +70,8 @@ def test_conv_empty_input(case):
 @pytest.mark.parametrize("backend", ["hash", "sort"])
 @pytest.mark.parametrize("case", [(4, "sub", 3, 1), (4, "strided", 3, 2), (4, "transposed-free", 2, 2)], ids=_case_id)
 def test_large_box_backends_match_oracle(case, backend, monkeypatch):
-    monkeypatch.setattr(kmap, "TABLE_MAX_CELLS", 0)
-    monkeypatch.setattr(kmap, "LARGE_BOX_BACKEND", backend)
+    monkeypatch.setattr(index, "TABLE_MAX_CELLS", 0)
+    monkeypatch.setattr(index, "LARGE_BOX_BACKEND", backend)
     rng = np.random.default_rng(2)
     (coords, got), (want_coords, want) = run_case(rng, *case, 2, 3, 2)
     torch.testing.assert_close((coords, got), (want_coords, want))
@@ -235,8 +235,8 @@ def test_restricted_map_computes_the_selected_outputs_from_their_support(kind):
 
 
 def parity_major(x: SparseTensor) -> SparseTensor:
-    """``x`` with its rows in the order voxelize and downsample emit (kmap.unique_rows)."""
-    rows, inverse = kmap.unique_rows(x.coords)
+    """``x`` with its rows in the order voxelize and downsample emit (index.unique_rows)."""
+    rows, inverse = index.unique_rows(x.coords)
     feats = torch.empty_like(x.feats)
     feats[inverse] = x.feats
     return SparseTensor(rows, feats, x.stride)

@@ -12,6 +12,7 @@ from tsgrasp.sparse import (
     cat,
     check_unique,
     global_pool,
+    index,
     kernel_offsets,
     kmap,
 )
@@ -62,13 +63,13 @@ def test_kernel_offset_order_and_even_anchor():
 def test_key_overflow_raises():
     c = torch.tensor([[0, 0, 0, 0, 0], [0, 2**20, 2**20, 2**20, 2**5]])
     with pytest.raises(ValueError, match="more than the 63 of an int64 key"):
-        kmap.KeyLayout.fit(c)
+        index.KeyLayout.fit(c)
 
 
 def test_backends_build_identical_maps():
     x = random_tensor(np.random.default_rng(1), 4, 1, batch=2, extent=7)
     maps = [kmap.build_submanifold_map(x.cache, 3, backend) for backend in ("table", "sort", "table", "hash")]
-    assert bool((kmap._scratch_table(1000, torch.int32, torch.device("cpu")) == -1).all())  # reset after use
+    assert bool((index._scratch_table(1000, torch.int32, torch.device("cpu")) == -1).all())  # reset after use
     for m in maps[1:]:
         assert torch.equal(maps[0].in_idx, m.in_idx)
         assert torch.equal(maps[0].out_idx, m.out_idx)
@@ -80,7 +81,7 @@ def test_hash_table_finds_every_key_through_collisions():
     keys = torch.from_numpy(rng.choice(1 << 40, 3000, replace=False))
     # runs of consecutive keys (like time steps of one voxel) plus shifted copies force long probe chains
     keys = torch.unique(torch.cat([keys, keys[:500] + 1, keys[:500] + 2, torch.arange(700) * 4096]))
-    table = kmap.HashTable(keys)
+    table = index.HashTable(keys)
     queries = torch.cat([keys, keys + 3, torch.from_numpy(rng.integers(0, 1 << 41, 5000))])
     got = table.find(queries, table.hash(queries))
     row_of = {int(k): i for i, k in enumerate(keys)}

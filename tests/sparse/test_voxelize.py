@@ -4,7 +4,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tsgrasp.sparse import SparseTensor, check_unique, kmap, slice, voxelize
+from tsgrasp.sparse import SparseTensor, check_unique, index, slice, voxelize
 
 
 def test_floor_at_negative_coordinates():
@@ -62,7 +62,7 @@ def test_voxels_are_unique_and_parity_major(seed):
     points = torch.from_numpy(rng.uniform(-0.05, 0.05, (300, 3)))
     x = voxelize(points, frame=torch.from_numpy(rng.integers(0, 4, 300)), voxel_size=0.01)
     assert len({tuple(r) for r in x.coords.tolist()}) == len(x)
-    parity = kmap.parity_code(x.coords).long()
+    parity = index.parity_code(x.coords).long()
     assert bool((parity[1:] >= parity[:-1]).all())  # grouped by stride-2 offset...
     same = parity[1:] == parity[:-1]
     rows = x.coords.tolist()

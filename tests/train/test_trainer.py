@@ -1,5 +1,6 @@
 import json
 import os
+import socket
 import subprocess
 import sys
 from dataclasses import replace
@@ -98,8 +99,11 @@ def test_two_process_gloo_run(tmp_path, data_dir):
         "print('WORLD', s['world_size'], 'STEPS', s['steps'])\n"
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).parents[2])}
+    with socket.socket() as sock:  # a free port: a fixed one fails while an earlier run's socket lingers
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
     cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_addr=127.0.0.1",
-           "--master_port=29533", str(script), str(data_dir), str(tmp_path / "ddp")]
+           f"--master_port={port}", str(script), str(data_dir), str(tmp_path / "ddp")]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr[-3000:]
     assert "WORLD 2 STEPS 2" in res.stdout

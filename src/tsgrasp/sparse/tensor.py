@@ -32,7 +32,7 @@ class CoordCache:
         self.coords = coords
         self.stride = stride
         self.index: Any = None
-        """Coordinate index (``kmap.CoordIndex``) built lazily for neighbour look-ups."""
+        """Coordinate index (``index.CoordIndex``) built lazily for neighbour look-ups."""
         self.maps: dict[tuple, Any] = {}
         """Kernel maps keyed by ``(type, kernel_size, stride, other cache)``."""
         self.children: dict[int, tuple[CoordCache, Tensor]] = {}
