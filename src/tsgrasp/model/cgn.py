@@ -19,7 +19,8 @@ from torch import Tensor, nn
 from ..geometry import grasp_from_contact
 from .heads import GraspHeads, HeadConfig
 from .losses import LossConfig, grasp_losses
-from .pointnet2 import PointNet2MSG, PointNet2MSGConfig, farthest_point_sample
+from .point_ops import farthest_point_sample
+from .pointnet2 import PointNet2MSG, PointNet2MSGConfig
 
 
 @dataclass(frozen=True)

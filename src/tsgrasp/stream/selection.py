@@ -9,7 +9,7 @@ import torch
 
 from ..data.grasps import gripper_collides
 from ..geometry import PandaGripper
-from ..model.pointnet2 import farthest_point_sample
+from ..model.point_ops import farthest_point_sample
 
 
 @dataclass(frozen=True)
