@@ -90,30 +90,29 @@ class KernelMap:
         """The pairs writing ``out_rows`` (sorted, unique) and the sorted input rows they read.
 
         In the returned map output ``j`` is ``out_rows[j]`` and input ``i`` is ``in_rows[i]``. Used to evaluate
-        a layer only where later layers read it (the newest frame of a streaming window). One pass over each
-        offset's pairs; the identity offset of a submanifold map becomes explicit pairs.
+        a layer only where later layers read it (the newest frame of a streaming window). One vectorised pass
+        over all pairs (the kept pairs stay grouped by offset); the identity offset of a submanifold map
+        becomes explicit pairs.
         """
         device, dtype = self.in_idx.device, self.in_idx.dtype
         m = len(out_rows)
         out_pos = torch.full((self.n_out,), -1, dtype=dtype, device=device)
         out_pos[out_rows] = torch.arange(m, dtype=dtype, device=device)
-        b, ins, outs = self.bounds, [], []
-        for k in range(self.volume):
-            if k == self.identity:
-                ins.append(out_rows.to(dtype))
-                outs.append(torch.arange(m, dtype=dtype, device=device))
-                continue
-            pos = out_pos[self.out_idx[b[k] : b[k + 1]]]
-            keep = (pos >= 0).nonzero()[:, 0]
-            outs.append(pos[keep])
-            ins.append(self.in_idx[b[k] : b[k + 1]][keep])
-        in_idx = torch.cat(ins)
+        pos = out_pos[self.out_idx]
+        keep = (pos >= 0).nonzero()[:, 0]
+        counts = torch.searchsorted(keep, torch.tensor(self.bounds, device=device)).diff().tolist()
+        outs, ins = pos[keep], self.in_idx[keep]
+        if self.identity is not None:  # its segment is empty: splice the (row, row) pairs in at its place
+            at = sum(counts[: self.identity])
+            outs = torch.cat([outs[:at], torch.arange(m, dtype=dtype, device=device), outs[at:]])
+            ins = torch.cat([ins[:at], out_rows.to(dtype), ins[at:]])
+            counts[self.identity] = m
         needed = torch.zeros(self.n_in, dtype=torch.bool, device=device)
-        needed[in_idx] = True
+        needed[ins] = True
         in_rows = needed.nonzero()[:, 0]
         in_pos = torch.empty(self.n_in, dtype=dtype, device=device)
         in_pos[in_rows] = torch.arange(len(in_rows), dtype=dtype, device=device)
-        sub = KernelMap(in_pos[in_idx], torch.cat(outs), _bounds([len(o) for o in outs]), len(in_rows), m)
+        sub = KernelMap(in_pos[ins], outs, _bounds(counts), len(in_rows), m)
         sub.out_once = self.out_once
         return sub, in_rows
 
