@@ -160,13 +160,8 @@ class CoordIndex:
         """
         K, Q = shifts.shape[0], base.shape[0]
         if self.backend == "hash" and K and Q and self.n:
-            hashed, hits, rows = self.hash.hash(base), [], []
-            for shift in shifts.tolist():
-                f = self.hash.find(base + shift, hashed + self.hash.hash_shift(shift))
-                r = (f >= 0).nonzero()[:, 0]
-                hits.append(f[r])
-                rows.append(r.to(f.dtype))
-            return hits, rows
+            hashed = self.hash.hash(base)
+            return _compact(lambda shift: self.hash.find(base + shift, hashed + self.hash.hash_shift(shift)), shifts)
         if self.backend != "table" or K == 0 or Q == 0 or self.n == 0:
             found = self.find(base, shifts)
             rows = [(f >= 0).nonzero()[:, 0].to(found.dtype) for f in found]
@@ -174,16 +169,21 @@ class CoordIndex:
         dtype = index_dtype(max(self.n, Q))
         table = _scratch_table(self.layout.volume, dtype, base.device)
         table[self.keys] = torch.arange(self.n, dtype=dtype, device=base.device)
-        hits, rows = [], []
         try:
-            for shift in shifts.tolist():
-                f = torch.take(table, base + shift)
-                r = (f >= 0).nonzero()[:, 0]
-                hits.append(f[r])
-                rows.append(r.to(dtype))
+            return _compact(lambda shift: torch.take(table, base + shift), shifts)
         finally:
             table[self.keys] = -1
-        return hits, rows
+
+
+def _compact(lookup, shifts: Tensor) -> tuple[list[Tensor], list[Tensor]]:
+    """Per shift: the rows ``lookup(shift)`` found (entries >= 0) and the query indices that found them."""
+    hits, rows = [], []
+    for shift in shifts.tolist():
+        f = lookup(shift)
+        r = (f >= 0).nonzero()[:, 0]
+        hits.append(f[r])
+        rows.append(r.to(f.dtype))
+    return hits, rows
 
 
 GOLDEN = 0x9E3779B97F4A7C15 - (1 << 64)
