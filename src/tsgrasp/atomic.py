@@ -36,3 +36,20 @@ def atomic_path(path: Path, mode: int | None = None) -> Iterator[Path]:
 def write_text_atomic(path: Path, text: str) -> None:
     with atomic_path(path) as tmp:
         tmp.write_text(text)
+
+
+def prepare_output(path: Path, directory: bool = False) -> Path:
+    """Create ``path``'s parent directories (or ``path`` itself with ``directory``) and check it can be
+    written, so a long computation does not fail only when it saves its result. Raises ``ValueError``."""
+    path = Path(path)
+    if not directory and path.is_dir():
+        raise ValueError(f"{path}: is a directory; expected a file name to write")
+    folder = path if directory else path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        probe = temp_path(folder / ".tsgrasp-write-check")
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        raise ValueError(f"{path}: cannot write there ({err.strerror or err}); choose another output path") from err
+    return path

@@ -153,3 +153,137 @@ def test_collision_check_drops_grasps_into_the_cloud():
     free = GraspDetector(tiny_model(1), DetectorConfig(selection=SelectionConfig(threshold=0.0, max_grasps=40)))
     checked = GraspDetector(tiny_model(1), DetectorConfig(selection=sel))
     assert len(checked.push(depths[0], CAM.K, poses[0], 0.0)) <= len(free.push(depths[0], CAM.K, poses[0], 0.0))
+
+
+def window_state(det: GraspDetector):
+    return [(f.stamp, f.points_cam.clone()) for f in det.window], det.rng.bit_generator.state
+
+
+def test_a_failed_push_leaves_the_detector_as_it_was(monkeypatch):
+    from tsgrasp.stream import detector as detector_module
+
+    depths, poses = clip(4)
+    det = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL, max_points_per_frame=500), keep_dense=True)
+    ref = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL, max_points_per_frame=500), keep_dense=True)
+    run(det, depths[:2], poses[:2])
+    run(ref, depths[:2], poses[:2])
+    before = window_state(det)
+    real = detector_module.predict_newest
+
+    def failing(*args, **kwargs):
+        raise RuntimeError("model failed on this frame")
+
+    monkeypatch.setattr(detector_module, "predict_newest", failing)
+    with pytest.raises(RuntimeError, match="model failed"):
+        det.push(depths[2], CAM.K, poses[2], 2.0)
+    with pytest.raises(ValueError, match="orthonormal"):  # a rejected pose after a backwards stamp: no reset kept
+        det.push(depths[2], CAM.K, poses[2] @ np.diag([2.0, 1, 1, 1]), 0.5)
+    after = window_state(det)
+    assert [s for s, _ in after[0]] == [s for s, _ in before[0]] == [0.0, 1.0] and after[1] == before[1]
+    assert all(torch.equal(a, b) for (_, a), (_, b) in zip(after[0], before[0], strict=True))
+    monkeypatch.setattr(detector_module, "predict_newest", real)
+    a = det.push(depths[2], CAM.K, poses[2], 2.0)
+    b = ref.push(depths[2], CAM.K, poses[2], 2.0)
+    assert a.frames_fused == 3
+    np.testing.assert_array_equal(a.all_confidences, b.all_confidences)
+
+
+def test_far_points_are_dropped_and_counted_not_fatal():
+    """One point at 1e17 m overflowed the voxel key and stayed in the window, failing every later frame."""
+    depths, poses = clip(3)
+    det = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL), keep_dense=True)
+    ref = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL), keep_dense=True)
+    pts = [CAM.depth_to_points(d, 0.05, 6.0) for d in depths]
+    bad = pts[1].copy()
+    bad[0] = [0.0, 0.0, 1e17]
+    det.push_points(pts[0], poses[0], 0.0)
+    res = det.push_points(bad, poses[1], 1.0)
+    assert res.dropped_far == 1 and len(res.all_points_cam) == len(bad) - 1
+    ref.push_points(pts[0], poses[0], 0.0)
+    ref.push_points(bad[1:], poses[1], 1.0)
+    clean, expected = det.push_points(pts[2], poses[2], 2.0), ref.push_points(pts[2], poses[2], 2.0)
+    assert clean.dropped_far == 0
+    np.testing.assert_array_equal(clean.all_confidences, expected.all_confidences)
+    # a camera that jumped 1 km: the older frames lie beyond max_range of the newest one and are dropped
+    far_pose = poses[2].copy()
+    far_pose[0, 3] += 1000.0
+    jumped = det.push_points(pts[2], far_pose, 3.0)
+    assert jumped.dropped_far == len(pts[0]) + len(bad) - 1 + len(pts[2]) and len(jumped.all_points_cam)
+
+
+def test_concurrent_pushes_are_serialised(monkeypatch):
+    """Two threads on one detector: without the lock the window deque was mutated while being iterated."""
+    import threading
+    import time
+
+    from tsgrasp.stream import detector as detector_module
+
+    real = detector_module.transform_points
+
+    def slow(*args, **kwargs):  # widen the window between reading the deque and using it
+        time.sleep(0.002)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(detector_module, "transform_points", slow)
+    depths, poses = clip(2)
+    det = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL, max_points_per_frame=200))
+    errors, stamps = [], []
+
+    def worker(offset: int) -> None:
+        try:
+            for i in range(8):
+                stamp = 10.0 * i + offset + 1
+                res = det.push(depths[offset], CAM.K, poses[offset], stamp)
+                stamps.append((stamp, res.stamp))
+        except Exception as err:  # noqa: BLE001 - collected and asserted below
+            errors.append(err)
+
+    threads = [threading.Thread(target=worker, args=(k,)) for k in (0, 1)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert not errors
+    assert len(stamps) == 16 and all(sent == got for sent, got in stamps)
+
+
+def test_contact_graspnet_frame_outside_its_range_gives_the_empty_result():
+    from tests.model.test_cgn import tiny_cgn
+
+    model = tiny_cgn()
+    det = GraspDetector(model, DetectorConfig(selection=ALL))
+    depths, poses = clip(1)
+    far = np.full_like(depths[0], model.cfg.z_range[1] + 1.0)  # inside the detector's z_range, beyond CGN's
+    res = det.push(far, CAM.K, poses[0], 0.0)
+    assert len(res) == 0 and res.poses_cam.shape == (0, 4, 4)
+
+
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda d, K: (d > 0, K), "boolean mask"),
+        (lambda d, K: (d * 1000, K), "divide it by 1000"),
+        (lambda d, K: (d, K.T), "transposed"),
+        (lambda d, K: (d, np.vstack([K[:2], [0, 0, 2.0]])), "bottom row"),
+    ],
+)
+def test_units_and_calibration_are_checked(make, message):
+    depths, poses = clip(1)
+    with pytest.raises(ValueError, match=message):
+        GraspDetector(tiny_model(1)).push(*make(depths[0], CAM.K), poses[0], 0.0)
+
+
+def test_wrong_unit_or_resolution_is_warned_once(caplog):
+    depths, poses = clip(3)
+    det = GraspDetector(tiny_model(1))
+    tenth_mm = np.round(depths[0] * 1e4).astype(np.uint16)  # read as millimetres it lies beyond z_range
+    with caplog.at_level(logging.WARNING):
+        det.push(tenth_mm, CAM.K, poses[0], 0.0)
+        det.push(tenth_mm, CAM.K, poses[0], 1.0)
+    assert caplog.text.count("depth_unit 0.0001 would put") == 1
+    half = CAM.K.copy()
+    half[:2] /= 2
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        det.push(depths[0], half, poses[0], 2.0)
+    assert "is K for a 32x24 image" in caplog.text

@@ -43,3 +43,85 @@ def test_bad_recordings(tmp_path):
     np.savez(tmp_path / "bad.npz", depth=np.zeros((1, 2, 2)))
     with pytest.raises(ValueError, match="missing"):
         read_recording(tmp_path / "bad.npz")
+
+
+def edit_cameras(clip, change) -> None:
+    import json
+
+    meta = json.loads((clip / "cameras.json").read_text())
+    change(meta)
+    (clip / "cameras.json").write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize("name", ["../outside.png", "depth/../../outside.png", "ABSOLUTE"])
+def test_depth_files_outside_the_clip_are_refused(tmp_path, name):
+    import shutil
+
+    clip = write_recording(make_rec(), tmp_path / "clip")
+    outside = tmp_path / "outside.png"
+    shutil.copy(clip / "depth" / "000000.png", outside)  # a readable file: only the path rule can refuse it
+    target = str(outside) if name == "ABSOLUTE" else name
+    edit_cameras(clip, lambda m: m["frames"][0].update(depth=target))
+    with pytest.raises(ValueError, match="absolute path" if name == "ABSOLUTE" else "resolves outside") as err:
+        read_recording(clip)
+    assert "cameras.json" in str(err.value)
+
+
+def test_a_symlink_out_of_the_clip_is_refused(tmp_path):
+    clip = write_recording(make_rec(), tmp_path / "clip")
+    (clip / "depth" / "000000.png").rename(tmp_path / "real.png")
+    (clip / "depth" / "000000.png").symlink_to(tmp_path / "real.png")
+    with pytest.raises(ValueError, match="resolves outside"):
+        read_recording(clip)
+
+
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda c: (c / "cameras.json").write_text("{not json"), r"cameras.json: expected JSON"),
+        (lambda c: edit_cameras(c, lambda m: m.pop("intrinsics")), r"cameras.json: expected \{"),
+        (lambda c: edit_cameras(c, lambda m: m["intrinsics"].pop("fx")), r"cameras.json: intrinsics lack \['fx'\]"),
+        (lambda c: edit_cameras(c, lambda m: m["frames"][1].pop("stamp")), r"cameras.json: frame 1 is"),
+        (lambda c: edit_cameras(c, lambda m: m["frames"][0].update(T_world_cam=[1, 2])), r"frame 0's T_world_cam"),
+        (lambda c: edit_cameras(c, lambda m: m.update(frames=[])), r"clip: the recording holds no frames"),
+        (lambda c: edit_cameras(c, lambda m: m.update(depth_unit=-1)), r"cameras.json: Recording: depth_unit"),
+        (lambda c: (c / "depth" / "000001.png").unlink(), r"000001.png: listed in cameras.json but missing"),
+        (lambda c: (c / "depth" / "000001.png").write_bytes(b"\x89PNG trunc"), r"000001.png: expected a 16-bit"),
+    ],
+)
+def test_malformed_clip_directories_name_the_file(tmp_path, damage, message):
+    clip = write_recording(make_rec(), tmp_path / "clip")
+    damage(clip)
+    with pytest.raises(ValueError, match=message):
+        read_recording(clip)
+
+
+def test_files_that_are_not_clips_name_the_file(tmp_path):
+    np.save(tmp_path / "depth.npy", np.zeros((2, 4, 4), np.uint16))
+    (tmp_path / "notes.txt").write_text("hello")
+    for f in ("depth.npy", "notes.txt"):
+        with pytest.raises(ValueError, match=rf"{f}: expected a recording \(.npz archive"):
+            read_recording(tmp_path / f)
+    good = write_recording(make_rec(), tmp_path / "clip.npz")
+    (tmp_path / "cut.npz").write_bytes(good.read_bytes()[: good.stat().st_size // 2])
+    with pytest.raises(ValueError, match=r"cut.npz: .*(corrupt|truncated|not a zip)"):
+        read_recording(tmp_path / "cut.npz")
+    rec = make_rec()
+    np.savez(tmp_path / "empty.npz", depth=np.zeros((0, 24, 32), np.uint16), K=rec.K,
+             T_world_cams=np.zeros((0, 4, 4)), stamps=np.zeros(0), depth_unit=0.001)
+    with pytest.raises(ValueError, match="empty.npz: the recording holds no frames"):
+        read_recording(tmp_path / "empty.npz")
+    np.savez(tmp_path / "bad_k.npz", depth=rec.depth, K=rec.K.T, T_world_cams=rec.T_world_cams, stamps=rec.stamps)
+    with pytest.raises(ValueError, match="bad_k.npz: K: .*transposed"):
+        read_recording(tmp_path / "bad_k.npz")
+
+
+def test_frames_are_metres_in_the_clips_own_unit(tmp_path):
+    rec = make_rec()
+    depth_m = rec.depth.astype(np.float32) * 1e-3
+    fine = read_recording(write_recording(Recording.from_metres(depth_m, rec.K, rec.T_world_cams, depth_unit=1e-4),
+                                          tmp_path / "fine"))
+    assert fine.depth_unit == 1e-4 and fine.depth.max() > 10_000  # 0.1 mm counts
+    for (a, *_), (b, *_) in zip(fine.frames(), rec.frames(), strict=True):
+        assert a.dtype == np.float32
+        np.testing.assert_allclose(a, b, atol=1e-6)

@@ -4,23 +4,30 @@ Per push the detector keeps a sliding window of the model's N frames, expresses 
 frame (``T_latest_i = inv(T_world_latest) @ T_world_i``, Eq. 5), gives them integer time indices so the 4-D
 convolutions fuse them (newest = N − 1; a window that is still filling uses N − k … N − 1), predicts on the
 newest frame's points and selects grasps. Invalid depth (0, NaN, inf) is ignored; bad poses, mismatched
-intrinsics and wrong shapes raise ``ValueError`` naming what was expected; a timestamp going backwards
-resets the window (logged, and flagged in the result).
+or malformed intrinsics, wrong shapes, boolean masks and float depth in millimetres raise ``ValueError``
+naming what was expected (``checks.py``); a timestamp going backwards resets the window (logged, and flagged
+in the result). Points farther than ``max_range`` from the newest camera are dropped before voxelizing and
+counted in ``Grasps.dropped_far``. A push that raises leaves the detector exactly as it was, and ``push`` /
+``push_points`` / ``reset`` may be called from several threads (a lock serialises them).
 """
 
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections import deque
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
 import torch
 
-from ..geometry import PinholeCamera, check_rigid, compose, depth_from_uint16, invert, transform_points
+from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
 from ..model.cgn import ContactGraspNet
 from ..model.net import TSGraspNet, predict_newest
+from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres
 from .selection import SelectionConfig, select_grasps
 
 log = logging.getLogger(__name__)
@@ -38,6 +45,9 @@ class DetectorConfig:
     """Valid camera depth, metres."""
     depth_unit: float = 0.001
     """Metres per count of integer (uint16) depth images: millimetres by default."""
+    max_range: float = 20.0
+    """Points farther than this from the newest camera (metres) are dropped before voxelizing and counted in
+    Grasps.dropped_far: no grasp is that far, and such coordinates would overflow the voxel keys."""
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     seed: int = 0
     """Seed of the per-frame point subsampling."""
@@ -45,6 +55,10 @@ class DetectorConfig:
     def __post_init__(self) -> None:
         if self.max_points_per_frame < 1:
             raise ValueError(f"max_points_per_frame must be >= 1, got {self.max_points_per_frame}")
+        check_box(self.workspace, "DetectorConfig.workspace")
+        check_range(self.z_range, "DetectorConfig.z_range")
+        check_positive(self.depth_unit, "DetectorConfig.depth_unit", "metres per count")
+        check_positive(self.max_range, "DetectorConfig.max_range", "metres")
 
 
 @dataclass
@@ -60,6 +74,7 @@ class Grasps:
     frames_fused: int
     timings: dict[str, float]  # seconds per stage
     window_reset: bool = False
+    dropped_far: int = 0  # window points beyond DetectorConfig.max_range from the newest camera, not voxelized
     all_points_cam: np.ndarray | None = None  # (P, 3) newest-frame points the model saw
     all_confidences: np.ndarray | None = None  # (P,)
 
@@ -87,42 +102,71 @@ class GraspDetector:
         self.keep_dense = keep_dense
         self.rng = np.random.default_rng(cfg.seed)
         self.device = next(model.parameters()).device
+        # one push at a time: the window, the RNG and the result must all belong to the same frame
+        self._lock = threading.RLock()
+        self._warned: set[str] = set()
+        self._dropped_window = 0
 
     def reset(self) -> None:
         """Forget the window (e.g. after the camera was moved without tracking)."""
-        self.window.clear()
+        with self._lock:
+            self.window.clear()
+
+    @contextmanager
+    def _transaction(self) -> Iterator[None]:
+        """Hold the lock; if the body raises, put the window and the subsampling RNG back as they were."""
+        with self._lock:
+            window, rng_state = list(self.window), self.rng.bit_generator.state
+            try:
+                yield
+            except BaseException:
+                self.window.clear()
+                self.window.extend(window)
+                self.rng.bit_generator.state = rng_state
+                raise
+
+    def _warn_once(self, message: str | None) -> None:
+        if message is not None and message not in self._warned:
+            self._warned.add(message)
+            log.warning("%s", message)
 
     # -- input ------------------------------------------------------------------------------------------
 
     def depth_to_points(self, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
+        """Camera-frame points of a depth image; K, dtype and unit are checked (``checks.py``)."""
         depth = np.asarray(depth)
         if depth.ndim != 2:
             raise ValueError(f"depth: expected an (H, W) image, got shape {depth.shape}")
-        K = np.asarray(K, dtype=float)
-        if K.shape != (3, 3) or not np.isfinite(K).all():
-            raise ValueError(f"K: expected a finite (3, 3) intrinsic matrix, got shape {K.shape}")
         h, w = depth.shape
-        if not (0 <= K[0, 2] < w and 0 <= K[1, 2] < h):
-            raise ValueError(f"K: principal point ({K[0, 2]:.1f}, {K[1, 2]:.1f}) lies outside the {w}x{h} depth "
-                             "image; depth and K are of mismatched sizes")
-        if np.issubdtype(depth.dtype, np.integer):
-            depth = depth_from_uint16(depth, self.cfg.depth_unit)
+        K, k_warning = check_intrinsics(K, w, h)
+        metres, unit_warning = depth_in_metres(depth, self.cfg.depth_unit, self.cfg.z_range)
+        self._warn_once(k_warning)
+        self._warn_once(unit_warning)
         cam = PinholeCamera.from_matrix(K, w, h)
-        return cam.depth_to_points(depth.astype(np.float32), *self.cfg.z_range)
+        return cam.depth_to_points(metres, *self.cfg.z_range)
 
     def push(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> Grasps:
-        """Add a depth frame (float metres, or integer counts of ``depth_unit``) and return its grasps."""
-        t0 = time.perf_counter()
-        points = self.depth_to_points(depth, K)
-        return self._push(points, T_world_cam, stamp, t0)
+        """Add a depth frame (float metres, or integer counts of ``depth_unit``) and return its grasps.
+
+        Thread-safe: concurrent pushes are serialised and each result belongs to its own frame. A push that
+        raises leaves the detector exactly as it was before the call.
+        """
+        with self._transaction():
+            t0 = time.perf_counter()
+            points = self.depth_to_points(depth, K)
+            return self._push(points, T_world_cam, stamp, t0)
 
     def push_points(self, points_cam: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> Grasps:
-        """Add a camera-frame point cloud ``(P, 3)`` (non-finite rows are dropped) and return its grasps."""
-        t0 = time.perf_counter()
-        points = np.asarray(points_cam, dtype=np.float32)
-        if points.ndim != 2 or points.shape[1] != 3:
-            raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
-        return self._push(points[np.isfinite(points).all(1)], T_world_cam, stamp, t0)
+        """Add a camera-frame point cloud ``(P, 3)`` (non-finite rows are dropped) and return its grasps.
+
+        Thread-safe and all-or-nothing like :meth:`push`.
+        """
+        with self._transaction():
+            t0 = time.perf_counter()
+            points = np.asarray(points_cam, dtype=np.float32)
+            if points.ndim != 2 or points.shape[1] != 3:
+                raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+            return self._push(points[np.isfinite(points).all(1)], T_world_cam, stamp, t0)
 
     def _push(self, points: np.ndarray, T_world_cam: np.ndarray, stamp: float, t0: float) -> Grasps:
         T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
@@ -136,6 +180,10 @@ class GraspDetector:
             log.warning("timestamp %.6f is not after the previous %.6f: window reset", stamp, self.window[-1].stamp)
             self.window.clear()
             reset = True
+        far = np.linalg.norm(points, axis=1) > self.cfg.max_range
+        if far.any():
+            log.debug("dropped %d points beyond max_range %.1f m", int(far.sum()), self.cfg.max_range)
+            points = points[~far]
         if self.cfg.workspace is not None and len(points):
             world = transform_points(T_world_cam, points.astype(np.float64))
             box = np.asarray(self.cfg.workspace)
@@ -145,8 +193,10 @@ class GraspDetector:
         self.window.append(_Frame(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)), T_world_cam,
                                   float(stamp)))
         timings = {"points": time.perf_counter() - t0}
+        self._dropped_window = 0
         result = self.predict_window(timings)
         result.window_reset = reset
+        result.dropped_far = int(far.sum()) + self._dropped_window
         return result
 
     # -- prediction -------------------------------------------------------------------------------------
@@ -157,6 +207,13 @@ class GraspDetector:
         return [transform_points(torch.from_numpy(compose(T_latest_world, f.T_world_cam)).float(), f.points_cam)
                 for f in self.window]
 
+    def window_within_range(self) -> tuple[list[torch.Tensor], int]:
+        """The window in the newest camera frame without older frames' points beyond ``max_range`` (the
+        camera moved that far), and how many were dropped; the newest frame was cut to range when pushed."""
+        frames = self.window_in_newest_frame()
+        kept = [f[f.norm(dim=1) <= self.cfg.max_range] for f in frames[:-1]] + frames[-1:]
+        return kept, sum(len(f) - len(k) for f, k in zip(frames, kept, strict=True))
+
     @torch.no_grad()
     def predict_window(self, timings: dict[str, float]) -> Grasps:
         newest = self.window[-1]
@@ -164,6 +221,10 @@ class GraspDetector:
             return self.empty(newest, timings)
         t = time.perf_counter()
         if isinstance(self.model, ContactGraspNet):
+            lo, hi = self.model.cfg.z_range
+            z = newest.points_cam[:, 2]
+            if not bool(((z > lo) & (z < hi)).any()):  # nothing CGN would look at: the documented empty result
+                return self.empty(newest, timings)
             out = self.model.predict(newest.points_cam.to(self.device))
             timings["model"] = time.perf_counter() - t
             positions, poses, conf, widths = out["points"], out["poses"], out["conf"], out["width"]
@@ -181,7 +242,8 @@ class GraspDetector:
         return res
 
     def run_tsgrasp(self, timings: dict[str, float]):
-        frames = [f.to(self.device) for f in self.window_in_newest_frame()]
+        window, self._dropped_window = self.window_within_range()
+        frames = [f.to(self.device) for f in window]
         return predict_newest(self.model, frames, timings)
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:

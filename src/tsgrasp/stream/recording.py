@@ -15,8 +15,10 @@ Directory form (readable by any image tool; depth in millimetres, 0 = no return)
 from __future__ import annotations
 
 import json
+import logging
 import os
 import shutil
+import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +27,11 @@ import numpy as np
 from PIL import Image
 
 from ..atomic import atomic_path
-from ..geometry import depth_to_uint16
+from ..geometry import depth_from_uint16, depth_to_uint16
+from ..paths import resolve_inside
+from .checks import check_intrinsics, check_positive
+
+log = logging.getLogger(__name__)
 
 FORMAT = "tsgrasp-recording"
 
@@ -45,16 +51,19 @@ class Recording:
         if self.depth.ndim != 3 or self.T_world_cams.shape != (n, 4, 4) or self.stamps.shape != (n,):
             raise ValueError(f"Recording: expected depth (T, H, W), T_world_cams (T, 4, 4), stamps (T,); got "
                              f"{self.depth.shape}, {self.T_world_cams.shape}, {self.stamps.shape}")
-        if self.K.shape != (3, 3):
-            raise ValueError(f"Recording: expected K of shape (3, 3), got {self.K.shape}")
+        if not np.issubdtype(self.depth.dtype, np.integer):
+            raise ValueError(f"Recording: expected integer depth counts of depth_unit, got dtype {self.depth.dtype}")
+        check_positive(self.depth_unit, "Recording: depth_unit", "metres per count")
+        check_intrinsics(self.K, self.depth.shape[2], self.depth.shape[1])
 
     def __len__(self) -> int:
         return len(self.depth)
 
     def frames(self) -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray, float]]:
-        """``(depth, K, T_world_cam, stamp)`` per frame, ready for ``GraspDetector.push``."""
+        """``(depth, K, T_world_cam, stamp)`` per frame, ready for ``GraspDetector.push``: depth as float32
+        metres converted with the recording's own ``depth_unit``, so no detector setting can misread it."""
         for i in range(len(self)):
-            yield self.depth[i], self.K, self.T_world_cams[i], float(self.stamps[i])
+            yield depth_from_uint16(self.depth[i], self.depth_unit), self.K, self.T_world_cams[i], float(self.stamps[i])
 
     @classmethod
     def from_metres(cls, depth_m: np.ndarray, K: np.ndarray, T_world_cams: np.ndarray,
@@ -93,33 +102,103 @@ def write_recording(rec: Recording, path: Path) -> Path:
 
 
 def read_recording(path: Path) -> Recording:
-    """Read either form; errors name the missing file or key."""
+    """Read either form; every error names the file and what was expected there.
+
+    Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.paths``).
+    """
     path = Path(path)
     if not path.exists():
         raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json or a .npz)")
-    if path.is_file():
-        with np.load(path) as z:
+    rec = read_npz(path) if path.is_file() else read_directory(path)
+    if len(rec) == 0:
+        raise ValueError(f"{path}: the recording holds no frames; expected at least one")
+    return rec
+
+
+def read_npz(path: Path) -> Recording:
+    if not zipfile.is_zipfile(path):
+        raise ValueError(f"{path}: expected a recording (.npz archive with depth, K, T_world_cams, stamps, "
+                         "depth_unit) or a directory with cameras.json; this file is not a zip archive")
+    try:
+        with np.load(path, allow_pickle=False) as z:
             missing = {"depth", "K", "T_world_cams", "stamps"} - set(z.files)
             if missing:
                 raise ValueError(f"{path}: expected arrays depth, K, T_world_cams, stamps; missing {sorted(missing)}")
-            return Recording(z["depth"], z["K"], z["T_world_cams"], z["stamps"], float(z.get("depth_unit", 0.001)))
+            arrays = {k: z[k] for k in ("depth", "K", "T_world_cams", "stamps")}
+            unit = float(z["depth_unit"]) if "depth_unit" in z.files else None
+    except (OSError, zipfile.BadZipFile, EOFError) as err:
+        raise ValueError(f"{path}: the .npz archive is corrupt or truncated ({err})") from err
+    return build(path, arrays["depth"], arrays["K"], arrays["T_world_cams"], arrays["stamps"],
+                 default_unit(path, unit))
+
+
+def default_unit(source: Path, unit: float | None) -> float:
+    if unit is None:
+        log.warning("%s declares no depth_unit; assuming millimetres (0.001 m per count) as the format says",
+                    source)
+        return 0.001
+    return unit
+
+
+def build(source: Path, depth, K, T_world_cams, stamps, depth_unit) -> Recording:
+    """A ``Recording`` whose validation errors name ``source``."""
+    try:
+        return Recording(np.asarray(depth), np.asarray(K, dtype=float), np.asarray(T_world_cams, dtype=float),
+                         np.asarray(stamps, dtype=float), float(depth_unit))
+    except (ValueError, TypeError) as err:
+        raise ValueError(f"{source}: {err}") from err
+
+
+def read_directory(path: Path) -> Recording:
     meta_path = path / "cameras.json"
     if not meta_path.exists():
         raise ValueError(f"{path}: expected a cameras.json beside the depth PNGs")
-    meta = json.loads(meta_path.read_text())
+    meta = read_meta(meta_path)
     intr = meta["intrinsics"]
     K = np.array([[intr["fx"], 0, intr["cx"]], [0, intr["fy"], intr["cy"]], [0, 0, 1.0]])
-    depth = []
-    for f in meta["frames"]:
-        img = np.asarray(Image.open(path / f["depth"]))
-        if img.shape != (intr["height"], intr["width"]):
-            raise ValueError(f"{path / f['depth']}: expected {intr['width']}x{intr['height']} like the intrinsics, "
-                             f"got {img.shape[1]}x{img.shape[0]}")
-        if not np.issubdtype(img.dtype, np.integer):
-            raise ValueError(f"{path / f['depth']}: expected a 16-bit depth PNG, got dtype {img.dtype}")
-        depth.append(img.astype(np.uint16))
-    return Recording(np.stack(depth), K, np.array([f["T_world_cam"] for f in meta["frames"]], dtype=float),
-                     np.array([f["stamp"] for f in meta["frames"]], dtype=float), float(meta.get("depth_unit", 0.001)))
+    depth = [read_depth_png(resolve_inside(path, f["depth"], meta_path), intr) for f in meta["frames"]]
+    shape = (0, int(intr["height"]), int(intr["width"]))
+    return build(meta_path, np.stack(depth) if depth else np.zeros(shape, np.uint16), K,
+                 [f["T_world_cam"] for f in meta["frames"]] or np.zeros((0, 4, 4)),
+                 [f["stamp"] for f in meta["frames"]], default_unit(meta_path, meta.get("depth_unit")))
+
+
+def read_meta(meta_path: Path) -> dict:
+    """``cameras.json`` parsed and its structure checked, so later errors cannot be a bare ``KeyError``."""
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"{meta_path}: expected JSON ({err})") from err
+    expected = ('expected {"depth_unit": metres per count, "intrinsics": {"width", "height", "fx", "fy", "cx", '
+                '"cy"}, "frames": [{"depth": file, "stamp": seconds, "T_world_cam": 4x4}, ...]}')
+    if not isinstance(meta, dict) or not isinstance(meta.get("intrinsics"), dict) or not isinstance(
+            meta.get("frames"), list):
+        raise ValueError(f"{meta_path}: {expected}; intrinsics or frames are missing")
+    missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if k not in meta["intrinsics"]]
+    if missing:
+        raise ValueError(f"{meta_path}: intrinsics lack {missing}; {expected}")
+    for i, f in enumerate(meta["frames"]):
+        if not isinstance(f, dict) or not {"depth", "stamp", "T_world_cam"} <= set(f):
+            raise ValueError(f"{meta_path}: frame {i} is {f!r}; {expected}")
+        if np.shape(f["T_world_cam"]) != (4, 4):
+            raise ValueError(f"{meta_path}: frame {i}'s T_world_cam has shape {np.shape(f['T_world_cam'])}, "
+                             "expected (4, 4)")
+    return meta
+
+
+def read_depth_png(file: Path, intr: dict) -> np.ndarray:
+    try:
+        img = np.asarray(Image.open(file))
+    except FileNotFoundError as err:
+        raise ValueError(f"{file}: listed in cameras.json but missing") from err
+    except (OSError, Image.DecompressionBombError) as err:
+        raise ValueError(f"{file}: expected a 16-bit depth PNG, could not read it ({err})") from err
+    if img.shape != (intr["height"], intr["width"]):
+        raise ValueError(f"{file}: expected {intr['width']}x{intr['height']} like the intrinsics, "
+                         f"got {img.shape[1] if img.ndim > 1 else '?'}x{img.shape[0] if img.ndim else '?'}")
+    if not np.issubdtype(img.dtype, np.integer) or img.dtype.itemsize < 2:
+        raise ValueError(f"{file}: expected a 16-bit depth PNG, got dtype {img.dtype}")
+    return img.astype(np.uint16)
 
 
 def recording_from_dataset(data_dir: Path, index: int = 0, split: str | None = "test") -> Recording:

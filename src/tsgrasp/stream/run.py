@@ -41,8 +41,12 @@ def latency_summary(results: list[Grasps], warmup: int = 1) -> dict[str, dict[st
 
 
 def save_results(results: list[Grasps], path: Path) -> Path:
-    """All frames' grasps in one ``.npz``: ragged per-frame arrays concatenated with a ``frame`` index."""
+    """All frames' grasps in one ``.npz``: ragged per-frame arrays concatenated with a ``frame`` index.
+
+    Parent directories are created (callers that stream for minutes check the path first with
+    ``tsgrasp.atomic.prepare_output``)."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     frame = np.concatenate([np.full(len(r), i) for i, r in enumerate(results)]) if results else np.zeros(0)
     def cat(attr: str, shape: tuple[int, ...]) -> np.ndarray:
         parts = [getattr(r, attr) for r in results]

@@ -1,0 +1,133 @@
+"""Checks of what a camera hands the detector: intrinsics, depth images and their units, detector settings.
+
+A wrong unit or a K for another resolution does not crash anything downstream: it silently gives no or
+wrong grasps. So each check either raises ``ValueError`` naming what was expected, what arrived and the
+fix, or (where the input may be legitimate, e.g. a cropped image's off-centre principal point) returns a
+warning for the caller to log once.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+
+import numpy as np
+
+# A float depth image whose median valid value is beyond this (metres) is no depth camera's output; it is
+# almost surely millimetres.
+MAX_PLAUSIBLE_MEDIAN_M = 50.0
+# A principal point further than this fraction of the image size from its centre suggests a K calibrated
+# for another resolution (cropped images can be off-centre too, hence a warning, not an error).
+OFF_CENTRE_FRACTION = 0.2
+
+
+def is_number(v: object) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, bool)
+
+
+def check_box(box: Sequence[float] | None, name: str) -> None:
+    """Raise unless ``box`` is None or six finite numbers (x/y/z minima, then maxima) with min < max."""
+    if box is None:
+        return
+    values = tuple(box)
+    if len(values) != 6 or not all(is_number(v) and math.isfinite(v) for v in values):
+        raise ValueError(f"{name}: expected six finite numbers (x_min, y_min, z_min, x_max, y_max, z_max), "
+                         f"got {box!r}")
+    bad = [axis for axis, lo, hi in zip("xyz", values[:3], values[3:], strict=True) if not lo < hi]
+    if bad:
+        raise ValueError(f"{name}: expected each minimum below its maximum (order x_min, y_min, z_min, x_max, "
+                         f"y_max, z_max); {', '.join(bad)} is not, got {box!r}")
+
+
+def check_range(z_range: Sequence[float], name: str) -> None:
+    """Raise unless ``z_range`` is two finite numbers ``0 <= min < max``."""
+    values = tuple(z_range)
+    if len(values) != 2 or not all(is_number(v) for v in values) or not (
+            0 <= values[0] < values[1] < math.inf):
+        raise ValueError(f"{name}: expected (min, max) metres with 0 <= min < max < inf, got {z_range!r}")
+
+
+def check_positive(value: float, name: str, unit: str) -> None:
+    if not (is_number(value) and 0 < value < math.inf):
+        raise ValueError(f"{name}: expected a positive finite number of {unit}, got {value!r}")
+
+
+def check_intrinsics(K: np.ndarray, width: int, height: int) -> tuple[np.ndarray, str | None]:
+    """``K`` as a float ``(3, 3)`` matrix checked against a ``width × height`` image.
+
+    Raises for a wrong shape, non-finite entries, a bottom row other than ``[0, 0, 1]`` (with a hint when K
+    looks transposed), a non-zero ``K[1, 0]``, non-positive focal lengths or a principal point outside the
+    image. Returns ``(K, warning)``: the warning (or None) names a skew that is ignored or a principal point
+    so far off-centre that K is probably for another resolution.
+    """
+    K = np.asarray(K, dtype=float)
+    if K.shape != (3, 3) or not np.isfinite(K).all():
+        raise ValueError(f"K: expected a finite (3, 3) intrinsic matrix, got shape {K.shape}")
+    if not np.allclose(K[2], [0, 0, 1], atol=1e-9) or K[1, 0] != 0:
+        hint = " K looks transposed: pass K.T" if K[0, 2] == 0 and K[1, 2] == 0 and K[2, 0] != 0 else ""
+        raise ValueError("K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got bottom row "
+                         f"{K[2].tolist()} and K[1, 0] = {K[1, 0]:g}.{hint}")
+    if not (K[0, 0] > 0 and K[1, 1] > 0):
+        raise ValueError(f"K: expected positive focal lengths, got fx={K[0, 0]:g}, fy={K[1, 1]:g}")
+    cx, cy = K[0, 2], K[1, 2]
+    if not (0 <= cx < width and 0 <= cy < height):
+        raise ValueError(f"K: principal point ({cx:.1f}, {cy:.1f}) lies outside the {width}x{height} depth "
+                         "image; depth and K are of mismatched sizes")
+    warnings = []
+    if K[0, 1] != 0:
+        warnings.append(f"K has skew {K[0, 1]:g}, which the pinhole model ignores")
+    if abs(cx - (width - 1) / 2) > OFF_CENTRE_FRACTION * width or abs(cy - (height - 1) / 2) > (
+            OFF_CENTRE_FRACTION * height):
+        warnings.append(f"K's principal point ({cx:.1f}, {cy:.1f}) is far from the centre of the {width}x{height} "
+                        f"depth image: is K for a {2 * cx + 1:.0f}x{2 * cy + 1:.0f} image? Scale fx, fy, cx, cy by "
+                        "the resolution ratio if so (a cropped image may be off-centre on purpose)")
+    return K, "; ".join(warnings) or None
+
+
+def depth_in_metres(depth: np.ndarray, unit: float, z_range: tuple[float, float]) -> tuple[np.ndarray, str | None]:
+    """A depth image as float32 metres: float input is metres, integer input counts of ``unit`` metres.
+
+    Raises for booleans and other non-numeric dtypes, and for float depth that is obviously millimetres.
+    Returns ``(depth_m, warning)``: the warning names a ``depth_unit`` that would put the image inside
+    ``z_range`` when the given unit puts (almost) none of it there.
+    """
+    depth = np.asarray(depth)
+    if depth.dtype == np.bool_:
+        raise ValueError("depth: expected float metres or integer counts of depth_unit, got a boolean mask")
+    if np.issubdtype(depth.dtype, np.integer):
+        metres = depth.astype(np.float32) * np.float32(unit)
+        return metres, unit_warning(metres, unit, z_range)
+    if not np.issubdtype(depth.dtype, np.floating):
+        raise ValueError(f"depth: expected float metres or integer counts of depth_unit, got dtype {depth.dtype}")
+    metres = depth.astype(np.float32, copy=False)
+    valid = np.isfinite(metres) & (metres > 0)
+    # the median only when over half the valid pixels are implausibly far: the common case stays cheap
+    if 2 * np.count_nonzero(valid & (metres > MAX_PLAUSIBLE_MEDIAN_M)) > np.count_nonzero(valid):
+        median = float(np.median(metres[valid]))
+        if z_range[0] < median / 1000 <= z_range[1]:
+            raise ValueError(f"depth: float depth must be metres, but its median valid value is {median:.1f} "
+                             f"(that is {median / 1000:.3f} m if millimetres); divide it by 1000, or pass the "
+                             "integer image with DetectorConfig.depth_unit")
+    return metres, None
+
+
+def unit_warning(metres: np.ndarray, unit: float, z_range: tuple[float, float]) -> str | None:
+    """A hint naming a better ``depth_unit`` when under half the valid pixels fall in ``z_range`` but 90 % would
+    under another power of ten (a 0.1 mm image read as millimetres lands 10x too far, beyond z_range). Only a
+    hint: integer depth carries no unit, and a scene 10x nearer would look the same."""
+    valid = metres[metres > 0]
+    if len(valid) == 0:
+        return None
+    lo, hi = z_range
+    inside = np.count_nonzero((valid > lo) & (valid <= hi)) / len(valid)
+    if inside >= 0.5:
+        return None
+    for power in (-1, 1, -2, 2, -3, 3):
+        scaled = valid * 10.0**power
+        fits = np.count_nonzero((scaled > lo) & (scaled <= hi)) / len(valid)
+        if fits >= 0.9:
+            return (f"depth_unit {unit:g} m per count puts only {100 * inside:.0f}% of the depth image inside "
+                    f"z_range {tuple(z_range)}; depth_unit {unit * 10.0**power:g} would put {100 * fits:.0f}% there. "
+                    "If that is the camera's unit, set DetectorConfig.depth_unit (--detector.depth-unit)")
+    return None

@@ -1,0 +1,76 @@
+import numpy as np
+import pytest
+
+from tsgrasp.geometry import PinholeCamera
+from tsgrasp.stream import DetectorConfig
+from tsgrasp.stream.checks import check_intrinsics, depth_in_metres
+
+CAM = PinholeCamera.from_fov(64, 48, 45.0)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        (dict(workspace=(0.5, -0.5, 0.0, -0.5, 0.5, 0.4)), "x is not"),
+        (dict(workspace=(0.0, 0.0, 0.1)), "six finite numbers"),
+        (dict(workspace=(0, 0, 0, 1, 1, float("nan"))), "six finite numbers"),
+        (dict(z_range=(2.0, 1.0)), r"0 <= min < max"),
+        (dict(z_range=(-1.0, 1.0)), r"0 <= min < max"),
+        (dict(depth_unit=0.0), "depth_unit: expected a positive"),
+        (dict(depth_unit=float("inf")), "depth_unit: expected a positive"),
+        (dict(max_range=-1.0), "max_range: expected a positive"),
+    ],
+)
+def test_detector_config_is_validated_at_construction(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        DetectorConfig(**kwargs)
+
+
+def test_good_config_passes():
+    cfg = DetectorConfig(workspace=(-0.5, -0.5, -0.02, 0.5, 0.5, 0.4), z_range=(0.0, 3.0), depth_unit=1e-4)
+    assert cfg.z_range == (0.0, 3.0)
+
+
+@pytest.mark.parametrize(
+    "K, message",
+    [
+        (CAM.K.T, "looks transposed"),
+        (np.vstack([CAM.K[:2], [0, 0, 2.0]]), r"bottom row \[0.0, 0.0, 2.0\]"),
+        (CAM.K + np.array([[0, 0, 0], [1.0, 0, 0], [0, 0, 0]]), r"K\[1, 0\] = 1"),
+        (CAM.K * np.array([[-1, 1, 1], [1, 1, 1], [1, 1, 1]]), "positive focal lengths"),
+        (CAM.K * np.array([[1, 1, 3], [1, 1, 1], [1, 1, 1]]), "mismatched sizes"),
+    ],
+)
+def test_malformed_intrinsics_raise(K, message):
+    with pytest.raises(ValueError, match=message):
+        check_intrinsics(K, CAM.width, CAM.height)
+
+
+def test_intrinsics_for_another_resolution_warn_with_the_fix():
+    K, warning = check_intrinsics(CAM.K, CAM.width, CAM.height)
+    assert warning is None
+    half = CAM.K.copy()
+    half[:2] /= 2  # calibrated at 32x24, used on a 64x48 image
+    _, warning = check_intrinsics(half, CAM.width, CAM.height)
+    assert "is K for a 32x24 image" in warning and "Scale fx, fy, cx, cy" in warning
+
+
+def test_float_millimetres_and_masks_raise():
+    depth = np.full((48, 64), 0.8, np.float32)
+    metres, warning = depth_in_metres(depth, 0.001, (0.05, 6.0))
+    assert warning is None and metres.dtype == np.float32
+    with pytest.raises(ValueError, match="divide it by 1000"):
+        depth_in_metres(depth * 1000, 0.001, (0.05, 6.0))
+    with pytest.raises(ValueError, match="boolean mask"):
+        depth_in_metres(depth > 0, 0.001, (0.05, 6.0))
+    with pytest.raises(ValueError, match="dtype complex"):
+        depth_in_metres(depth.astype(np.complex64), 0.001, (0.05, 6.0))
+
+
+def test_integer_depth_in_another_unit_warns_naming_the_unit():
+    tenth_mm = np.full((48, 64), 8000, np.uint16)  # 0.8 m in 0.1 mm counts
+    metres, warning = depth_in_metres(tenth_mm, 0.001, (0.05, 6.0))
+    assert "depth_unit 0.0001 would put 100%" in warning
+    metres, warning = depth_in_metres(tenth_mm, 1e-4, (0.05, 6.0))
+    assert warning is None and np.allclose(metres, 0.8)
+    assert depth_in_metres(np.zeros((4, 4), np.uint16), 0.001, (0.05, 6.0))[1] is None  # no returns: no guess

@@ -1,0 +1,29 @@
+import numpy as np
+
+from tsgrasp.stream import DetectorConfig, GraspDetector, Recording, read_recording, write_recording
+from tsgrasp.stream.run import save_results, stream_recording
+
+from .test_detector import ALL, CAM, clip, tiny_model
+
+
+def test_a_clip_streams_in_its_own_depth_unit(tmp_path):
+    """`tsgrasp stream` read 0.1 mm clips as millimetres (10x too far: no grasps)."""
+    depths, poses = clip(3)
+    mm = np.round(np.stack(depths), 3)  # exact in both units
+    results = {}
+    for unit in (1e-3, 1e-4):
+        rec = read_recording(write_recording(Recording.from_metres(mm, CAM.K, np.stack(poses), depth_unit=unit),
+                                             tmp_path / f"clip-{unit}"))
+        det = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL), keep_dense=True)  # depth_unit 1e-3
+        results[unit] = stream_recording(det, rec)
+    for a, b in zip(results[1e-3], results[1e-4], strict=True):
+        assert len(a.all_points_cam) == len(b.all_points_cam) > 0
+        np.testing.assert_allclose(a.all_points_cam, b.all_points_cam, atol=1e-5)
+
+
+def test_save_results_creates_parent_directories(tmp_path):
+    depths, poses = clip(1)
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL))
+    res = [det.push(depths[0], CAM.K, poses[0], 0.0)]
+    path = save_results(res, tmp_path / "no" / "such" / "dir" / "g.npz")
+    assert len(np.load(path)["stamps"]) == 1
