@@ -29,6 +29,7 @@ from rich.table import Table
 import tsgrasp
 from tsgrasp.data.generate import GenerateConfig
 from tsgrasp.eval.evaluate import EvaluateConfig
+from tsgrasp.sim.audit import AuditConfig
 from tsgrasp.stream.detector import DetectorConfig
 from tsgrasp.stream.run import DemoSceneConfig
 from tsgrasp.train.trainer import TrainConfig
@@ -284,6 +285,32 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
     console.print(f"report written to {path}")
 
 
+def run_audit(cfg: AuditConfig) -> None:
+    import json
+
+    from tsgrasp.atomic import write_text_atomic
+    from tsgrasp.sim.audit import audit_markdown
+    from tsgrasp.sim.audit import run_audit as audit
+
+    with progress_bar() as bar:
+        task = bar.add_task("grasp trials (jobs)", total=None)
+        result = audit(cfg, lambda stage, done, total: bar.update(task, completed=done, total=total))
+    for where, title in (("alone", "objects alone on the table"), ("scenes", "in their scenes")):
+        table = Table(title=f"label audit: {title}")
+        for col in ("family", "positives", "physics success", "negatives", "physics success "):
+            table.add_column(col, justify="right")
+        for fam, r in result[where].items():
+            table.add_row(fam, str(r["positives"]), f"{r['positive_success']:.2f}", str(r["negatives"]),
+                          f"{r['negative_success']:.2f}")
+        if result[where]:
+            console.print(table)
+    if cfg.out is not None:
+        cfg.out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(cfg.out / "audit.json", json.dumps(result, indent=1))
+        write_text_atomic(cfg.out / "audit.md", audit_markdown(result))
+        console.print(f"audit written to {cfg.out}")
+
+
 def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
     """Subcommand name → (config class, runner, one-line description)."""
     return {
@@ -294,6 +321,7 @@ def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
         "demo": (DemoConfig, run_demo, "Generate a scene, stream it through a shipped model, draw the grasps."),
         "export": (ExportConfig, run_export, "Export a generated trajectory as a recorded clip."),
         "evaluate": (EvaluateConfig, run_evaluate, "Compare models on held-out scenes: curves, timing, consistency."),
+        "audit": (AuditConfig, run_audit, "Execute a sample of a data set's grasp labels in physics (MuJoCo)."),
     }
 
 

@@ -32,8 +32,10 @@ class SceneConfig:
     """Table box extents (x, y, z), metres; its top is z = 0."""
     support_size: tuple[float, float] = (0.6, 0.6)
     """Area objects are placed on, metres."""
-    table_allowance: float = 0.02
-    """Gripper parts may dip this far below the table top (Contact-GraspNet lowers the table by 0.02 m)."""
+    table_allowance: float = 0.0
+    """Gripper parts may dip this far below the table top, metres. Contact-GraspNet lowers the table by
+    0.02 m, but the physics audit (``tsgrasp audit``) found that 30 % of the scene positives kept that way put
+    the hand into the table and fail when executed; with 0 the scene positives hold 98 % of the time."""
     placement_tries: int = 100
     """Placement attempts per object before it is dropped."""
     footprint_gap: float = 0.005

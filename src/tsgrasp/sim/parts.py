@@ -1,0 +1,123 @@
+"""Convex parts of library objects for the physics simulator, computed once and cached beside each object.
+
+MuJoCo collides meshes through their convex hulls, so a mug or a bowl simulated as one mesh would have its
+cavity filled in: a finger could never enter a handle or a rim. Concave objects are therefore split into
+convex parts with CoACD (approximate convex decomposition); objects that are already nearly convex keep
+their hull, which is exact for them and costs nothing. The parts are cached as
+``objects/<id>.parts.npz`` (``vertices (V, 3)`` float32, ``offsets (K + 1,)`` int64: part ``k`` is
+``vertices[offsets[k]:offsets[k + 1]]``), written atomically, so every trial, audit and evaluation run after
+the first reads them back in milliseconds.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import trimesh
+
+from ..atomic import atomic_path
+
+log = logging.getLogger(__name__)
+
+PARTS_SUFFIX = ".parts.npz"
+
+
+@dataclass(frozen=True)
+class DecompositionConfig:
+    """When and how finely concave meshes are split into convex parts."""
+
+    convex_ratio: float = 0.95
+    """A mesh whose volume is at least this share of its hull's is simulated as its hull (one part)."""
+    threshold: float = 0.05
+    """CoACD concavity threshold (smaller = finer parts, slower)."""
+    max_parts: int = 16
+    """Most convex parts per object (MuJoCo's collision cost grows with the number of part pairs)."""
+    max_part_vertices: int = 64
+    """Vertices kept per part hull (MuJoCo's convex collision is linear in them)."""
+    seed: int = 0
+    """CoACD's random seed, so the parts are the same on every machine."""
+
+    def __post_init__(self) -> None:
+        if not 0 < self.convex_ratio <= 1:
+            raise ValueError(f"convex_ratio must be in (0, 1], got {self.convex_ratio}")
+        if not 0 < self.threshold < 1:
+            raise ValueError(f"threshold must be in (0, 1), got {self.threshold}")
+        if self.max_parts < 1 or self.max_part_vertices < 4:
+            raise ValueError(f"need max_parts >= 1 and max_part_vertices >= 4, got {self.max_parts}, "
+                             f"{self.max_part_vertices}")
+
+
+def is_nearly_convex(mesh: trimesh.Trimesh, ratio: float) -> bool:
+    """Whether the mesh fills at least ``ratio`` of its convex hull (a watertight mesh's volume is exact)."""
+    hull_volume = mesh.convex_hull.volume
+    if not mesh.is_watertight or hull_volume <= 0:
+        return False
+    return mesh.volume >= ratio * hull_volume
+
+
+def reduce_vertices(points: np.ndarray, limit: int) -> np.ndarray:
+    """At most ``limit`` hull vertices of ``points``, keeping the hull's extremes (farthest-point order)."""
+    hull = trimesh.convex.convex_hull(points).vertices
+    if len(hull) <= limit:
+        return np.asarray(hull)
+    chosen = [int(np.argmax(np.linalg.norm(hull - hull.mean(0), axis=1)))]
+    dist = np.linalg.norm(hull - hull[chosen[0]], axis=1)
+    for _ in range(limit - 1):
+        chosen.append(int(np.argmax(dist)))
+        dist = np.minimum(dist, np.linalg.norm(hull - hull[chosen[-1]], axis=1))
+    return np.asarray(hull[chosen])
+
+
+def decompose(mesh: trimesh.Trimesh, cfg: DecompositionConfig = DecompositionConfig()) -> list[np.ndarray]:
+    """Convex parts of ``mesh`` as vertex arrays ``[(V_k, 3)]`` in the mesh frame."""
+    if is_nearly_convex(mesh, cfg.convex_ratio):
+        return [reduce_vertices(mesh.vertices, cfg.max_part_vertices)]
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
+                            threshold=cfg.threshold, max_convex_hull=cfg.max_parts, seed=cfg.seed)
+    out = [reduce_vertices(np.asarray(v), cfg.max_part_vertices) for v, _ in parts if len(v) >= 4]
+    if not out:
+        log.warning("CoACD returned no usable part; simulating the convex hull instead")
+        return [reduce_vertices(mesh.vertices, cfg.max_part_vertices)]
+    return out
+
+
+def parts_path(h5_path: Path) -> Path:
+    """Where the parts of the library object stored at ``objects/<id>.h5`` are cached."""
+    h5_path = Path(h5_path)
+    return h5_path.with_name(h5_path.stem + PARTS_SUFFIX)
+
+
+def save_parts(path: Path, parts: list[np.ndarray]) -> None:
+    offsets = np.cumsum([0, *[len(p) for p in parts]]).astype(np.int64)
+    with atomic_path(path) as tmp:
+        np.savez(tmp, vertices=np.concatenate(parts).astype(np.float32), offsets=offsets)
+
+
+def load_parts(path: Path) -> list[np.ndarray]:
+    """Convex parts cached at ``path``; raises ``ValueError`` naming the file if it is not a parts file."""
+    try:
+        with np.load(path) as f:
+            vertices, offsets = f["vertices"], f["offsets"]
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"{path}: expected a parts file with 'vertices' and 'offsets' arrays ({e})") from e
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or offsets[0] != 0 or offsets[-1] != len(vertices):
+        raise ValueError(f"{path}: inconsistent parts file (vertices {vertices.shape}, offsets {offsets[[0, -1]]})")
+    return [vertices[a:b].astype(np.float64) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+
+
+def object_parts(h5_path: Path, mesh: trimesh.Trimesh,
+                 cfg: DecompositionConfig = DecompositionConfig()) -> list[np.ndarray]:
+    """The cached parts of a library object, computing and caching them on first use."""
+    path = parts_path(h5_path)
+    if path.exists():
+        return load_parts(path)
+    parts = decompose(mesh, cfg)
+    save_parts(path, parts)
+    log.debug("%s: %d convex part(s)", Path(h5_path).stem, len(parts))
+    return parts

@@ -1,0 +1,103 @@
+import numpy as np
+import pytest
+import trimesh
+
+from tsgrasp.geometry import grasp_rotation
+from tsgrasp.sim import GraspSimulator, SimConfig, SimObject, TrialJob, decompose, run_jobs
+from tsgrasp.sim.parts import load_parts, object_parts, parts_path
+
+pytest.importorskip("mujoco")
+
+BOX = (0.04, 0.08, 0.12)  # narrow side 4 cm along x
+
+
+def grasp(centre, baseline, approach) -> np.ndarray:
+    """Grasp pose whose finger pads are centred on ``centre``."""
+    a = np.asarray(approach, float)
+    T = np.eye(4)
+    T[:3, :3] = grasp_rotation(np.asarray([baseline], float), a[None])[0]
+    T[:3, 3] = np.asarray(centre, float) - SimConfig().gripper.depth * a
+    return T
+
+
+def box_on_table(offset=(0.0, 0.0, 0.0)) -> SimObject:
+    """The box resting on the table; its mesh is shifted by ``offset`` in its own frame, the body by -offset."""
+    mesh = trimesh.creation.box(extents=BOX).apply_translation(offset)
+    T = np.eye(4)
+    T[:3, 3] = np.array([0.0, 0.0, BOX[2] / 2]) - np.asarray(offset)
+    return SimObject("box", decompose(mesh), T)
+
+
+@pytest.fixture(scope="module")
+def sim() -> GraspSimulator:
+    return GraspSimulator([box_on_table()])
+
+
+def test_box_grasped_across_its_narrow_side_is_held(sim):
+    top_down = sim.trial(grasp([0, 0, 0.08], [1, 0, 0], [0, 0, -1]))
+    side = sim.trial(grasp([0, 0, 0.06], [1, 0, 0], [0, 1, 0]))
+    assert top_down.success and top_down.outcome == "held" and top_down.held_object == 0
+    assert side.success
+    assert top_down.opening == pytest.approx(BOX[0], abs=0.004)  # fingers stopped by the box, not closed
+
+
+def test_the_same_grasp_5cm_above_the_box_fails(sim):
+    res = sim.trial(grasp([0, 0, BOX[2] + 0.05], [1, 0, 0], [0, 0, -1]))
+    assert not res.success and res.outcome == "missed"
+    assert res.opening < 0.002  # closed on nothing
+
+
+def test_a_grasp_through_the_table_is_rejected_without_simulating(sim):
+    res = sim.trial(grasp([0.3, 0.0, -0.01], [1, 0, 0], [0, 0, -1]))
+    assert not res.success and res.outcome == "table_collision"
+
+
+def test_a_start_pose_inside_the_object_is_rejected(sim):
+    # approach from below the table top is impossible; approach sideways from inside the box instead
+    res = sim.trial(grasp([0, 0, 0.06], [0, 1, 0], [1, 0, 0]), opening=0.01, seed=0)
+    assert res.outcome in ("start_collision", "missed")
+    assert not res.success
+
+
+def test_the_mesh_frame_is_the_body_frame():
+    # the same box, its vertices shifted in its own frame and the body shifted back: same world geometry
+    shifted = GraspSimulator([box_on_table(offset=(0.1, -0.05, 0.02))])
+    assert shifted.trial(grasp([0, 0, 0.08], [1, 0, 0], [0, 0, -1])).success
+    assert not shifted.trial(grasp([0.1, -0.05, 0.08], [1, 0, 0], [0, 0, -1])).success
+
+
+def test_a_trial_is_deterministic_for_a_seed(sim):
+    T = grasp([0.005, 0.01, 0.07], [1, 0, 0], [0, 0.3, -1] / np.linalg.norm([0, 0.3, -1]))
+    a = sim.trial(T, seed=3, index=1)
+    poses_a = sim.object_poses()
+    b = sim.trial(T, seed=3, index=1)
+    np.testing.assert_array_equal(poses_a, sim.object_poses())
+    assert a == b
+
+
+def test_run_jobs_gives_the_same_results_with_workers():
+    grasps = np.stack([grasp([0, 0, 0.08], [1, 0, 0], [0, 0, -1]), grasp([0, 0, 0.17], [1, 0, 0], [0, 0, -1])])
+    jobs = [TrialJob([box_on_table()], grasps, seed=1), TrialJob([box_on_table()], grasps[::-1], seed=1)]
+    serial = run_jobs(jobs, workers=1)
+    assert [r.success for r in serial[0]] == [True, False]
+    assert run_jobs(jobs, workers=2) == serial
+
+
+def test_a_mug_is_split_into_convex_parts_and_cached(tmp_path):
+    mug = trimesh.creation.annulus(r_min=0.03, r_max=0.04, height=0.08)
+    h5 = tmp_path / "mug_0_00001.h5"
+    parts = object_parts(h5, mug)
+    assert len(parts) > 1  # a single hull would fill the mug's cavity
+    assert parts_path(h5).exists()
+    cached = load_parts(parts_path(h5))
+    assert len(cached) == len(parts)
+    np.testing.assert_allclose(np.concatenate(cached), np.concatenate(parts), atol=1e-6)
+    inside = np.array([[0.0, 0.0, 0.0]])  # the cavity's centre lies in no part's hull
+    assert not any(trimesh.convex.convex_hull(p).contains(inside)[0] for p in parts)
+
+
+def test_a_corrupt_parts_file_names_itself(tmp_path):
+    bad = tmp_path / "x.parts.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="x.parts.npz"):
+        load_parts(bad)
