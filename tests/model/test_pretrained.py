@@ -41,3 +41,46 @@ def test_model_cards_state_validation_ap():
         assert "validation AP" in card and "wall time" in card
         size = (WEIGHTS_DIR / f"{name}.safetensors").stat().st_size
         assert size <= 25 * 2**20
+
+
+def copy_shipped(tmp_path, name="tsgrasp-1"):
+    import shutil
+
+    from tsgrasp.model.pretrained import WEIGHTS_DIR
+
+    for suffix in (".json", ".safetensors"):
+        shutil.copy(WEIGHTS_DIR / f"{name}{suffix}", tmp_path / f"{name}{suffix}")
+    return tmp_path / f"{name}.json"
+
+
+def edit_record(path, change) -> None:
+    import json
+
+    meta = json.loads(path.read_text())
+    change(meta)
+    path.write_text(json.dumps(meta))
+
+
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda m: m["model_config"].update(frame=4), r"tsgrasp-1.json: model_config: TSGraspConfig: unknown keys"),
+        (lambda m: m["model_config"]["unet"].update(widthz=[8]), r"UNetConfig: unknown keys \['widthz'\]"),
+        (lambda m: m.update(model_type="PointNet"), r"tsgrasp-1.json: model_type 'PointNet' is not one of"),
+        (lambda m: m.pop("model_config"), r"tsgrasp-1.json: expected a model record .*missing keys"),
+        (lambda m: m["model_config"]["unet"].update(init_dim=99), r"tsgrasp-1.safetensors: does not match"),
+    ],
+)
+def test_wrong_model_records_name_the_file(tmp_path, change, message):
+    edit_record(copy_shipped(tmp_path), change)
+    with pytest.raises(ValueError, match=message):
+        tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+
+
+def test_truncated_weights_name_the_file(tmp_path):
+    weights = copy_shipped(tmp_path).with_suffix(".safetensors")
+    weights.write_bytes(weights.read_bytes()[:1000])
+    with pytest.raises(ValueError, match=r"tsgrasp-1.safetensors: expected a complete safetensors file"):
+        tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+    with pytest.raises(ValueError, match="resolves outside"):
+        tsgrasp.load_pretrained("../tsgrasp-1", weights_dir=tmp_path / "sub")

@@ -25,11 +25,12 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from ..files import resolve_inside
 from ..geometry import OrbitConfig, PinholeCamera, invert, points_to_latest_frame, sample_orbit, transform_points
 from .labels import label_points
 from .render import RenderConfig, render_trajectory, sample_points
 from .sensors import SENSORS
-from .shards import list_examples, read_trajectory
+from .shards import list_examples, open_h5, read_trajectory
 
 
 @dataclass(frozen=True)
@@ -85,7 +86,7 @@ class GraspDataset(Dataset):
 
     def _file(self, path: Path) -> h5py.File:
         if path not in self._files:  # opened lazily so each DataLoader worker gets its own handle
-            self._files[path] = h5py.File(path, "r")
+            self._files[path] = open_h5(path)
         return self._files[path]
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
@@ -116,7 +117,8 @@ class GraspDataset(Dataset):
         parts = []
         for oid, T in zip(rec["object_ids"], rec["T_world_objs"], strict=True):
             if oid not in self._meshes:
-                self._meshes[oid] = load_library_object(self.root / "objects" / f"{oid}.h5").mesh
+                path = resolve_inside(self.root / "objects", f"{oid}.h5", f"{self.root}/shards: object_ids")
+                self._meshes[oid] = load_library_object(path).mesh
             parts.append(self._meshes[oid].copy().apply_transform(T))
         return trimesh.util.concatenate([*parts, table_mesh(SceneConfig())])
 

@@ -17,9 +17,11 @@ import numpy as np
 import trimesh
 
 from ..atomic import atomic_path
+from ..files import resolve_inside
 from .grasps import GraspSamplerConfig, ObjectGrasps, fill_acronym, read_acronym, sample_object_grasps
 from .objects import ObjectConfig, iter_mesh_dir, load_mesh, make_procedural, make_random_urdf, split_of
 from .scenes import LibraryObject, compute_stable_poses
+from .shards import open_h5
 
 log = logging.getLogger(__name__)
 
@@ -102,11 +104,13 @@ def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str]:
         if (out_dir / f"{object_id}.h5").exists():
             yield object_id
             continue
-        with h5py.File(path, "r") as f:
+        with open_h5(path, "an ACRONYM grasp file") as f:
+            if "object/file" not in f or "object/scale" not in f:
+                raise ValueError(f"{path}: expected an ACRONYM grasp file with object/file and object/scale")
             mesh_file = f["object/file"][()]
             scale = float(f["object/scale"][()])
         mesh_file = mesh_file.decode() if isinstance(mesh_file, bytes) else str(mesh_file)
-        mesh = load_mesh(Path(cfg.acronym_dir) / mesh_file, scale)
+        mesh = load_mesh(resolve_inside(cfg.acronym_dir, mesh_file, f"{path}: object/file"), scale)
         if mesh is None:
             continue
         # ACRONYM grasps are in the mesh's own frame; re-centring would move them, so keep the frame as is
@@ -116,12 +120,21 @@ def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str]:
 
 
 def load_library_object(h5_path: Path) -> LibraryObject:
-    """Read one object (mesh, grasps, stable poses) back from the library."""
-    grasps, mesh_file, _ = read_acronym(h5_path)
-    with h5py.File(h5_path, "r") as f:
-        poses = np.asarray(f["object/stable_poses"])
-        probs = np.asarray(f["object/stable_probs"])
-    mesh = trimesh.load(h5_path.parent / mesh_file, force="mesh", process=False)
+    """Read one object (mesh, grasps, stable poses) back from the library; errors name the file."""
+    open_h5(h5_path, "a library object file").close()  # a clear error for a file h5py cannot open
+    try:
+        grasps, mesh_file, _ = read_acronym(h5_path)
+        with h5py.File(h5_path, "r") as f:
+            poses = np.asarray(f["object/stable_poses"])
+            probs = np.asarray(f["object/stable_probs"])
+    except (KeyError, OSError) as err:
+        raise ValueError(f"{h5_path}: expected a library object file (ACRONYM grasps plus object/stable_poses "
+                         f"and object/stable_probs), reading it failed ({err})") from err
+    mesh_path = resolve_inside(h5_path.parent, mesh_file, f"{h5_path}: object/file")
+    try:
+        mesh = trimesh.load(mesh_path, force="mesh", process=False)
+    except Exception as err:  # noqa: BLE001 - trimesh raises many types for a bad file; all mean "unreadable"
+        raise ValueError(f"{mesh_path}: expected the PLY mesh of {h5_path.name}, could not read it ({err})") from err
     return LibraryObject(h5_path.stem, mesh, grasps, poses, probs)
 
 

@@ -65,31 +65,49 @@ def write_shard(path: Path, records: list[SceneRecord]) -> None:
                 t["K"] = tr.K
 
 
+def open_h5(path: Path, what: str = f"a {FORMAT} file") -> h5py.File:
+    """``h5py.File(path, "r")``; a file h5py cannot open (not HDF5, truncated) raises ``ValueError`` naming it."""
+    try:
+        return h5py.File(path, "r")
+    except OSError as err:
+        raise ValueError(f"{path}: expected {what} (HDF5) but cannot open it ({err}); the file is corrupt or "
+                         "truncated (a generated shard can be deleted and remade by re-running `tsgrasp generate`)"
+                         ) from err
+
+
 def list_examples(path: Path, split: str | None) -> list[tuple[str, str, int]]:
     """``(scene key, trajectory key, n_frames)`` of every trajectory in a shard (optionally one split)."""
     out = []
-    with h5py.File(path, "r") as f:
+    with open_h5(path) as f:
         if f.attrs.get("format") != FORMAT:
             raise ValueError(f"{path}: expected a {FORMAT} file, got format={f.attrs.get('format')!r}")
-        for key in sorted(f):
-            g = f[key]
-            if split is not None and g.attrs["split"] != split:
-                continue
-            for tkey in sorted(k for k in g if k.startswith("traj_")):
-                out.append((key, tkey, int(g[tkey]["depth"].shape[0])))
+        try:
+            for key in sorted(f):
+                g = f[key]
+                if split is not None and g.attrs["split"] != split:
+                    continue
+                for tkey in sorted(k for k in g if k.startswith("traj_")):
+                    out.append((key, tkey, int(g[tkey]["depth"].shape[0])))
+        except (KeyError, OSError) as err:
+            raise ValueError(f"{path}: expected scene groups with a split attribute and traj_*/depth datasets; "
+                             f"reading {key} failed ({err})") from err
     return out
 
 
 def read_trajectory(f: h5py.File, scene_key: str, traj_key: str, frames: slice) -> dict[str, np.ndarray]:
     """One trajectory's frames and its scene's grasps, as float arrays in metres."""
-    g = f[scene_key]
-    t = g[traj_key]
-    return {
-        "depth": depth_from_uint16(t["depth"][frames], DEPTH_UNIT),
-        "T_world_cams": np.asarray(t["T_world_cams"][frames], dtype=np.float64),
-        "K": np.asarray(t["K"]),
-        "grasps": np.asarray(g["grasps"], dtype=np.float64),
-        "contacts": np.asarray(g["contacts"], dtype=np.float64),
-        "object_ids": [s.decode() if isinstance(s, bytes) else s for s in g["object_ids"][()]],
-        "T_world_objs": np.asarray(g["T_world_objs"]),
-    }
+    try:
+        g = f[scene_key]
+        t = g[traj_key]
+        return {
+            "depth": depth_from_uint16(t["depth"][frames], DEPTH_UNIT),
+            "T_world_cams": np.asarray(t["T_world_cams"][frames], dtype=np.float64),
+            "K": np.asarray(t["K"]),
+            "grasps": np.asarray(g["grasps"], dtype=np.float64),
+            "contacts": np.asarray(g["contacts"], dtype=np.float64),
+            "object_ids": [s.decode() if isinstance(s, bytes) else s for s in g["object_ids"][()]],
+            "T_world_objs": np.asarray(g["T_world_objs"]),
+        }
+    except (KeyError, OSError) as err:  # h5py: "filter returned failure", missing datasets
+        raise ValueError(f"{f.filename}: cannot read {scene_key}/{traj_key} ({err}); the shard is corrupt or not "
+                         f"a {FORMAT} file") from err

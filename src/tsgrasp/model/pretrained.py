@@ -14,10 +14,11 @@ import typing
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import nn
 
 from ..atomic import atomic_path
+from ..files import load_tensors, read_json_object, resolve_inside
 from .cgn import CGNConfig, ContactGraspNet
 from .net import TSGraspConfig, TSGraspNet
 
@@ -27,13 +28,18 @@ MODEL_TYPES = {"TSGraspConfig": (TSGraspConfig, TSGraspNet), "CGNConfig": (CGNCo
 
 def config_from_dict(cls: type, data: dict):
     """Rebuild a (nested, frozen) dataclass from ``dataclasses.asdict`` output, converting lists to tuples."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{cls.__name__}: expected a JSON object of its fields, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
-    kwargs = {}
-    for f in dataclasses.fields(cls):
-        if f.name not in data:
-            continue
-        kwargs[f.name] = _convert(hints[f.name], data[f.name])
-    return cls(**kwargs)
+    names = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(names))
+    if unknown:  # a renamed or misspelt field would otherwise silently fall back to its default
+        raise ValueError(f"{cls.__name__}: unknown keys {unknown}; expected some of {names}")
+    kwargs = {name: _convert(hints[name], data[name]) for name in names if name in data}
+    try:
+        return cls(**kwargs)
+    except TypeError as err:
+        raise ValueError(f"{cls.__name__}: {err}") from err
 
 
 def _convert(tp, value):
@@ -63,15 +69,25 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
                     weights_dir: Path | None = None) -> nn.Module:
     """A shipped model in eval mode: ``"tsgrasp-4"``, ``"tsgrasp-1"`` or ``"contact-graspnet"``."""
     root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
-    meta_path = root / f"{name}.json"
+    meta_path = resolve_inside(root, f"{name}.json", "model name")
     if not meta_path.exists():
         raise ValueError(f"no shipped model {name!r}; available: {available() if root == WEIGHTS_DIR else '?'}")
-    meta = json.loads(meta_path.read_text())
+    meta = read_json_object(meta_path, "a model record with model_type and model_config",
+                            ("model_type", "model_config"))
+    if meta["model_type"] not in MODEL_TYPES:
+        raise ValueError(f"{meta_path}: model_type {meta['model_type']!r} is not one of {sorted(MODEL_TYPES)}")
     cfg_cls, model_cls = MODEL_TYPES[meta["model_type"]]
-    model = model_cls(config_from_dict(cfg_cls, meta["model_config"]))
-    stored = load_file(str(root / f"{name}.safetensors"))
+    try:
+        model = model_cls(config_from_dict(cfg_cls, meta["model_config"]))
+    except ValueError as err:
+        raise ValueError(f"{meta_path}: model_config: {err}") from err
+    weights = meta_path.with_suffix(".safetensors")
+    stored = load_tensors(weights)
     state = {k: v.float() if v.is_floating_point() else v for k, v in stored.items()}
-    model.load_state_dict(state)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as err:  # missing / unexpected / mis-shaped tensors
+        raise ValueError(f"{weights}: does not match the model described by {meta_path.name} ({err})") from err
     model.pretrained_name = name
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     return model.to(device).eval()
@@ -86,7 +102,7 @@ def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights
     ckpt = latest_checkpoint(run_dir)
     if ckpt is None:
         raise ValueError(f"no checkpoint in {run_dir}")
-    tensors = load_file(str(Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors"))
+    tensors = load_tensors(Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors")
     prefix = "model.net."
     state = {k[len(prefix):]: (v.half() if v.is_floating_point() else v).contiguous()
              for k, v in tensors.items() if k.startswith(prefix)}

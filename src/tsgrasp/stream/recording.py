@@ -27,8 +27,8 @@ import numpy as np
 from PIL import Image
 
 from ..atomic import atomic_path
+from ..files import resolve_inside
 from ..geometry import depth_from_uint16, depth_to_uint16
-from ..paths import resolve_inside
 from .checks import check_intrinsics, check_positive
 
 log = logging.getLogger(__name__)
@@ -104,7 +104,7 @@ def write_recording(rec: Recording, path: Path) -> Path:
 def read_recording(path: Path) -> Recording:
     """Read either form; every error names the file and what was expected there.
 
-    Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.paths``).
+    Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.files``).
     """
     path = Path(path)
     if not path.exists():
@@ -203,15 +203,13 @@ def read_depth_png(file: Path, intr: dict) -> np.ndarray:
 
 def recording_from_dataset(data_dir: Path, index: int = 0, split: str | None = "test") -> Recording:
     """Export one generated trajectory (its stored noisy depth and poses) as a recording."""
-    import h5py
-
-    from ..data.shards import list_examples, read_trajectory
+    from ..data.shards import list_examples, open_h5, read_trajectory
 
     for shard in sorted((Path(data_dir) / "shards").glob("shard-*.h5")):
         examples = list_examples(shard, split)
         if index < len(examples):
             scene_key, traj_key, n = examples[index]
-            with h5py.File(shard) as f:
+            with open_h5(shard) as f:
                 rec = read_trajectory(f, scene_key, traj_key, slice(0, n))
             return Recording.from_metres(rec["depth"], rec["K"], rec["T_world_cams"])
         index -= len(examples)

@@ -12,9 +12,10 @@ import json
 from pathlib import Path
 
 import torch
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from ..atomic import atomic_path
+from ..files import load_tensors, read_json_object, resolve_inside
 
 
 def _atomic(path: Path, write) -> None:
@@ -48,8 +49,22 @@ def save_checkpoint(run_dir: Path, step: int, epoch: int, model: torch.nn.Module
 
 
 def latest_checkpoint(run_dir: Path) -> str | None:
-    pointer = Path(run_dir) / "checkpoints" / "latest.json"
-    return json.loads(pointer.read_text())["name"] if pointer.exists() else None
+    """The checkpoint ``latest.json`` names, or None without one; a name leading outside the checkpoint
+    directory or a malformed pointer raises ``ValueError`` naming ``latest.json``."""
+    ckpt_dir = Path(run_dir) / "checkpoints"
+    pointer = ckpt_dir / "latest.json"
+    if not pointer.exists():
+        return None
+    name = read_json_object(pointer, 'a checkpoint pointer {"name": "step-NNNNNNN", "step": N}', ("name",))["name"]
+    checkpoint_files(ckpt_dir, name, pointer)
+    return name
+
+
+def checkpoint_files(ckpt_dir: Path, name: str, source: Path | str) -> tuple[Path, Path]:
+    """The ``.safetensors`` and ``.json`` of checkpoint ``name``, both inside ``ckpt_dir``."""
+    if not isinstance(name, str):
+        raise ValueError(f"{source}: expected a checkpoint name (a string), got {name!r}")
+    return (resolve_inside(ckpt_dir, f"{name}.safetensors", source), resolve_inside(ckpt_dir, f"{name}.json", source))
 
 
 def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
@@ -59,9 +74,14 @@ def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
     if name is None:
         raise FileNotFoundError(f"no checkpoint under {run_dir}/checkpoints to resume from")
     ckpt_dir = Path(run_dir) / "checkpoints"
-    tensors = load_file(str(ckpt_dir / f"{name}.safetensors"))
-    meta = json.loads((ckpt_dir / f"{name}.json").read_text())
-    model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    tensor_path, meta_path = checkpoint_files(ckpt_dir, name, f"checkpoint name {name!r}")
+    tensors = load_tensors(tensor_path)
+    meta = read_json_object(meta_path, "checkpoint metadata (step, epoch, param_groups, scheduler)",
+                            ("step", "epoch", "param_groups", "scheduler"))
+    try:
+        model.load_state_dict({k[6:]: v for k, v in tensors.items() if k.startswith("model.")})
+    except RuntimeError as err:  # missing/unexpected keys or shapes: a checkpoint of another model
+        raise ValueError(f"{tensor_path}: does not fit this model ({err})") from err
     state: dict[int, dict] = {}
     for k, v in tensors.items():
         if k.startswith("optim."):
@@ -69,5 +89,7 @@ def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
             state.setdefault(int(pid), {})[key] = v
     optimizer.load_state_dict({"state": state, "param_groups": meta["param_groups"]})
     scheduler.load_state_dict(meta["scheduler"])
+    if "rng.torch" not in tensors:
+        raise ValueError(f"{tensor_path}: expected the torch RNG state (rng.torch); the checkpoint is incomplete")
     torch.set_rng_state(tensors["rng.torch"])
     return meta

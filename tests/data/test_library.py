@@ -1,0 +1,46 @@
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+import trimesh
+
+from tsgrasp.data.library import LibraryConfig, import_acronym, load_library, load_library_object
+
+
+def test_a_mesh_name_outside_the_library_is_refused(tmp_path, tiny_dataset):
+    objects = shutil.copytree(tiny_dataset.out / "objects", tmp_path / "data" / "objects")
+    victim = sorted(objects.glob("*.h5"))[0]
+    shutil.copy(victim.with_suffix(".ply"), tmp_path / "outside.ply")  # readable: only the path rule refuses it
+    with h5py.File(victim, "r+") as f:
+        del f["object/file"]
+        f["object/file"] = "../../outside.ply"
+    with pytest.raises(ValueError, match=rf"{victim.name}: object/file: names '../../outside.ply', which resolves"):
+        load_library_object(victim)
+
+
+def test_broken_library_files_are_named(tmp_path, tiny_dataset):
+    objects = shutil.copytree(tiny_dataset.out / "objects", tmp_path / "objects")
+    h5 = sorted(objects.glob("*.h5"))[0]
+    h5.write_bytes(h5.read_bytes()[:300])
+    with pytest.raises(ValueError, match=rf"{h5.name}: expected a library object file .*truncated"):
+        load_library(objects)
+    other = sorted(objects.glob("*.h5"))[1]
+    other.with_suffix(".ply").write_text("garbage")
+    with pytest.raises(ValueError, match=rf"{other.stem}.ply: expected the PLY mesh of {other.name}"):
+        load_library_object(other)
+
+
+def test_acronym_mesh_paths_stay_inside_the_tree(tmp_path):
+    root = tmp_path / "acronym"
+    (root / "grasps").mkdir(parents=True)
+    trimesh.creation.box(extents=[0.04, 0.05, 0.06]).export(tmp_path / "outside.obj")
+    with h5py.File(root / "grasps" / "Box_x_1.h5", "w") as f:
+        f["object/file"] = np.bytes_("../outside.obj")
+        f["object/scale"] = 1.0
+        f["grasps/transforms"] = np.tile(np.eye(4), (1, 1, 1))
+        f["grasps/qualities/flex/object_in_gripper"] = np.array([1])
+    out = tmp_path / "objects"
+    out.mkdir()
+    with pytest.raises(ValueError, match=r"Box_x_1.h5: object/file: names '../outside.obj', which resolves outside"):
+        list(import_acronym(LibraryConfig(acronym_dir=root), out))
