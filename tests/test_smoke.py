@@ -6,6 +6,7 @@ import time
 from tsgrasp.data.generate import generate, write_preview
 from tsgrasp.eval.consistency import ConsistencyConfig
 from tsgrasp.eval.evaluate import EvaluateConfig, load_methods, run_evaluation
+from tsgrasp.eval.physics import PhysicsEvalConfig
 from tsgrasp.eval.report import write_report
 from tsgrasp.model.pretrained import export_pretrained, load_pretrained
 from tsgrasp.train import presets
@@ -30,10 +31,12 @@ def test_generate_train_evaluate_plot(tmp_path, monkeypatch):
     model = load_pretrained("tsgrasp-4", weights_dir=weights)
     assert model.cfg.frames == 4
     cfg = EvaluateConfig(data=data, out=tmp_path / "report", methods=("tsgrasp-4",), scenes=2, points_per_frame=1500,
-                         workspace=None, warmup=0, n_thresholds=50, consistency=ConsistencyConfig(scenes=1))
+                         workspace=None, warmup=0, n_thresholds=50, consistency=ConsistencyConfig(scenes=1),
+                         physics=PhysicsEvalConfig(workers=1))
     methods = load_methods(cfg.methods, lambda n: load_pretrained(n, weights_dir=weights))
     results = [r for *_, r in run_evaluation(cfg, methods)][-1]
     report = write_report(results, cfg.out)
     assert "tsgrasp-4" in report.read_text()
-    assert json.loads((cfg.out / "metrics.json").read_text())["frames"] >= 1
+    metrics = json.loads((cfg.out / "metrics.json").read_text())
+    assert metrics["frames"] >= 1 and metrics["methods"]["tsgrasp-4"]["physics"]["trials"] > 0
     assert time.perf_counter() - t0 < 180  # < 1 min on an idle 2-core machine; headroom for a loaded CI box

@@ -1,12 +1,14 @@
 import json
 import time
 
+import numpy as np
 import pytest
 import torch
 
 from tsgrasp.data.generate import generate
 from tsgrasp.eval.consistency import ConsistencyConfig, cell_means, rmse_between
 from tsgrasp.eval.evaluate import EvaluateConfig, load_methods, run_evaluation
+from tsgrasp.eval.physics import PhysicsEvalConfig
 from tsgrasp.eval.report import write_report
 from tsgrasp.model.cgn import CGNConfig, ContactGraspNet
 from tsgrasp.model.heads import HeadConfig
@@ -42,7 +44,7 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
     t0 = time.perf_counter()
     cfg = EvaluateConfig(data=test_set, out=tmp_path / "report", methods=("tsgrasp-4,tsgrasp-1,contact-graspnet",),
                          scenes=2, points_per_frame=1500, workspace=None, warmup=0, n_thresholds=50,
-                         consistency=ConsistencyConfig(scenes=2))
+                         consistency=ConsistencyConfig(scenes=2), physics=PhysicsEvalConfig(workers=1))
     methods = load_methods(cfg.methods, tiny_loader)
     results = [r for *_, r in run_evaluation(cfg, methods)][-1]
     path = write_report(results, cfg.out)
@@ -54,15 +56,24 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
         assert (cfg.out / png).read_bytes()[:4] == b"\x89PNG"
     metrics = json.loads((cfg.out / "metrics.json").read_text())
     assert metrics["frames"] == 2 and 0 <= metrics["coverage_upper_bound"] <= 1
+    # physics columns for every method, none for the spread entry
+    for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet"):
+        ph = results["methods"][name]["physics"]
+        assert ph["frames"] == 2 and 0 < ph["trials"] <= 2 * 10
+        assert 0 <= ph["success@1"] <= 1 and 0 <= ph["success@10"] <= 1
+        assert sum(ph["outcomes"].values()) == ph["trials"]
+    assert "physics" not in results["methods"]["contact-graspnet (nn-spread)"]
+    assert "## Physics" in text and "## Reproduce" in text
+    prov = results["provenance"]
+    assert len(prov["data_sha256"]) == 64 and prov["command"].startswith("tsgrasp evaluate --data ")
     # deterministic for a seed
     again = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
     for name in results["methods"]:
-        assert again["methods"][name]["ap"] == results["methods"][name]["ap"]
+        np.testing.assert_equal(again["methods"][name]["ap"], results["methods"][name]["ap"])
+        assert again["methods"][name].get("physics") == results["methods"][name].get("physics")
 
 
 def test_consistency_counts_one_sided_cells_as_zero():
-    import numpy as np
-
     a = cell_means(np.array([[0.01, 0, 0], [0.02, 0, 0], [0.5, 0, 0]]), np.array([0.2, 0.4, 1.0]), 0.03)
     b = cell_means(np.array([[0.015, 0, 0]]), np.array([0.5]), 0.03)
     r_all, r_shared, n_all, n_shared = rmse_between(a, b)
@@ -79,7 +90,8 @@ def test_objects_dir_generates_scenes_on_the_fly(tmp_path):
     trimesh.creation.box(extents=[0.05, 0.08, 0.12]).export(meshes / "box.stl")
     trimesh.creation.cylinder(radius=0.03, height=0.1).export(meshes / "can.obj")
     cfg = EvaluateConfig(data=None, objects=meshes, out=tmp_path / "report", methods=("tsgrasp-1",), scenes=1,
-                         points_per_frame=1500, warmup=0, n_thresholds=20, consistency=ConsistencyConfig(enabled=False))
+                         points_per_frame=1500, warmup=0, n_thresholds=20, consistency=ConsistencyConfig(enabled=False),
+                         physics=PhysicsEvalConfig(enabled=False))
     results = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
     assert results["frames"] == 1 and "tsgrasp-1" in results["methods"]
     assert (tmp_path / "report" / "scenes" / "meta.json").exists()

@@ -4,25 +4,37 @@ Protocol (paper IV): each test trajectory gives a window of its last N = 4 frame
 TSGrasp-1 and Contact-GraspNet the newest frame alone, and all are scored on the same newest-frame points and
 labels (positive within 5 mm of a contact of a positive scene grasp). Counts are summed over frames (micro
 average). Coverage counts all GT contacts of the scene, occluded ones included, so visible points bound it.
+
+Fair scoring: every method is scored at its own prediction points (Contact-GraspNet at its ~2 k resampled
+points, labelled by the same 5 mm rule, so its coverage is bounded by where it predicts, as in the paper);
+CGN's confidences spread to every point by nearest neighbour are a second, separately named entry. Times
+cover raw points to selected grasps (``methods.py``). The physics columns execute each method's top-k
+selected grasps in MuJoCo (``physics.py``). The results record the seed and a hash of the test data; without
+``--data`` the test set is generated from the seed, so the report can be regenerated exactly.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
 
 from ..data.dataset import DatasetConfig, GraspDataset
+from ..data.shards import read_trajectory
 from ..train.presets import TABLETOP_WORKSPACE
+from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
 from .methods import Method
-from .metrics import coverage_counts, coverage_upper_bound, pr_counts, thresholds
+from .metrics import coverage_counts, coverage_upper_bound, labels_at, pr_counts, thresholds
+from .physics import PhysicsEvalConfig, SceneObjects, frame_job, success_at_k
 
 log = logging.getLogger(__name__)
 
@@ -31,8 +43,9 @@ log = logging.getLogger(__name__)
 class EvaluateConfig:
     """Evaluate shipped models on held-out test scenes and write a report."""
 
-    data: Path | None = Path("data/test")
-    """Data set directory (its test split is used). Ignored with --objects."""
+    data: Path | None = None
+    """Data set directory (its test split is used). Without it (and without --objects) a test set of
+    --scenes scenes is generated from --seed into OUT/test-data, so the report can be regenerated exactly."""
     out: Path = Path("report")
     """Report directory: report.md, PNG figures, CSV/JSON numbers."""
     methods: tuple[str, ...] = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
@@ -52,8 +65,13 @@ class EvaluateConfig:
     warmup: int = 2
     """Frames per method left out of the timing statistics."""
     consistency: ConsistencyConfig = field(default_factory=ConsistencyConfig)
+    physics: PhysicsEvalConfig = field(default_factory=PhysicsEvalConfig)
     split: str = "test"
     """Data split to evaluate."""
+    protocol: Literal["scenes", "clutter"] = "scenes"
+    """scenes: curves, timing, consistency and physics columns on stored test scenes; clutter: VGN's
+    clutter-removal protocol in physics (``eval/clutter.py``)."""
+    clutter: ClutterConfig = field(default_factory=ClutterConfig)
 
     def __post_init__(self) -> None:
         # accept the comma form too: --methods tsgrasp-4,tsgrasp-1,contact-graspnet
@@ -63,8 +81,6 @@ class EvaluateConfig:
             raise ValueError("methods: expected at least one model name")
         if self.scenes < 1:
             raise ValueError(f"scenes must be >= 1, got {self.scenes}")
-        if self.data is None and self.objects is None:
-            raise ValueError("give --data or --objects")
 
 
 @dataclass
@@ -72,6 +88,18 @@ class MethodStats:
     pr: np.ndarray
     cov: np.ndarray
     times: list[float] = field(default_factory=list)
+    physics: list = field(default_factory=list)
+
+    def add(self, conf: np.ndarray, labels: np.ndarray, points: np.ndarray, contacts: np.ndarray,
+            ths: np.ndarray, seconds: float) -> None:
+        self.pr += pr_counts(conf, labels, ths)
+        self.cov += coverage_counts(points, conf, contacts, ths)
+        self.times.append(seconds)
+
+
+def spread_name(name: str) -> str:
+    """The entry of a sparse method's confidences spread to every point by nearest neighbour."""
+    return f"{name} (nn-spread)"
 
 
 def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module] | None = None) -> list[Method]:
@@ -85,6 +113,8 @@ def dataset_for(cfg: EvaluateConfig) -> GraspDataset:
     root = cfg.data
     if cfg.objects is not None:
         root = generate_from_objects(cfg)
+    elif root is None:
+        root = generate_test_set(cfg)
     dcfg = DatasetConfig(frames=4, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace, seed=cfg.seed)
     ds = GraspDataset(root, cfg.split if cfg.objects is None else None, dcfg)
     if len(ds) == 0:
@@ -105,17 +135,77 @@ def generate_from_objects(cfg: EvaluateConfig) -> Path:
     return out
 
 
+def generate_test_set(cfg: EvaluateConfig) -> Path:
+    """A test-only data set of ``cfg.scenes`` scenes from ``cfg.seed`` (what ``--data`` omitted means)."""
+    from ..data.generate import GenerateConfig, generate
+
+    out = cfg.out / "test-data"
+    gen = GenerateConfig(out=out, scenes=cfg.scenes, trajectories_per_scene=1, seed=cfg.seed,
+                         split_fractions=(0.0, 0.0, 1.0), workers=cfg.physics.workers)
+    log.info("no --data: generating %d test scenes from seed %d into %s", cfg.scenes, cfg.seed, out)
+    for _ in generate(gen):
+        pass
+    return out
+
+
+def command_for(cfg, prefix: str = "") -> list[str]:
+    """The ``tsgrasp evaluate`` flags that reproduce ``cfg`` (fields that differ from their defaults)."""
+    out: list[str] = []
+    defaults = type(cfg)() if prefix else EvaluateConfig(data=cfg.data)
+    for f in dataclasses.fields(cfg):
+        value, default = getattr(cfg, f.name), getattr(defaults, f.name)
+        flag = f"--{prefix}{f.name.replace('_', '-')}"
+        if dataclasses.is_dataclass(value):
+            out += command_for(value, f"{prefix}{f.name}.")
+        elif value != default or (not prefix and f.name == "data" and value is not None):
+            if isinstance(value, bool):
+                out.append(flag if value else f"--{prefix}no-{f.name.replace('_', '-')}")
+            elif isinstance(value, tuple):
+                out += [flag, *map(str, value)]
+            else:
+                out += [flag, str(value)]
+    return out
+
+
+def hash_dataset(root: Path) -> str:
+    """SHA-256 over the data set's meta.json and shards (names and bytes), in sorted order."""
+    h = hashlib.sha256()
+    root = Path(root)
+    for path in [root / "meta.json", *sorted((root / "shards").glob("shard-*.h5"))]:
+        if path.exists():
+            h.update(path.name.encode())
+            with path.open("rb") as f:
+                for block in iter(lambda: f.read(1 << 20), b""):
+                    h.update(block)
+    return h.hexdigest()
+
+
+def scene_of(ds: GraspDataset, i: int) -> dict:
+    """Object ids and world poses of example ``i``'s scene, and its newest camera pose (float64)."""
+    path, scene_key, traj_key, start = ds.index[i]
+    rec = read_trajectory(ds._file(path), scene_key, traj_key, slice(start, start + ds.cfg.frames))
+    return {"object_ids": rec["object_ids"], "T_world_objs": rec["T_world_objs"],
+            "T_world_latest": rec["T_world_cams"][-1]}
+
+
 def window_of(example: dict) -> list[torch.Tensor]:
     return [example["points"][t][example["point_valid"][t]] for t in range(len(example["points"]))]
 
 
 def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple[str, int, int, dict | None]]:
     """Evaluate; yields ``(stage, done, total, result)`` progress, the last item carrying the results dict."""
+    from ..sim import iter_jobs
+
+    if cfg.protocol == "clutter":
+        yield from run_clutter_protocol(cfg, methods)
+        return
     ds = dataset_for(cfg)
     n = min(cfg.scenes, len(ds))
     ths = thresholds(cfg.n_thresholds)
-    stats = {m.name: MethodStats(np.zeros((len(ths), 3), np.int64), np.zeros((len(ths), 2), np.int64))
-             for m in methods}
+    names = [m.name for m in methods] + [spread_name(m.name) for m in methods if not m.dense]
+    stats = {k: MethodStats(np.zeros((len(ths), 3), np.int64), np.zeros((len(ths), 2), np.int64)) for k in names}
+    scene_objects = SceneObjects(ds.root, cfg.physics.parts) if cfg.physics.enabled else None
+    jobs, owners = [], []
     bound = np.zeros(2, np.int64)
     n_points = n_pos = 0
     for i in range(n):
@@ -127,21 +217,60 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         bound += coverage_upper_bound(newest, contacts)
         n_points += len(labels)
         n_pos += int(labels.sum())
+        scene = scene_of(ds, i) if scene_objects is not None else None
         for m in methods:
             pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i))
-            conf = pred.conf.numpy()
-            s = stats[m.name]
-            s.pr += pr_counts(conf, labels, ths)
-            s.cov += coverage_counts(newest, conf, contacts, ths)
-            s.times.append(pred.seconds)
+            conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
+            own_labels = labels if m.dense else labels_at(pts, contacts)
+            stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)
+            if not m.dense:
+                spread, seconds = pred.spread_to(window[-1])
+                stats[spread_name(m.name)].add(spread.numpy(), labels, newest, contacts, ths, pred.seconds + seconds)
+            if scene is not None:
+                objects = scene_objects(scene["object_ids"], scene["T_world_objs"])
+                jobs.append(frame_job(objects, pred, scene["T_world_latest"], cfg.physics, cfg.seed, i))
+                owners.append(m.name)
         yield "scenes", i + 1, n, None
+    for k, (owner, res) in enumerate(zip(owners, iter_jobs(jobs, cfg.physics.sim, cfg.physics.workers),
+                                         strict=True)):
+        stats[owner].physics.append(res)
+        yield "physics trials", k + 1, len(jobs), None
     results = summarize(stats, ths, bound, cfg, n, n_points, n_pos)
+    results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
+                             "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)])}
     if cfg.consistency.enabled:
         table: dict = {}
         for done, total, table in consistency_rmse(ds, methods, min(cfg.consistency.scenes, n), cfg):  # noqa: B007
             yield "consistency", done, total, None
         results["consistency"] = table
     yield "done", n, n, results
+
+
+def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple[str, int, int, dict | None]]:
+    """VGN-style clutter removal with the held-out objects of the test data's library (``clutter.py``)."""
+    from ..data.library import load_library
+    from ..sim import object_parts
+    from .clutter import ClutterRun, run_clutter
+
+    root = cfg.data if cfg.data is not None else (generate_from_objects(cfg) if cfg.objects else generate_test_set(cfg))
+    library = load_library(Path(root) / "objects", None if cfg.objects is not None else "test")
+    parts_cfg = cfg.physics.parts
+
+    def parts_of(obj):
+        return object_parts(Path(root) / "objects" / f"{obj.object_id}.h5", obj.mesh, parts_cfg)
+
+    dcfg = DatasetConfig(frames=cfg.clutter.frames, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace,
+                         seed=cfg.seed)
+    run = ClutterRun(library, parts_of, dcfg, cfg.physics.sim)
+    for stage, done, total, res in run_clutter(run, methods, cfg.clutter):
+        if stage == "done":
+            results = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "protocol": "clutter",
+                       "clutter": res, "provenance": {"data": str(root), "data_sha256": hash_dataset(root),
+                                                      "seed": cfg.seed, "clutter_seed": cfg.clutter.seed,
+                                                      "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)])}}
+            yield "done", done, total, results
+            return
+        yield stage, done, total, None
 
 
 def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray, cfg: EvaluateConfig,
@@ -160,4 +289,6 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
             "precision": precision.tolist(), "recall": recall.tolist(), "coverage": coverage.tolist(),
             "time_mean_s": float(t.mean()), "time_std_s": float(t.std()), "time_n": len(t),
         }
+        if s.physics:
+            out["methods"][name]["physics"] = success_at_k(s.physics, cfg.physics.top_k)
     return out

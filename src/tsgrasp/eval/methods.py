@@ -1,51 +1,71 @@
-"""The methods under evaluation behind one call: newest-frame confidences and grasps from a window of points.
+"""The methods under evaluation behind one call: grasps at the method's own prediction points, then selection.
 
-Every method is scored on the same newest-frame points. TSGrasp-N sees the last N frames of the window
-(already in the newest camera frame); Contact-GraspNet sees the newest frame, resampled as it expects, and
-its confidences at its prediction points are carried to every scored point by nearest neighbour.
+TSGrasp-N sees the last N frames of the window (already in the newest camera frame) and predicts at every
+newest-frame point; Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its
+own (fewer) points. Each method is timed from raw points to *selected* grasps — the streaming API's
+selection (``stream.selection``), the same for every method — with nothing dropped inside the timer (CGN's
+own FPS selection is not run) and nothing auxiliary: carrying CGN's confidences to every scored point by
+nearest neighbour (``Prediction.spread_to``) is a second, separately timed column.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 
 from ..model.cgn import ContactGraspNet, nearest_index
 from ..model.net import predict_newest
+from ..stream.selection import SelectionConfig, select_grasps
+
+#: Ranking for the physics columns: the streaming selection without a confidence threshold, so every
+#: method is judged on its best grasps whatever its calibration.
+RANKING = SelectionConfig(threshold=0.0)
 
 
 @dataclass
 class Prediction:
-    conf: torch.Tensor  # (P,) per scored newest-frame point
-    positions: torch.Tensor  # (S, 3) where the method put grasps (contact points, newest camera frame)
+    """A method's grasps for the newest frame, at its ``S`` prediction points (newest camera frame)."""
+
+    positions: torch.Tensor  # (S, 3) contact points the grasps were predicted at
     grasp_conf: torch.Tensor  # (S,)
-    poses: torch.Tensor  # (S, 4, 4)
-    seconds: float  # raw points in → decoded grasps out
+    poses: torch.Tensor  # (S, 4, 4) T_cam_grasp
+    widths: torch.Tensor  # (S,)
+    selected: torch.Tensor = field(default_factory=lambda: torch.zeros(0, dtype=torch.long))
+    """Indices into the S grasps chosen by the selection, most confident first."""
+    seconds: float = 0.0
+    """Raw points in → selected grasps out."""
+
+    def spread_to(self, points: torch.Tensor) -> tuple[torch.Tensor, float]:
+        """Confidence at each of ``points (P, 3)`` from its nearest prediction point, and the seconds it took."""
+        t0 = time.perf_counter()
+        conf = self.grasp_conf[nearest_index(points, self.positions)]
+        return conf, time.perf_counter() - t0
 
 
 class Method:
     """A named model with the window length it consumes."""
 
-    def __init__(self, name: str, model: torch.nn.Module) -> None:
-        self.name, self.model = name, model.eval()
+    def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING) -> None:
+        self.name, self.model, self.selection = name, model.eval(), selection
         self.frames = model.cfg.frames
+
+    @property
+    def dense(self) -> bool:
+        """Whether the method predicts at every newest-frame point (TSGrasp) or at a subsample (CGN)."""
+        return not isinstance(self.model, ContactGraspNet)
 
     @torch.no_grad()
     def predict(self, window: list[torch.Tensor], generator: torch.Generator | None = None) -> Prediction:
         """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last)."""
         t0 = time.perf_counter()
-        newest = window[-1]
-        if isinstance(self.model, ContactGraspNet):
-            out = self.model.predict(newest, generator)
-            conf = out["conf"][nearest_index(newest, out["points"])]
-            pred = Prediction(conf, out["points"], out["conf"], out["poses"], 0.0)
+        if self.dense:
+            pts, poses, conf, width = predict_newest(self.model, window[-self.frames :])
         else:
-            pred = self.predict_tsgrasp(window[-self.frames :])
+            out = self.model.predict(window[-1], generator, select=False)
+            pts, poses, conf, width = out["points"], out["poses"], out["conf"], out["width"]
+        pred = Prediction(pts, conf, poses, width)
+        pred.selected = select_grasps(pts, conf, poses, width, window[-1], self.selection)
         pred.seconds = time.perf_counter() - t0
         return pred
-
-    def predict_tsgrasp(self, frames: list[torch.Tensor]) -> Prediction:
-        pts, poses, conf, _ = predict_newest(self.model, frames)
-        return Prediction(conf, pts, conf, poses, 0.0)

@@ -10,7 +10,18 @@ from scipy.spatial import cKDTree
 
 
 def thresholds(n: int = 1000) -> np.ndarray:
-    return np.linspace(0.0, 1.0, n)
+    """``n`` evenly spaced thresholds in [0, 1], plus exactly 0.5 (the README's threshold is read there)."""
+    return np.unique(np.r_[np.linspace(0.0, 1.0, n), 0.5])
+
+
+def labels_at(points: np.ndarray, gt_contacts: np.ndarray, radius: float = 0.005) -> np.ndarray:
+    """Eq. 12 at arbitrary points ``(P, 3)``: within ``radius`` of a finite GT contact. Returns ``(P,)`` bool."""
+    gt = np.asarray(gt_contacts, dtype=np.float64).reshape(-1, 3)
+    gt = gt[np.isfinite(gt).all(1)]
+    if len(gt) == 0 or len(points) == 0:
+        return np.zeros(len(points), dtype=bool)
+    dist, _ = cKDTree(gt).query(np.asarray(points, dtype=np.float64).reshape(-1, 3), distance_upper_bound=radius)
+    return dist < radius
 
 
 def pr_counts(conf: np.ndarray, label: np.ndarray, ths: np.ndarray) -> np.ndarray:

@@ -58,8 +58,11 @@ def write_curves_csv(results: dict, path: Path) -> None:
 
 
 def at_threshold(results: dict, values: list[float], th: float = 0.5) -> float:
-    """A curve's value at the threshold closest to ``th``."""
-    return float(values[int(np.argmin(np.abs(np.asarray(results["thresholds"]) - th)))])
+    """A curve's value at exactly the threshold ``th`` (``metrics.thresholds`` always includes 0.5)."""
+    hit = np.flatnonzero(np.isclose(np.asarray(results["thresholds"]), th, rtol=0, atol=1e-12))
+    if not len(hit):
+        raise ValueError(f"the curves were not computed at threshold {th}")
+    return float(values[int(hit[0])])
 
 
 def summary_rows(results: dict) -> list[dict]:
@@ -68,6 +71,9 @@ def summary_rows(results: dict) -> list[dict]:
         row = {"method": name, "ap": m["ap"], "time_mean_s": m["time_mean_s"], "time_std_s": m["time_std_s"],
                "success_at_0.5": at_threshold(results, m["precision"]),
                "coverage_at_0.5": at_threshold(results, m["coverage"])}
+        for key, value in m.get("physics", {}).items():
+            if key.startswith("success@"):
+                row[f"physics_{key}"] = value
         cons = results.get("consistency", {}).get(name)
         if cons:
             row.update({"consistency_rmse": cons["rmse"], "consistency_rmse_shared": cons["rmse_shared"]})
@@ -116,6 +122,20 @@ def write_report(results: dict, out: Path) -> Path:
         "Inference time covers raw points to decoded grasps (voxelization and kernel-map hashing included), "
         f"mean ± std over the frames after {cfg['warmup']} warm-up frames, in one process on this machine.",
     ]
+    lines += physics_section(results)
+    prov = results.get("provenance")
+    if prov:
+        lines += [
+            "",
+            "## Reproduce",
+            "",
+            f"`{prov['command']}`",
+            "",
+            f"Test data `{prov['data']}` (SHA-256 of meta.json + shards `{prov['data_sha256']}`), seed {prov['seed']}, "
+            f"{prov['scenes']} scenes. Without `--data`, `tsgrasp evaluate` generates the test set from the seed.",
+        ]
+    if (out / "clutter.md").exists():
+        lines += ["", "Clutter removal in physics: [clutter.md](clutter.md)."]
     if "consistency" in results:
         lines += [
             "",
@@ -133,5 +153,75 @@ def write_report(results: dict, out: Path) -> Path:
         for name, c in results["consistency"].items():
             lines.append(f"| {name} | {c['rmse']:.4f} | {c['rmse_shared']:.4f} | {c['cells']} | {c['shared_cells']} |")
     path = out / "report.md"
+    write_text_atomic(path, "\n".join(lines) + "\n")
+    return path
+
+
+def physics_section(results: dict) -> list[str]:
+    """The MuJoCo top-k table, if the evaluation ran the physics trials."""
+    rows = [(name, m["physics"]) for name, m in results["methods"].items() if "physics" in m]
+    if not rows:
+        return []
+    ks = [k for k in rows[0][1] if k.startswith("success@")]
+    cfg = results["config"].get("physics", {})
+    lines = [
+        "",
+        "## Physics: executed grasps (MuJoCo, `tsgrasp.sim`)",
+        "",
+        "Per frame, each method's grasps are ranked by the streaming API's selection (no confidence threshold) "
+        f"and the first {max(int(k.split('@')[1]) for k in ks)} are executed, each in a fresh copy of the scene: "
+        "approach from 5–10 cm back, close with at most 40 N per finger, lift 0.2 m, shake. success@k = share "
+        f"of the first k that hold (missing grasps count as failures); fingers open: {cfg.get('opening', 'max')}.",
+        "",
+        "| method | " + " | ".join(ks) + " | trials | outcomes |",
+        "|---|" + "---|" * len(ks) + "---|---|",
+    ]
+    for name, ph in rows:
+        outcomes = ", ".join(f"{k} {v}" for k, v in ph["outcomes"].items())
+        lines.append(f"| {name} | " + " | ".join(f"{ph[k]:.3f}" for k in ks) + f" | {ph['trials']} | {outcomes} |")
+    return lines
+
+
+def plot_clutter(results: dict, path: Path) -> Path:
+    names = list(results["clutter"])
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    sr = [100 * results["clutter"][n]["success_rate"] for n in names]
+    dr = [results["clutter"][n]["percent_cleared"] for n in names]
+    ax.bar(x - 0.2, sr, 0.4, label="grasp success rate (%)", color="tab:blue")
+    ax.bar(x + 0.2, dr, 0.4, label="objects cleared (%)", color="tab:orange")
+    ax.set_xticks(x, names)
+    ax.set(ylim=(0, 100), ylabel="%", title="Clutter removal in MuJoCo")
+    ax.legend(fontsize=8)
+    ax.grid(axis="y", alpha=0.3)
+    return save_figure(fig, path)
+
+
+def write_clutter_report(results: dict, out: Path) -> Path:
+    """``clutter.md``, ``clutter.png`` and ``clutter.json`` under ``out``; returns the Markdown path."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    plot_clutter(results, out / "clutter.png")
+    write_text_atomic(out / "clutter.json", json.dumps(results, indent=1))
+    c, prov = results["config"]["clutter"], results["provenance"]
+    lines = [
+        "# Clutter removal in physics",
+        "",
+        f"VGN's protocol in MuJoCo (`tsgrasp.eval.clutter`): {c['scenes']} {c['scene_type']} scenes of "
+        f"{c['objects_range'][0]}–{c['objects_range'][1]} held-out objects; observe along a {c['frames']}-view "
+        "orbit (TSGrasp-4 uses the window, the others the newest view), execute the most confident selected grasp, "
+        f"remove the object if it was lifted, re-observe; stop when clear, after {c['max_failures']} failures in a "
+        f"row or {c['max_attempts']} attempts. Same scenes and orbits for every method.",
+        "",
+        "| method | grasp success rate | objects cleared | attempts | objects |",
+        "|---|---|---|---|---|",
+    ]
+    for name, r in results["clutter"].items():
+        lines.append(f"| {name} | {100 * r['success_rate']:.1f} % | {r['percent_cleared']:.1f} % | {r['attempts']} | "
+                     f"{r['objects']} |")
+    lines += ["", "![clutter removal](clutter.png)", "", "## Reproduce", "", f"`{prov['command']}`", "",
+              f"Objects from `{prov['data']}` (SHA-256 `{prov['data_sha256']}`), seeds {prov['seed']} / "
+              f"{prov['clutter_seed']}."]
+    path = out / "clutter.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path

@@ -96,16 +96,20 @@ class ContactGraspNet(nn.Module):
         return kept[resample(kept, self.cfg.backbone.num_points, generator)]
 
     @torch.no_grad()
-    def predict(self, points_cam: Tensor, generator: torch.Generator | None = None) -> dict[str, Tensor]:
+    def predict(self, points_cam: Tensor, generator: torch.Generator | None = None,
+                select: bool = True) -> dict[str, Tensor]:
         """Grasps for one camera-frame cloud ``(P, 3)``: ``points (S, 3)``, ``poses (S, 4, 4)``, ``conf (S,)``,
-        ``width (S,)`` in the camera frame, at CGN's prediction points, and ``selected``: the indices CGN's own
-        selection keeps (``select_grasps_cgn``)."""
+        ``width (S,)`` in the camera frame, at CGN's prediction points, and (``select``) ``selected``: the
+        indices CGN's own selection keeps (``select_grasps_cgn``). Callers that select grasps themselves pass
+        ``select=False`` so no farthest-point sampling is spent on a result they drop."""
         xyz, out = self(self.preprocess(points_cam, generator)[None])
         out = {k: v[0] for k, v in out.items()}
         poses = grasp_from_contact(xyz[0], out["baseline"], out["approach"], out["width"])
         conf = torch.sigmoid(out["logit"])
-        return {"points": xyz[0], "poses": poses, "conf": conf, "width": out["width"],
-                "selected": select_grasps_cgn(xyz[0], conf)}
+        result = {"points": xyz[0], "poses": poses, "conf": conf, "width": out["width"]}
+        if select:
+            result["selected"] = select_grasps_cgn(xyz[0], conf)
+        return result
 
 
 def select_grasps_cgn(points: Tensor, conf: Tensor, first_thresh: float = 0.23, second_thresh: float = 0.19,

@@ -7,7 +7,7 @@
 """
 
 from .parts import DecompositionConfig, decompose, object_parts
-from .trial import GraspSimulator, TrialJob, TrialResult, run_jobs
+from .trial import GraspSimulator, TrialJob, TrialResult, iter_jobs, run_jobs
 from .world import SimConfig, SimObject, scene_xml
 
 __all__ = [
@@ -18,6 +18,7 @@ __all__ = [
     "TrialJob",
     "TrialResult",
     "decompose",
+    "iter_jobs",
     "object_parts",
     "run_jobs",
     "scene_xml",

@@ -17,6 +17,7 @@ pushed objects; results depend only on the scene, the grasp and ``(seed, index)`
 from __future__ import annotations
 
 import multiprocessing as mp
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -146,7 +147,6 @@ class GraspSimulator:
         self.move_along(lambda s: translate_z(T_world_grasp, -back * (1 - s)), back / cfg.approach_speed)
         self.data.ctrl[:] = 0.0
         self.step(cfg.close_time)
-        lifted_any = False
 
         def lift(s: float) -> np.ndarray:
             T = T_world_grasp.copy()
@@ -211,23 +211,23 @@ def _run_job_star(args: tuple[TrialJob, SimConfig]) -> list[TrialResult]:
     return run_job(*args)
 
 
-def run_jobs(jobs: list[TrialJob], cfg: SimConfig = SimConfig(), workers: int = 1,
-             progress=None) -> list[list[TrialResult]]:
-    """Run every job, in order; ``workers > 1`` uses that many spawned processes (MuJoCo is per-process).
+def iter_jobs(jobs: list[TrialJob], cfg: SimConfig = SimConfig(), workers: int = 1) -> Iterator[list[TrialResult]]:
+    """Results of every job, in job order; ``workers > 1`` uses that many spawned processes (MuJoCo runs
+    one model per process). The results are identical for any worker count."""
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            yield run_job(job, cfg)
+        return
+    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        yield from pool.imap(_run_job_star, [(j, cfg) for j in jobs])
 
-    ``progress(done, total)`` is called after each job. The result is identical for any worker count.
-    """
-    total = len(jobs)
+
+def run_jobs(jobs: list[TrialJob], cfg: SimConfig = SimConfig(), workers: int = 1,
+             progress: Callable[[int, int], None] | None = None) -> list[list[TrialResult]]:
+    """All results of ``iter_jobs`` as a list; ``progress(done, total)`` is called after each job."""
     out: list[list[TrialResult]] = []
-    if workers <= 1 or total <= 1:
-        for k, job in enumerate(jobs):
-            out.append(run_job(job, cfg))
-            if progress:
-                progress(k + 1, total)
-        return out
-    with mp.get_context("spawn").Pool(min(workers, total)) as pool:
-        for k, res in enumerate(pool.imap(_run_job_star, [(j, cfg) for j in jobs])):
-            out.append(res)
-            if progress:
-                progress(k + 1, total)
+    for res in iter_jobs(jobs, cfg, workers):
+        out.append(res)
+        if progress:
+            progress(len(out), len(jobs))
     return out

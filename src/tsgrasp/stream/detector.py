@@ -225,7 +225,7 @@ class GraspDetector:
             z = newest.points_cam[:, 2]
             if not bool(((z > lo) & (z < hi)).any()):  # nothing CGN would look at: the documented empty result
                 return self.empty(newest, timings)
-            out = self.model.predict(newest.points_cam.to(self.device))
+            out = self.model.predict(newest.points_cam.to(self.device), select=False)  # we select below
             timings["model"] = time.perf_counter() - t
             positions, poses, conf, widths = out["points"], out["poses"], out["conf"], out["width"]
         else:

@@ -1,0 +1,92 @@
+"""Physics columns of the evaluation: the top-k selected grasps of every method executed in MuJoCo.
+
+For each test frame, each method's grasps are ranked by the streaming selection (``methods.RANKING``: the
+API's selection without a confidence threshold) and its first k are executed, each in a fresh copy of the
+scene (``sim.trial``). ``success@k`` is the share of successes among the first k per frame, averaged over
+frames; a frame with fewer than k grasps counts the missing ones as failures.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+
+from ..data.library import load_library_object
+from ..data.scenes import LibraryObject
+from ..sim import DecompositionConfig, SimConfig, SimObject, TrialJob, TrialResult, object_parts
+from .methods import Prediction
+
+
+@dataclass(frozen=True)
+class PhysicsEvalConfig:
+    """Which grasps are executed in physics and how."""
+
+    enabled: bool = True
+    """Execute the top-k grasps of every method in MuJoCo (``tsgrasp.sim``)."""
+    top_k: tuple[int, ...] = (1, 5, 10)
+    """The k of the success@k columns."""
+    opening: Literal["max", "predicted"] = "max"
+    """Open the fingers fully before the approach (what a Panda does by default), or to the predicted
+    width plus ``extra_opening``."""
+    extra_opening: float = 0.01
+    """Margin added to a predicted width, metres."""
+    workers: int = 2
+    """Worker processes for the trials."""
+    sim: SimConfig = field(default_factory=SimConfig)
+    parts: DecompositionConfig = field(default_factory=DecompositionConfig)
+
+    def __post_init__(self) -> None:
+        if not self.top_k or min(self.top_k) < 1:
+            raise ValueError(f"top_k must hold positive integers, got {self.top_k}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+
+class SceneObjects:
+    """Simulator objects of stored scenes, loading each library object and its convex parts once."""
+
+    def __init__(self, root: Path, parts: DecompositionConfig = DecompositionConfig()) -> None:
+        self.root, self.parts_cfg = Path(root), parts
+        self.objects: dict[str, LibraryObject] = {}
+        self.parts: dict[str, list[np.ndarray]] = {}
+
+    def library_object(self, object_id: str) -> LibraryObject:
+        if object_id not in self.objects:
+            self.objects[object_id] = load_library_object(self.root / "objects" / f"{object_id}.h5")
+        return self.objects[object_id]
+
+    def __call__(self, object_ids: list[str], T_world_objs: np.ndarray) -> list[SimObject]:
+        out = []
+        for i, (oid, T) in enumerate(zip(object_ids, T_world_objs, strict=True)):
+            if oid not in self.parts:
+                h5 = self.root / "objects" / f"{oid}.h5"
+                self.parts[oid] = object_parts(h5, self.library_object(oid).mesh, self.parts_cfg)
+            out.append(SimObject(f"{oid}#{i}", self.parts[oid], np.asarray(T, dtype=np.float64)))
+        return out
+
+
+def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig,
+              seed: int, index: int) -> TrialJob:
+    """The first ``max(top_k)`` selected grasps of a prediction, in the world, as one job."""
+    idx = pred.selected[: max(cfg.top_k)]
+    grasps = np.asarray(T_world_latest, np.float64) @ pred.poses[idx].double().numpy()
+    openings = None
+    if cfg.opening == "predicted":
+        openings = np.minimum(pred.widths[idx].double().numpy() + cfg.extra_opening, cfg.sim.gripper.max_width)
+    return TrialJob(objects, grasps.reshape(-1, 4, 4), openings, seed, index * 1000)
+
+
+def success_at_k(frames: list[list[TrialResult]], top_k: tuple[int, ...]) -> dict:
+    """``success@k`` per k (missing grasps count as failures), trial count and outcome counts."""
+    out: dict = {}
+    for k in top_k:
+        rates = [sum(r.success for r in res[:k]) / k for res in frames]
+        out[f"success@{k}"] = float(np.mean(rates)) if rates else None
+    out["frames"] = len(frames)
+    out["trials"] = sum(len(r) for r in frames)
+    out["outcomes"] = dict(sorted(Counter(r.outcome for res in frames for r in res).items()))
+    return out

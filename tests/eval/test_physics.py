@@ -1,0 +1,81 @@
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from tsgrasp.eval.clutter import ClutterConfig, on_table
+from tsgrasp.eval.consistency import ConsistencyConfig
+from tsgrasp.eval.evaluate import EvaluateConfig, command_for, load_methods, run_evaluation
+from tsgrasp.eval.metrics import labels_at, thresholds
+from tsgrasp.eval.physics import PhysicsEvalConfig, success_at_k
+from tsgrasp.eval.report import at_threshold, write_clutter_report
+from tsgrasp.sim import TrialResult
+
+from .test_report import tiny_loader
+
+pytest.importorskip("mujoco")
+
+
+def test_thresholds_hold_exactly_one_half_and_the_report_reads_it_there():
+    ths = thresholds(1000)
+    assert 0.5 in ths and ths[0] == 0 and ths[-1] == 1 and np.all(np.diff(ths) > 0)
+    values = list(range(len(ths)))
+    assert at_threshold({"thresholds": ths.tolist()}, values) == int(np.flatnonzero(ths == 0.5)[0])
+    with pytest.raises(ValueError, match="threshold 0.5"):
+        at_threshold({"thresholds": [0.0, 0.4999, 1.0]}, [1, 2, 3])
+
+
+def test_labels_at_arbitrary_points_follow_eq_12():
+    contacts = np.array([[[0, 0, 0], [0.05, 0, 0]], [[np.nan] * 3, [np.nan] * 3]])
+    pts = np.array([[0.004, 0, 0], [0.006, 0, 0], [0.05, 0.0049, 0], [1, 1, 1]])
+    np.testing.assert_array_equal(labels_at(pts, contacts), [True, False, True, False])
+    assert labels_at(pts, np.zeros((0, 2, 3))).sum() == 0
+
+
+def test_success_at_k_counts_missing_grasps_as_failures():
+    ok, bad = TrialResult(True, "held", 0, 0.03), TrialResult(False, "missed", -1, 0.0)
+    frames = [[ok, bad, ok], [bad], []]
+    r = success_at_k(frames, (1, 3))
+    assert r["success@1"] == pytest.approx(1 / 3)
+    assert r["success@3"] == pytest.approx((2 / 3 + 0 + 0) / 3)
+    assert r["trials"] == 4 and r["outcomes"] == {"held": 2, "missed": 2}
+
+
+def test_command_for_reproduces_non_default_fields(tmp_path):
+    cfg = EvaluateConfig(data=tmp_path, scenes=7, physics=PhysicsEvalConfig(workers=1, top_k=(1, 3)))
+    flags = command_for(cfg)
+    assert flags[:2] == ["--data", str(tmp_path)]
+    i = flags.index("--physics.top-k")
+    assert flags[i + 1 : i + 3] == ["1", "3"]
+    assert flags[flags.index("--scenes") + 1] == "7" and flags[flags.index("--physics.workers") + 1] == "1"
+
+
+def test_on_table_drops_objects_that_fell_off():
+    poses = np.tile(np.eye(4), (3, 1, 1))
+    poses[1, 0, 3] = 0.7  # beyond the 1.0 m table's edge
+    poses[2, 2, 3] = -0.3
+    np.testing.assert_array_equal(on_table(poses, (1.0, 1.2, 0.6)), [True, False, False])
+
+
+def test_clutter_protocol_runs_and_reports(tmp_path):
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=[0.04, 0.06, 0.1]).export(meshes / "box.stl")
+    trimesh.creation.cylinder(radius=0.025, height=0.1).export(meshes / "can.obj")
+    clutter = ClutterConfig(scenes=1, objects_range=(2, 3), max_attempts=3, frames=4)
+    cfg = EvaluateConfig(objects=meshes, out=tmp_path / "report", methods=("tsgrasp-4", "contact-graspnet"),
+                         scenes=1, points_per_frame=1500, protocol="clutter", clutter=clutter,
+                         consistency=ConsistencyConfig(enabled=False))
+    stages = [s for s, *_ in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))]
+    results = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
+    assert "clutter" in stages and stages[-1] == "done"
+    for name in cfg.methods:
+        r = results["clutter"][name]
+        assert r["scenes"] == 1 and 1 <= r["attempts"] <= 3 and 2 <= r["objects"] <= 3
+        assert r["cleared"] <= r["successes"] <= r["attempts"]
+        assert 0 <= r["success_rate"] <= 1 and 0 <= r["percent_cleared"] <= 100
+    path = write_clutter_report(results, cfg.out)
+    assert "| tsgrasp-4 |" in path.read_text()
+    assert (cfg.out / "clutter.png").read_bytes()[:4] == b"\x89PNG"
+    assert json.loads((cfg.out / "clutter.json").read_text())["protocol"] == "clutter"
