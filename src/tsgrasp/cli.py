@@ -261,7 +261,7 @@ def run_export(cfg: ExportConfig) -> None:
 
 def run_evaluate(cfg: EvaluateConfig) -> None:
     from tsgrasp.eval.evaluate import load_methods, run_evaluation
-    from tsgrasp.eval.report import summary_rows, write_report
+    from tsgrasp.eval.report import summary_rows, write_clutter_report, write_report
 
     methods = load_methods(cfg.methods)
     results = None
@@ -274,13 +274,25 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
             if stage not in tasks:
                 tasks[stage] = bar.add_task(stage, total=total)
             bar.update(tasks[stage], completed=done)
+    if results.get("protocol") == "clutter":
+        path = write_clutter_report(results, cfg.out)
+        table = Table(title=f"clutter removal, {cfg.clutter.scenes} {cfg.clutter.scene_type} scenes")
+        for col in ("method", "grasp success rate", "objects cleared", "attempts"):
+            table.add_column(col)
+        for name, r in results["clutter"].items():
+            table.add_row(name, f"{100 * r['success_rate']:.1f} %", f"{r['percent_cleared']:.1f} %", str(r["attempts"]))
+        console.print(table)
+        console.print(f"report written to {path}")
+        return
     path = write_report(results, cfg.out)
     table = Table(title=f"{results['frames']} test frames")
-    for col in ("method", "AP", "time (s)", "consistency RMSE"):
+    ks = [k for k in next(iter(summary_rows(results)), {}) if k.startswith("physics_")]
+    for col in ("method", "AP", "time (s)", "consistency RMSE", *[k.removeprefix("physics_") for k in ks]):
         table.add_column(col)
     for r in summary_rows(results):
         rmse = f"{r['consistency_rmse']:.4f}" if "consistency_rmse" in r else "-"
-        table.add_row(r["method"], f"{r['ap']:.4f}", f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f}", rmse)
+        phys = [f"{r[k]:.3f}" if k in r else "-" for k in ks]
+        table.add_row(r["method"], f"{r['ap']:.4f}", f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f}", rmse, *phys)
     console.print(table)
     console.print(f"report written to {path}")
 
