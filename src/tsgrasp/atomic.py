@@ -7,10 +7,14 @@ ignore and the next run of the writer cleans up.
 
 from __future__ import annotations
 
+import logging
 import os
+import re
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+
+log = logging.getLogger(__name__)
 
 
 def temp_path(path: Path) -> Path:
@@ -53,3 +57,32 @@ def prepare_output(path: Path, directory: bool = False) -> Path:
     except OSError as err:
         raise ValueError(f"{path}: cannot write there ({err.strerror or err}); choose another output path") from err
     return path
+
+
+TEMP_NAME = re.compile(r"^\..+\.tmp(\d+)")
+
+
+def clean_stale_temps(directory: Path) -> list[Path]:
+    """Remove the temporary files that killed writers left in ``directory`` (see :func:`temp_path`); files of
+    a process that is still running are kept, so a concurrent writer is not disturbed. Returns what went."""
+    removed = []
+    for tmp in sorted(Path(directory).glob(".*.tmp*")):
+        match = TEMP_NAME.match(tmp.name)
+        if match is None or not tmp.is_file() or pid_alive(int(match.group(1))):
+            continue
+        log.info("removing %s, a partial file left by an interrupted run", tmp)
+        tmp.unlink(missing_ok=True)
+        removed.append(tmp)
+    return removed
+
+
+def pid_alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return False  # our own earlier attempt (pids are reused): this process is not writing it now
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, OSError):
+        return True  # exists but not ours, or unknowable: keep the file
+    return True

@@ -69,8 +69,14 @@ def test_single_frame_windows(tiny_dataset):
 def test_fresh_trajectories_render_new_views(tiny_dataset):
     cfg = DatasetConfig(frames=2, points_per_frame=1000, fresh_trajectories=True)
     ds = GraspDataset(tiny_dataset.out, split=None, cfg=cfg, render=tiny_dataset.render)
-    a, b = ds[0], ds[0]
+    a = ds[0]
+    ds.set_epoch(1)
+    b = ds[0]
     assert not torch.equal(a["T_world_cams"], b["T_world_cams"])
+    # seeded by (seed, epoch, index), as DatasetConfig.seed and exact resumption promise
+    again = GraspDataset(tiny_dataset.out, split=None, cfg=cfg, render=tiny_dataset.render)
+    again.set_epoch(1)
+    assert torch.equal(again[0]["points"], b["points"])
 
 
 def test_deterministic_for_a_seed(tmp_path, tiny_dataset):
@@ -177,3 +183,87 @@ def test_generate_from_a_real_acronym_layout_tree(tmp_path):
     assert np.allclose(lib[0].mesh.extents, [0.04, 0.08, 0.1])
     assert lib[0].grasps.positives.transforms.shape == (1, 4, 4)  # the second grasp has no valid contacts
     assert shard_path(cfg.out, 0).exists()
+
+
+def copy_of(tiny_dataset, dst):
+    import shutil
+    from dataclasses import replace
+
+    shutil.copytree(tiny_dataset.out, dst)
+    return replace(tiny_dataset, out=dst)
+
+
+def mtimes(out):
+    return {p.name: p.stat().st_mtime_ns for p in (out / "shards").glob("*.h5")}
+
+
+def test_resume_by_another_path_or_after_moving(tmp_path, tiny_dataset, monkeypatch):
+    """meta.json stored `out`: the same data set reached as ./data or /abs/data refused to resume."""
+    from dataclasses import replace
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    before = mtimes(cfg.out)
+    monkeypatch.chdir(tmp_path)
+    events = list(generate(replace(cfg, out=type(cfg.out)("data"))))
+    assert any(e.skipped for e in events) and mtimes(cfg.out) == before
+    (tmp_path / "data").rename(tmp_path / "moved")
+    list(generate(replace(cfg, out=tmp_path / "moved", workers=2)))
+    assert mtimes(tmp_path / "moved") == before
+
+
+def test_fewer_scenes_than_on_disk_is_refused(tmp_path, tiny_dataset):
+    from dataclasses import replace
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    with pytest.raises(ValueError, match=r"holds a data set of 3 scenes .*--scenes 3 \(or more"):
+        list(generate(replace(cfg, scenes=2)))
+
+
+def test_more_scenes_completes_the_short_last_shard(tmp_path, tiny_dataset):
+    """3 scenes at 2 per shard leave shard 1 with one scene; --scenes 4 used to take it as complete."""
+    from dataclasses import replace
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    before = mtimes(cfg.out)
+    list(generate(replace(cfg, scenes=4)))
+    after = mtimes(cfg.out)
+    assert after["shard-00000.h5"] == before["shard-00000.h5"] and after["shard-00001.h5"] != before["shard-00001.h5"]
+    with h5py.File(shard_path(cfg.out, 1)) as f, h5py.File(shard_path(tiny_dataset.out, 1)) as old:
+        assert sorted(f) == ["scene_000002", "scene_000003"]
+        np.testing.assert_array_equal(f["scene_000002/traj_0/depth"][()], old["scene_000002/traj_0/depth"][()])
+    assert len(GraspDataset(cfg.out, split=None, cfg=DatasetConfig(frames=2))) == 4
+    with pytest.raises(ValueError, match="holds a data set of 4 scenes"):
+        list(generate(cfg))
+
+
+def test_stale_temporary_files_are_cleaned_on_resume(tmp_path, tiny_dataset):
+    import os
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    stale = [cfg.out / ".meta.json.tmp99999.json", cfg.out / "objects" / ".box.h5.tmp99998.h5",
+             cfg.out / "shards" / ".shard-00001.h5.tmp99997.h5"]
+    live = cfg.out / "shards" / f".shard-00000.h5.tmp{os.getppid()}.h5"  # a running writer's file stays
+    for p in [*stale, live]:
+        p.write_bytes(b"partial")
+    list(generate(cfg))
+    assert not any(p.exists() for p in stale) and live.exists()
+
+
+def test_a_split_without_objects_is_refused_not_filled_from_other_splits(tmp_path, tiny_dataset):
+    """Scenes of a split with no objects silently used every object (test objects in training scenes)."""
+    import shutil
+    from dataclasses import replace
+
+    from tsgrasp.data.library import LibraryConfig
+
+    out = tmp_path / "data"
+    (out / "objects").mkdir(parents=True)
+    for oid in ("bottle_3_00000", "bowl_3_00001"):  # both in the train split
+        for suffix in (".h5", ".ply"):
+            shutil.copy(tiny_dataset.out / "objects" / f"{oid}{suffix}", out / "objects")
+    cfg = replace(tiny_dataset, out=out, scenes=2, split_fractions=(0.0, 0.0, 1.0),
+                  library=replace(tiny_dataset.library, n_objects=2))
+    assert isinstance(cfg.library, LibraryConfig)
+    with pytest.raises(ValueError, match=r"scenes of split \['test'\] need objects of that split"):
+        list(generate(cfg))
+    assert not list((out / "shards").glob("*.h5"))

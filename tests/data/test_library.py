@@ -44,3 +44,44 @@ def test_acronym_mesh_paths_stay_inside_the_tree(tmp_path):
     out.mkdir()
     with pytest.raises(ValueError, match=r"Box_x_1.h5: object/file: names '../outside.obj', which resolves outside"):
         list(import_acronym(LibraryConfig(acronym_dir=root), out))
+
+
+def test_mesh_import_runs_on_workers_with_progress_and_named_logs(tmp_path, caplog):
+    import logging
+    from dataclasses import replace
+
+    from tsgrasp.data.generate import generate
+    from tsgrasp.data.grasps import GraspSamplerConfig
+
+    from ..conftest import tiny_config
+
+    meshes = tmp_path / "meshes"
+    meshes.mkdir()
+    trimesh.creation.box(extents=[0.05, 0.06, 0.08]).export(meshes / "box.obj")
+    trimesh.creation.cylinder(radius=0.03, height=0.1).export(meshes / "can.stl")
+    trimesh.creation.box(extents=[50.0, 60.0, 80.0]).export(meshes / "crate_mm.obj")  # millimetres read as m
+    lib = LibraryConfig(mesh_dir=meshes, grasps=GraspSamplerConfig(n_candidates=100))
+    cfg = replace(tiny_config(tmp_path / "out", scenes=1, object_split=False, library=lib), workers=2)
+    progress = []
+    with caplog.at_level(logging.WARNING):
+        for p in generate(cfg):
+            if p.stage != "objects":
+                break
+            progress.append((p.done, p.total))
+    assert progress == [(1, 3), (2, 3), (3, 3)]
+    assert sorted(p.stem for p in (tmp_path / "out" / "objects").glob("*.h5")) == ["box", "can"]
+    # the skip happened in a worker process; its reason reaches this process's log, naming the file
+    assert "crate_mm.obj" in caplog.text and "--library.mesh-unit mm" in caplog.text
+
+
+def test_collect_logs_names_the_mesh_for_every_warning():
+    import logging
+    import warnings
+
+    from tsgrasp.data.library import collect_logs
+
+    with collect_logs("meshes/odd.obj") as lines:
+        logging.getLogger("tsgrasp.data.grasps").warning("no antipodal pair")
+        warnings.warn("invalid value encountered in divide", RuntimeWarning, stacklevel=1)
+    assert (logging.WARNING, "meshes/odd.obj: no antipodal pair") in lines
+    assert (logging.WARNING, "meshes/odd.obj: RuntimeWarning: invalid value encountered in divide") in lines

@@ -22,8 +22,11 @@ def test_round_trip(tmp_path):
     other, opt2, sched2 = parts()
     with torch.no_grad():
         other.weight.zero_()
+    stale = tmp_path / "checkpoints" / ".step-0000009.safetensors.tmp99999.safetensors"  # a save killed mid-write
+    stale.write_bytes(b"partial")
     meta = load_checkpoint(tmp_path, other, opt2, sched2)
     assert meta["step"] == 7 and torch.equal(other.weight, model.weight)
+    assert not stale.exists()
 
 
 @pytest.mark.parametrize("name, message", [("../../elsewhere", "resolves outside"),

@@ -131,3 +131,43 @@ def test_cgn_training_steps_reduce_the_loss(data_dir):
         loss.backward()
         opt.step()
     assert min(losses[-3:]) < losses[0]
+
+
+def test_a_broken_val_split_stops_training_instead_of_dropping_validation(tmp_path, data_dir, tiny, monkeypatch):
+    from tsgrasp.train import trainer
+
+    real = trainer.GraspDataset
+
+    def dataset(root, split, cfg):
+        if split == "val":
+            raise ValueError("val shard unreadable")
+        return real(root, split, cfg)
+
+    monkeypatch.setattr(trainer, "GraspDataset", dataset)
+    with pytest.raises(ValueError, match="val shard unreadable"):
+        train(TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1))
+
+
+def test_an_empty_val_split_is_announced(tmp_path, data_dir, tiny, caplog):
+    import logging
+
+    with caplog.at_level(logging.WARNING):
+        train(TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1))
+    assert "has no validation examples" in caplog.text and "--val-examples 0" in caplog.text
+
+
+def test_resume_with_fresh_orbits_takes_the_identical_next_step(tmp_path, data_dir, monkeypatch):
+    """Fresh trajectories were drawn from an unseeded generator: a resumed run rendered other views."""
+    def fresh() -> presets.Preset:
+        p = tiny_preset()
+        return replace(p, data=replace(p.data, fresh_trajectories=True), epochs=3)
+
+    monkeypatch.setitem(presets.PRESETS, "fresh", fresh)
+    base = TrainConfig(data=data_dir, preset="fresh", max_steps=6, checkpoint_every=100, val_examples=0)
+    train(replace(base, out=tmp_path / "straight"))
+    train(replace(base, out=tmp_path / "split", max_steps=5))  # into the second epoch (4 steps per epoch)
+    train(replace(base, out=tmp_path / "split", resume=True))
+    a = load_file(str(tmp_path / "straight/checkpoints/step-0000006.safetensors"))
+    b = load_file(str(tmp_path / "split/checkpoints/step-0000006.safetensors"))
+    params = [k for k in a if k.startswith("model.")]
+    assert params and all(torch.equal(a[k], b[k]) for k in params)

@@ -9,8 +9,9 @@ Each item is a dict of tensors (``T`` frames, ``P`` points per frame, ``W`` scen
 - ``T_world_cams (T, 4, 4)``, and ``T_world_latest (4, 4)``.
 
 Point sampling is seeded by ``(seed, index)``, so the same item is identical on every read. With
-``fresh_trajectories`` the stored scene is re-rendered along a new random orbit on every read instead, as
-the original trained (rendering is cheap next to a training step).
+``fresh_trajectories`` the stored scene is re-rendered along a new random orbit in every epoch instead, as
+the original trained (rendering is cheap next to a training step); the orbit is seeded by ``(seed, epoch,
+index)`` (the trainer calls :meth:`GraspDataset.set_epoch`), so a resumed run sees the same views.
 """
 
 from __future__ import annotations
@@ -44,9 +45,9 @@ class DatasetConfig:
     label_radius: float = 0.005
     """A point is positive within this distance of a contact, metres."""
     fresh_trajectories: bool = False
-    """Render a new random orbit of the stored scene on every read."""
+    """Render a new random orbit of the stored scene in every epoch (seeded by seed, epoch and index)."""
     seed: int = 0
-    """Seed of point sampling (and of fresh trajectories)."""
+    """Seed of point sampling and of fresh trajectories."""
     sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
     """Augment with a sensor model (``sensors.py``): applied to the clean render with fresh trajectories,
     else on top of the stored depth."""
@@ -80,6 +81,11 @@ class GraspDataset(Dataset):
                 self.index += [(path, scene_key, traj_key, start) for start in range(n - cfg.frames + 1)]
         self._files: dict[Path, h5py.File] = {}
         self._meshes = None
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        """Select the fresh trajectories of ``epoch`` (no effect without ``fresh_trajectories``)."""
+        self.epoch = int(epoch)
 
     def __len__(self) -> int:
         return len(self.index)
@@ -97,7 +103,7 @@ class GraspDataset(Dataset):
         rng = np.random.default_rng([self.cfg.seed, i])
         sensor = SENSORS[self.cfg.sensor]() if self.cfg.sensor != "none" else None
         if self.cfg.fresh_trajectories:
-            rng = np.random.default_rng()
+            rng = np.random.default_rng([self.cfg.seed, 2, self.epoch, i])
             rec["T_world_cams"] = sample_orbit(self.cfg.frames, rng, self.orbit)
             render = dataclasses.replace(self.render, noise_std=0.0) if sensor is not None else self.render
             rec["depth"] = render_trajectory(self.scene_mesh_of(rec), rec["T_world_cams"], rng, render)

@@ -7,7 +7,10 @@ Layout of ``DIR``::
     shards/shard-00000.h5     ``scenes_per_shard`` scenes each (see ``shards.py``)
 
 Scene ``i`` draws everything from ``default_rng([seed, 1, i])``, so any shard can be (re)made alone by any
-worker and the result is identical; a re-run skips shards that exist and finishes the rest.
+worker and the result is identical; a re-run skips shards that are complete and makes the rest (including a
+short last shard of a run with fewer ``--scenes``: a larger count extends the set, a smaller one is refused).
+The directory may be reached by another path or moved between runs. Temporary files of killed writers are
+removed when a run starts.
 """
 
 from __future__ import annotations
@@ -24,13 +27,21 @@ import numpy as np
 
 import tsgrasp
 
-from ..atomic import write_text_atomic
+from ..atomic import clean_stale_temps, write_text_atomic
+from ..files import read_json_object
 from ..geometry import OrbitConfig, sample_orbit
-from .library import LibraryConfig, import_acronym, import_user_meshes, load_library, make_library_object
+from .library import (
+    LibraryConfig,
+    import_acronym,
+    import_user_mesh,
+    load_library,
+    make_library_object,
+    user_mesh_tasks,
+)
 from .objects import split_of
 from .render import RenderConfig, render_trajectory
 from .scenes import SceneConfig, build_scene, scene_mesh
-from .shards import SceneRecord, TrajectoryRecord, write_shard
+from .shards import SceneRecord, TrajectoryRecord, open_h5, write_shard
 
 log = logging.getLogger(__name__)
 
@@ -91,17 +102,47 @@ class Progress:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+# fields that may change between runs on one data set: where it lives, how it is computed, how far it goes
+RESUME_FREE = ("out", "workers", "preview", "scenes")
+
+
+def comparable(config: dict) -> dict[str, object]:
+    """A config as flat ``a.b`` keys minus :data:`RESUME_FREE`, input directories resolved to absolute
+    paths, so one data set is recognised wherever it (and the shell's working directory) lives."""
+    flat: dict[str, object] = {}
+
+    def walk(d: dict, prefix: str) -> None:
+        for k, v in d.items():
+            if isinstance(v, dict):
+                walk(v, f"{prefix}{k}.")
+            else:
+                flat[f"{prefix}{k}"] = v
+    walk({k: v for k, v in config.items() if k not in RESUME_FREE}, "")
+    for key in ("library.mesh_dir", "library.acronym_dir"):
+        if flat.get(key) not in (None, "None"):
+            flat[key] = str(Path(str(flat[key])).expanduser().resolve())
+    return flat
+
+
 def check_meta(cfg: GenerateConfig) -> None:
-    """Write ``meta.json`` or, when resuming, refuse a config that would mix two data sets."""
+    """Write ``meta.json`` or, when resuming, refuse a config that would mix two data sets or shrink one.
+
+    A resumed run may use another path to the same directory, other workers, and more scenes (the set is
+    extended); fewer scenes than ``meta.json`` records are refused, since the extra shards would stay.
+    """
     meta_path = cfg.out / "meta.json"
-    resumable = {k: v for k, v in cfg.to_json().items() if k not in ("workers", "preview", "scenes")}
     if meta_path.exists():
-        old = json.loads(meta_path.read_text())
-        old_cfg = {k: v for k, v in old["config"].items() if k not in ("workers", "preview", "scenes")}
-        if old_cfg != resumable:
-            diff = sorted(k for k in resumable if old_cfg.get(k) != resumable[k])
+        old = read_json_object(meta_path, "the data set record (config, seed, tsgrasp version)", ("config",))
+        before, now = comparable(old["config"]), comparable(cfg.to_json())
+        diff = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+        if diff:
             raise ValueError(f"{cfg.out} was generated with a different config (differs in {diff}); "
                              "use a new --out directory")
+        recorded = int(old["config"].get("scenes", 0))
+        if cfg.scenes < recorded:
+            raise ValueError(f"{cfg.out} holds a data set of {recorded} scenes (meta.json); --scenes {cfg.scenes} "
+                             f"would leave the other {recorded - cfg.scenes} on disk. Pass --scenes {recorded} (or "
+                             "more, to extend it) to resume, or use a new --out directory")
     meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": 1}
     write_text_atomic(meta_path, json.dumps(meta, indent=2, sort_keys=True))
 
@@ -110,10 +151,44 @@ def scene_split(cfg: GenerateConfig, index: int) -> str:
     return split_of(f"scene-{cfg.seed}-{index}", cfg.split_fractions)
 
 
-def clean_stale_temps(directory: Path) -> None:
-    for tmp in directory.glob(".*.tmp*"):
-        log.info("removing partial file %s left by an interrupted run", tmp.name)
-        tmp.unlink()
+def check_splits(cfg: GenerateConfig) -> None:
+    """With ``object_split``, refuse (before rendering anything) scenes of a split no object belongs to:
+    they used to fall back to every object silently, mixing test objects into training scenes."""
+    if not cfg.object_split:
+        return
+    ids = [p.stem for p in (cfg.out / "objects").glob("*.h5")]
+    have = {split_of(i) for i in ids}
+    missing = sorted({scene_split(cfg, i) for i in range(cfg.scenes)} - have)
+    if missing:
+        raise ValueError(f"scenes of split {missing} need objects of that split, but none of the {len(ids)} library "
+                         "objects is in it (objects are split 0.8/0.1/0.1 by a hash of their id): add objects, pass "
+                         "--no-object-split to let every scene use every object, or set --split-fractions so no "
+                         "scene falls in that split")
+
+
+def shard_scenes(cfg: GenerateConfig, shard: int) -> range:
+    first = shard * cfg.scenes_per_shard
+    return range(first, min(first + cfg.scenes_per_shard, cfg.scenes))
+
+
+def shard_done(cfg: GenerateConfig, shard: int) -> bool:
+    """Whether shard ``shard`` exists and holds exactly its scenes. A shard from a run with fewer ``--scenes``
+    is short and is remade (scene ``i`` is the same in every run); an unreadable one is remade too."""
+    path = shard_path(cfg.out, shard)
+    if not path.exists():
+        return False
+    try:
+        with open_h5(path) as f:
+            keys = set(f)
+    except ValueError as err:
+        log.warning("%s; remaking it", err)
+        return False
+    expected = {f"scene_{i:06d}" for i in shard_scenes(cfg, shard)}
+    if keys != expected:
+        log.info("%s holds %d of its %d scenes (from a run with fewer --scenes); completing it", path,
+                 len(keys & expected), len(expected))
+        return False
+    return True
 
 
 # -- workers: module-level state is per process, set once by the initializer ------------------------
@@ -145,8 +220,9 @@ def make_scene(cfg: GenerateConfig, index: int, timings: dict[str, float]) -> Sc
     split = scene_split(cfg, index)
     rng = np.random.default_rng([cfg.seed, 1, index])
     t0 = time.perf_counter()
-    everything = [o for objs in _LIB.values() for o in objs]
-    objects = (_LIB.get(split) or everything) if cfg.object_split else everything
+    objects = _LIB.get(split, []) if cfg.object_split else [o for objs in _LIB.values() for o in objs]
+    if not objects:  # check_splits refuses this before any work; never fall back to other splits' objects
+        raise ValueError(f"scene {index} is in split {split!r}, which has no library objects")
     scene = build_scene(objects, rng, cfg.scene)
     t1 = time.perf_counter()
     mesh = scene_mesh(scene, cfg.scene)
@@ -165,9 +241,7 @@ def _shard_task(args: tuple[GenerateConfig, int]) -> tuple[int, dict[str, float]
 
     cfg, shard = args
     timings: dict[str, float] = {}
-    first = shard * cfg.scenes_per_shard
-    last = min(first + cfg.scenes_per_shard, cfg.scenes)
-    records = [make_scene(cfg, i, timings) for i in range(first, last)]
+    records = [make_scene(cfg, i, timings) for i in shard_scenes(cfg, shard)]
     t = time.perf_counter()
     write_shard(shard_path(cfg.out, shard), records)
     timings["write"] = time.perf_counter() - t
@@ -183,10 +257,13 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
     objects_dir.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(objects_dir)
     lib = cfg.library
-    if lib.mesh_dir is not None or lib.acronym_dir is not None:
-        ids = import_user_meshes(lib, cfg.seed, objects_dir) if lib.mesh_dir else import_acronym(lib, objects_dir)
-        for i, _ in enumerate(ids):
-            yield Progress("objects", i + 1, 0)
+    if lib.mesh_dir is not None:
+        yield from import_mesh_dir(cfg, pool, objects_dir)
+        return
+    if lib.acronym_dir is not None:
+        total = len(list((Path(lib.acronym_dir) / "grasps").glob("*.h5")))
+        for i, _ in enumerate(import_acronym(lib, objects_dir)):
+            yield Progress("objects", i + 1, total)
         return
     tasks = [(i, lib, cfg.seed, str(objects_dir)) for i in range(lib.n_objects + lib.n_random_urdfs)]
     results = pool.imap_unordered(_library_task, tasks) if pool else map(_library_task, tasks)
@@ -194,9 +271,33 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
         yield Progress("objects", i + 1, len(tasks))
 
 
+def _user_mesh_task(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:
+    import torch
+
+    torch.set_num_threads(1)
+    return import_user_mesh(task)
+
+
+def import_mesh_dir(cfg: GenerateConfig, pool: mp.pool.Pool | None, objects_dir: Path) -> Iterator[Progress]:
+    """Import and label ``--library.mesh-dir`` on the worker pool; each mesh's log lines (rescales, skips,
+    sampler warnings) are logged here, naming the file."""
+    tasks = user_mesh_tasks(cfg.library, cfg.seed, objects_dir)
+    results = pool.imap_unordered(_user_mesh_task, tasks) if pool else map(import_user_mesh, tasks)
+    kept = 0
+    for i, (object_id, lines) in enumerate(results):
+        for level, line in lines:
+            log.log(level, "%s", line)
+        kept += object_id is not None
+        yield Progress("objects", i + 1, len(tasks))
+    if kept == 0:
+        raise ValueError(f"none of the {len(tasks)} meshes under {cfg.library.mesh_dir} is usable (see the "
+                         "warnings above for each file's reason)")
+
+
 def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     """Run generation, yielding a ``Progress`` after each object and shard (so callers can draw bars)."""
     cfg.out.mkdir(parents=True, exist_ok=True)
+    clean_stale_temps(cfg.out)
     check_meta(cfg)
     (cfg.out / "shards").mkdir(exist_ok=True)
     clean_stale_temps(cfg.out / "shards")
@@ -207,7 +308,8 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
         if pool is not None:
             pool.close()
             pool.join()
-        todo = [s for s in range(cfg.n_shards) if not shard_path(cfg.out, s).exists()]
+        check_splits(cfg)
+        todo = [s for s in range(cfg.n_shards) if not shard_done(cfg, s)]
         done = cfg.n_shards - len(todo)
         if done:
             yield Progress("shards", done, cfg.n_shards, skipped=True)

@@ -8,9 +8,12 @@ written under a temporary name and renamed, so a killed worker never leaves a fi
 from __future__ import annotations
 
 import logging
+import warnings
 from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import h5py
 import numpy as np
@@ -19,7 +22,7 @@ import trimesh
 from ..atomic import atomic_path
 from ..files import resolve_inside
 from .grasps import GraspSamplerConfig, ObjectGrasps, fill_acronym, read_acronym, sample_object_grasps
-from .objects import ObjectConfig, iter_mesh_dir, load_mesh, make_procedural, make_random_urdf, split_of
+from .objects import ObjectConfig, list_mesh_files, load_mesh, make_procedural, make_random_urdf, split_of, user_mesh
 from .scenes import LibraryObject, compute_stable_poses
 from .shards import open_h5
 
@@ -36,6 +39,12 @@ class LibraryConfig:
     """Also add this many of pybullet_data's 1 000 random_urdfs (box unions; optional extra `pybullet`)."""
     mesh_dir: Path | None = None
     """A directory of your own meshes (obj/stl/ply/off/glb) to use instead of procedural ones."""
+    mesh_unit: Literal["m", "cm", "mm"] = "m"
+    """Unit of the mesh_dir files. Meshes keep their true size; one implausible for a tabletop object
+    (longest side outside 5 mm - 1 m) is skipped with a warning naming the unit that would fit."""
+    rescale: bool = False
+    """Scale each mesh_dir mesh into the procedural size range so it fits the gripper (every factor is logged)
+    instead of keeping its true size."""
     acronym_dir: Path | None = None
     """A real ACRONYM tree: ``grasps/*.h5`` with mesh paths relative to this directory."""
     objects: ObjectConfig = ObjectConfig()
@@ -85,13 +94,60 @@ def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path
     return object_id
 
 
-def import_user_meshes(cfg: LibraryConfig, seed: int, out_dir: Path) -> Iterator[str]:
-    """Label every mesh of ``cfg.mesh_dir`` and store it in the library."""
-    for i, (object_id, mesh) in enumerate(iter_mesh_dir(cfg.mesh_dir, cfg.objects)):
-        if not (out_dir / f"{object_id}.h5").exists():
-            grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, i]), cfg.grasps)
-            save_object(out_dir, object_id, mesh, grasps)
-        yield object_id
+def user_mesh_tasks(cfg: LibraryConfig, seed: int, out_dir: Path) -> list[tuple]:
+    """One task per mesh file of ``cfg.mesh_dir`` for :func:`import_user_mesh` (ids checked for clashes)."""
+    return [(i, object_id, str(path), cfg, seed, str(out_dir))
+            for i, (object_id, path) in enumerate(list_mesh_files(cfg.mesh_dir))]
+
+
+def import_user_mesh(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:
+    """Load, size and label one user mesh and store it (skipped if already stored); runs in a worker.
+
+    Returns the object id (None if the mesh was skipped) and the log lines it produced, each naming the
+    mesh file, for the parent process to log: spawned workers have no log handlers of their own.
+    """
+    i, object_id, path, cfg, seed, out_dir = task
+    out_dir = Path(out_dir)
+    with collect_logs(path) as lines:
+        if (out_dir / f"{object_id}.h5").exists():
+            return object_id, lines
+        mesh = user_mesh(Path(path), cfg.mesh_unit, cfg.rescale, cfg.objects)
+        if mesh is None:
+            return None, lines
+        grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, i]), cfg.grasps)
+        if not grasps.positives.success.any():
+            log.warning("object %s has no successful grasp; kept as clutter only", object_id)
+        save_object(out_dir, object_id, mesh, grasps)
+    return object_id, lines
+
+
+@contextmanager
+def collect_logs(source: str) -> Iterator[list[tuple[int, str]]]:
+    """Collect the INFO+ records of the tsgrasp and trimesh loggers and the Python warnings raised inside the
+    block as ``(level, "source: message")`` lines (filled in when the block ends), instead of emitting them."""
+    lines: list[tuple[int, str]] = []
+
+    class Collect(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            lines.append((record.levelno, f"{source}: {record.getMessage()}"))
+
+    handler = Collect(logging.INFO)
+    loggers = [logging.getLogger("tsgrasp"), logging.getLogger("trimesh")]
+    saved = [(lg.level, lg.propagate) for lg in loggers]
+    for lg in loggers:
+        lg.addHandler(handler)
+        lg.setLevel(logging.INFO)
+        lg.propagate = False
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            yield lines
+    finally:
+        for lg, (level, propagate) in zip(loggers, saved, strict=True):
+            lg.removeHandler(handler)
+            lg.setLevel(level)
+            lg.propagate = propagate
+        lines.extend((logging.WARNING, f"{source}: {w.category.__name__}: {w.message}") for w in caught)
 
 
 def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str]:

@@ -159,10 +159,12 @@ def check_mesh(mesh: trimesh.Trimesh, name: str) -> str | None:
     return None
 
 
-def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig) -> trimesh.Trimesh | None:
+def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig, name: str = "mesh",
+                   level: int = logging.DEBUG) -> trimesh.Trimesh | None:
     """Centre ``mesh`` and scale it so its longest side is within bounds and its shortest fits the gripper.
 
-    Returns ``None`` when no single scale satisfies both.
+    Returns ``None`` when no single scale satisfies both. A scale other than 1 is logged at ``level`` with
+    its factor, so no object changes size unannounced.
     """
     mesh = mesh.copy()
     mesh.apply_translation(-mesh.bounds.mean(axis=0))
@@ -172,6 +174,9 @@ def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig) -> trimesh.Trimesh 
     if lo > hi:
         return None
     scale = min(max(1.0, lo), hi)
+    if scale != 1.0:
+        log.log(level, "%s: rescaled by %.4g to fit the gripper (longest side %.4g m -> %.4g m)", name, scale,
+                ext[2], ext[2] * scale)
     mesh.apply_scale(scale)
     return mesh
 
@@ -182,7 +187,7 @@ def make_procedural(object_id: int, seed: int, cfg: ObjectConfig = ObjectConfig(
     family = names[object_id % len(names)]
     rng = np.random.default_rng([seed, object_id])
     for _ in range(10):
-        mesh = fit_to_gripper(FAMILIES[family](rng), cfg)
+        mesh = fit_to_gripper(FAMILIES[family](rng), cfg, f"{family} {object_id}")
         if mesh is not None and check_mesh(mesh, family) is None:
             return f"{family}_{seed}_{object_id:05d}", mesh
     raise RuntimeError(f"could not make a graspable {family} for id {object_id}")
@@ -213,34 +218,83 @@ def make_random_urdf(index: int, cfg: ObjectConfig = ObjectConfig()) -> tuple[st
             log.warning("skipping %s: boolean union of %d parts failed (%s)", path, len(parts), err)
             return None
     reason = check_mesh(mesh, name)
-    fitted = fit_to_gripper(mesh, cfg) if reason is None else None
+    fitted = fit_to_gripper(mesh, cfg, str(path)) if reason is None else None
     if fitted is None:
         log.warning("skipping %s: %s", path, reason or "cannot be scaled to fit the gripper")
         return None
     return f"urdf_{name}", fitted
 
 
-def iter_mesh_dir(root: Path, cfg: ObjectConfig = ObjectConfig(),
-                  rescale: bool = True) -> Iterator[tuple[str, trimesh.Trimesh]]:
-    """Yield ``(id, mesh)`` for every mesh file under ``root``; broken files are skipped with a logged reason."""
+MESH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}
+"""Metres per unit of a user mesh file (``LibraryConfig.mesh_unit``)."""
+PLAUSIBLE_SIZE = (0.005, 1.0)
+"""Longest side (metres) of an object that can stand on the 0.6 m support area and be seen by the camera."""
+
+
+def list_mesh_files(root: Path) -> list[tuple[str, Path]]:
+    """``(object id, file)`` for every mesh file under ``root``, sorted; the id is the relative path without
+    its suffix, ``/`` → ``_``. Two files with one id (``mug.obj`` + ``mug.stl``) raise ``ValueError``."""
     root = Path(root)
     if not root.is_dir():
         raise ValueError(f"expected a directory of meshes ({', '.join(MESH_SUFFIXES)}), got {root}")
-    files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MESH_SUFFIXES)
+    files = sorted(p for p in root.rglob("*") if p.suffix.lower() in MESH_SUFFIXES and p.is_file())
     if not files:
         raise ValueError(f"no mesh files ({', '.join(MESH_SUFFIXES)}) under {root}")
+    by_id: dict[str, list[Path]] = {}
     for path in files:
-        object_id = str(path.relative_to(root).with_suffix("")).replace("/", "_")
-        mesh = load_mesh(path)
-        if mesh is None:
-            continue
-        if rescale:
-            fitted = fit_to_gripper(mesh, cfg)
-            if fitted is None:
-                log.warning("skipping %s: cannot be scaled to fit the gripper (extents %s)", path, mesh.extents)
-                continue
-            mesh = fitted
-        yield object_id, mesh
+        by_id.setdefault(str(path.relative_to(root).with_suffix("")).replace("/", "_"), []).append(path)
+    clashes = {k: v for k, v in by_id.items() if len(v) > 1}
+    if clashes:
+        listed = "; ".join(f"{k}: {', '.join(str(p.relative_to(root)) for p in v)}" for k, v in clashes.items())
+        raise ValueError(f"{root}: several mesh files map to one object id ({listed}); rename or remove all but "
+                         "one of each, or one object would silently replace the other")
+    return [(k, v[0]) for k, v in sorted(by_id.items())]
+
+
+def size_problem(mesh: trimesh.Trimesh, unit: str) -> str | None:
+    """Why a mesh read in ``unit`` cannot be a tabletop object at its true size (naming a unit that fits)."""
+    longest = float(np.max(mesh.extents))
+    lo, hi = PLAUSIBLE_SIZE
+    if lo <= longest <= hi:
+        return None
+    sizes = {u: longest / MESH_UNITS[unit] * f for u, f in MESH_UNITS.items()}
+    # of the units that make it plausible, the one nearest a typical 10 cm object
+    fits = sorted((abs(np.log(v / 0.1)), u) for u, v in sizes.items() if lo <= v <= hi)
+    hint = f"is the file in {fits[0][1]}? pass --library.mesh-unit {fits[0][1]}" if fits else "check its unit"
+    return (f"its longest side is {longest:.4g} m read as {unit}, outside the {lo}-{hi} m of a tabletop object; "
+            f"{hint}, or --library.rescale to fit it to the gripper")
+
+
+def user_mesh(path: Path, unit: str = "m", rescale: bool = False,
+              cfg: ObjectConfig = ObjectConfig()) -> trimesh.Trimesh | None:
+    """One user mesh in metres, centred on its bounding box: its true size read in ``unit`` (default), or
+    fitted to the gripper with ``rescale`` (the factor is logged). ``None``, with a logged reason, when the
+    file is broken, implausibly sized, or cannot be fitted."""
+    if unit not in MESH_UNITS:
+        raise ValueError(f"mesh unit must be one of {sorted(MESH_UNITS)}, got {unit!r}")
+    mesh = load_mesh(path, MESH_UNITS[unit])
+    if mesh is None:
+        return None
+    if rescale:
+        fitted = fit_to_gripper(mesh, cfg, str(path), logging.INFO)
+        if fitted is None:
+            log.warning("skipping %s: cannot be scaled to fit the gripper (extents %s m)", path, mesh.extents)
+        return fitted
+    problem = size_problem(mesh, unit)
+    if problem is not None:
+        log.warning("skipping %s: %s", path, problem)
+        return None
+    return mesh.apply_translation(-mesh.bounds.mean(axis=0))
+
+
+def iter_mesh_dir(root: Path, cfg: ObjectConfig = ObjectConfig(), rescale: bool = False,
+                  unit: str = "m") -> Iterator[tuple[str, trimesh.Trimesh]]:
+    """Yield ``(id, mesh)`` for every mesh file under ``root`` (see :func:`user_mesh`); broken files are
+    skipped with a logged reason."""
+    for object_id, path in list_mesh_files(root):
+        mesh = user_mesh(path, unit, rescale, cfg)
+        if mesh is not None:
+            yield object_id, mesh
 
 
 def load_mesh(path: Path, scale: float = 1.0) -> trimesh.Trimesh | None:

@@ -14,7 +14,7 @@ from pathlib import Path
 import torch
 from safetensors.torch import save_file
 
-from ..atomic import atomic_path
+from ..atomic import atomic_path, clean_stale_temps
 from ..files import load_tensors, read_json_object, resolve_inside
 
 
@@ -74,6 +74,7 @@ def load_checkpoint(run_dir: Path, model: torch.nn.Module, optimizer: torch.opti
     if name is None:
         raise FileNotFoundError(f"no checkpoint under {run_dir}/checkpoints to resume from")
     ckpt_dir = Path(run_dir) / "checkpoints"
+    clean_stale_temps(ckpt_dir)  # a save killed mid-write left its temporary file
     tensor_path, meta_path = checkpoint_files(ckpt_dir, name, f"checkpoint name {name!r}")
     tensors = load_tensors(tensor_path)
     meta = read_json_object(meta_path, "checkpoint metadata (step, epoch, param_groups, scheduler)",

@@ -211,12 +211,13 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
         prepare_run_dir(cfg, preset)
     torch.manual_seed(cfg.seed)
     train_ds = GraspDataset(cfg.data, "train", preset.data)
-    try:
-        val_ds = GraspDataset(cfg.data, "val", dataclasses.replace(preset.data, seed=cfg.seed + 1))
-    except ValueError:
-        val_ds = None
+    # a broken val split is an error like a broken train split, never a silent "no validation"
+    val_ds = GraspDataset(cfg.data, "val", dataclasses.replace(preset.data, seed=cfg.seed + 1))
     if len(train_ds) == 0:
         raise ValueError(f"{cfg.data} has no training examples")
+    if len(val_ds) == 0 and cfg.val_examples > 0:
+        log.warning("%s has no validation examples: training runs without validation (pass --val-examples 0 to "
+                    "say so, or generate more scenes so some fall in the val split)", cfg.data)
     task = build_task(preset.model, preset.loss).to(device)
     model = nn.parallel.DistributedDataParallel(task, find_unused_parameters=True) if world > 1 else task
     optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
@@ -235,6 +236,7 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     while not done and epoch < preset.epochs:
         batches = epoch_batches(len(train_ds), preset.batch_size, cfg.seed, epoch, rank, world)
         first = step - epoch * steps_per_epoch  # > 0 only when resuming mid-epoch
+        train_ds.set_epoch(epoch)  # fresh orbits are seeded by epoch, so resuming renders the same views
         # a private generator: the loader must not draw from the global RNG, or a resumed run's dropout
         # masks would differ from the uninterrupted run's
         loader = DataLoader(train_ds, batch_sampler=batches[max(first, 0):], collate_fn=collate,
