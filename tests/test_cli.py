@@ -17,7 +17,7 @@ def test_export_then_stream_a_clip(tmp_path, tiny_dataset):
     clip = tmp_path / "clip"
     main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train"])
     assert (clip / "cameras.json").exists()
-    out = tmp_path / "grasps.npz"
+    out = tmp_path / "new" / "sub" / "grasps.npz"  # parents are created (they used to fail after streaming)
     main(["stream", str(clip), "--out", str(out), "--model", "tsgrasp-1"])
     z = np.load(out)
     assert len(z["stamps"]) == 2 and z["poses_cam"].shape[1:] == (4, 4)
@@ -34,3 +34,94 @@ def test_atomic_path_leaves_no_partial_file(tmp_path):
     with atomic_path(target) as tmp:
         tmp.write_text("whole")
     assert target.read_text() == "whole"
+
+
+def test_help_lists_commands_without_importing_torch():
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom tsgrasp.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+            "print('TORCH', 'torch' in sys.modules)")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert "evaluate" in res.stdout and "TORCH False" in res.stdout, res.stderr[-2000:]
+
+
+def test_preset_and_model_choices_are_listed(capsys):
+    for argv, choices in ((["train", "--help"], ("{tsgrasp-4-cpu,", "cgn-paper}")),
+                          (["stream", "--help"], ("{tsgrasp-4,tsgrasp-1,contact-graspnet}",))):
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 0
+        out = capsys.readouterr().out
+        assert all(c in out for c in choices), out
+
+
+def test_preset_names_match_the_presets():
+    import typing
+
+    from tsgrasp.train.presets import PRESETS, PresetName
+
+    assert set(typing.get_args(PresetName)) == set(PRESETS)
+
+
+def test_user_errors_are_one_line_and_a_hint(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("not a clip")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["stream", str(tmp_path / "notes.txt")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and err[0].startswith("tsgrasp stream: error: ") and "notes.txt" in err[0]
+    assert "--debug" in err[1] and "Traceback" not in "".join(err)
+    with pytest.raises(ValueError, match="not a zip archive"):
+        main(["stream", str(tmp_path / "notes.txt"), "--debug"])
+
+
+def test_outputs_are_checked_before_the_work(tmp_path, tiny_dataset, monkeypatch, capsys):
+    import tsgrasp.stream.run as run
+
+    clip = tmp_path / "clip.npz"
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train"])
+    monkeypatch.setattr(run, "stream_recording", lambda *a, **k: pytest.fail("streamed before checking --out"))
+    (tmp_path / "taken").mkdir()
+    with pytest.raises(SystemExit):
+        main(["stream", str(clip), "--out", str(tmp_path / "taken"), "--model", "tsgrasp-1"])
+    assert "is a directory" in capsys.readouterr().err
+
+
+def test_evaluate_objects_builds_its_scenes_with_progress_and_library_options(tmp_path, monkeypatch):
+    from tsgrasp import cli
+    from tsgrasp.eval import evaluate
+
+    built = []
+    monkeypatch.setattr(cli, "generate_with_progress", built.append)
+    monkeypatch.setattr(evaluate, "load_methods", lambda names: [])
+
+    def stop(cfg, methods):
+        raise ValueError("evaluation reached")
+
+    monkeypatch.setattr(evaluate, "run_evaluation", stop)
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--objects", str(tmp_path / "meshes"), "--library.mesh-unit", "mm", "--library.rescale",
+              "--out", str(tmp_path / "report"), "--scenes", "3"])
+    (gen,) = built
+    assert gen.library.mesh_dir == tmp_path / "meshes" and gen.library.mesh_unit == "mm" and gen.library.rescale
+    assert gen.scenes == 3 and gen.out == tmp_path / "report" / "scenes"
+
+
+def test_demo_writes_its_figure(tmp_path, capsys):
+    """The README's first command."""
+    out = tmp_path / "figs" / "demo.png"
+    main(["demo", "--out", str(out), "--model", "tsgrasp-1", "--scene.n-objects", "3", "--scene.frames", "2",
+          "--save-recording", str(tmp_path / "demo.npz")])
+    assert out.read_bytes()[:4] == b"\x89PNG" and out.stat().st_size > 10_000
+    text = capsys.readouterr().out
+    assert "2 frames" in text and "figure written to" in text
+    from tsgrasp.stream import read_recording
+
+    assert len(read_recording(tmp_path / "demo.npz")) == 2
+
+
+def test_package_is_typed():
+    from importlib.resources import files
+
+    assert files("tsgrasp").joinpath("py.typed").is_file()

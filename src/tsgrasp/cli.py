@@ -2,16 +2,22 @@
 
 Each subcommand is a frozen config dataclass (its field docstrings become ``--help``) paired with a
 function that runs it. Printing and progress bars live here, never in the library.
+
+Only the chosen subcommand's config is imported (``COMMANDS`` names them as strings), so ``tsgrasp --help``
+does not import torch. Bad input (``ValueError``, a file that cannot be read or written) is printed as one
+line plus a hint and exits with status 2; ``--debug`` anywhere on the command line shows the traceback.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import importlib
 import logging
 import platform
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any
 
 import tyro
 from rich.console import Console
@@ -27,12 +33,13 @@ from rich.progress import (
 from rich.table import Table
 
 import tsgrasp
-from tsgrasp.data.generate import GenerateConfig
-from tsgrasp.eval.evaluate import EvaluateConfig
-from tsgrasp.sim.audit import AuditConfig
-from tsgrasp.stream.detector import DetectorConfig
-from tsgrasp.stream.run import DemoSceneConfig
-from tsgrasp.train.trainer import TrainConfig
+
+if TYPE_CHECKING:  # annotations only: importing these at run time would pull torch into `tsgrasp --help`
+    from tsgrasp.data.generate import GenerateConfig
+    from tsgrasp.eval.evaluate import EvaluateConfig
+    from tsgrasp.sim.audit import AuditConfig
+    from tsgrasp.stream.run import DemoConfig, ExportConfig, StreamConfig
+    from tsgrasp.train.trainer import TrainConfig
 
 console = Console()
 
@@ -75,7 +82,17 @@ def progress_bar() -> Progress:
 
 
 def run_generate(cfg: GenerateConfig) -> None:
-    from tsgrasp.data.generate import generate, write_preview
+    from tsgrasp.data.generate import write_preview
+
+    generate_with_progress(cfg)
+    console.print(f"data set ready in {cfg.out}")
+    if cfg.preview:
+        console.print(f"preview written to {write_preview(cfg.out)}")
+
+
+def generate_with_progress(cfg: GenerateConfig) -> None:
+    """Run generation with one progress bar per stage (objects, shards) and the per-stage time summary."""
+    from tsgrasp.data.generate import generate
 
     totals: dict[str, float] = {}
     with progress_bar() as bar:
@@ -91,9 +108,6 @@ def run_generate(cfg: GenerateConfig) -> None:
     if totals:
         console.print("time per stage (s, summed over workers): "
                       + ", ".join(f"{k} {v:.1f}" for k, v in totals.items()))
-    console.print(f"data set ready in {cfg.out}")
-    if cfg.preview:
-        console.print(f"preview written to {write_preview(cfg.out)}")
 
 
 def run_train(cfg: TrainConfig) -> None:
@@ -115,23 +129,6 @@ def run_train(cfg: TrainConfig) -> None:
     console.print(f"run directory: {cfg.run_dir}")
 
 
-@dataclass(frozen=True)
-class StreamConfig:
-    """Run streaming grasp detection over a recorded depth video and save the grasps."""
-
-    input: tyro.conf.Positional[Path]
-    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording)."""
-    out: Path = Path("grasps.npz")
-    """Where to write every frame's grasps."""
-    model: str = "tsgrasp-4"
-    """Shipped model: tsgrasp-4, tsgrasp-1 or contact-graspnet."""
-    training_crop: bool = True
-    """Use the model's training points-per-frame and tabletop workspace (world frame with the table top at z = 0,
-    centred on the origin, as generated clips have). Turn off for your own world frames and set
-    --detector.workspace instead."""
-    detector: DetectorConfig = DetectorConfig()
-
-
 def print_latency(results) -> None:
     from tsgrasp.stream.run import latency_summary
 
@@ -145,10 +142,14 @@ def print_latency(results) -> None:
 
 
 def run_stream(cfg: StreamConfig) -> None:
+    from tsgrasp.atomic import prepare_output
     from tsgrasp.stream import read_recording
     from tsgrasp.stream.run import detector_for, save_results, stream_recording
 
     rec = read_recording(cfg.input)
+    if cfg.depth_unit is not None:
+        rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
+    prepare_output(cfg.out)  # before minutes of streaming, not after
     detector = detector_for(cfg.model, cfg.detector, training_crop=cfg.training_crop)
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
@@ -158,31 +159,17 @@ def run_stream(cfg: StreamConfig) -> None:
     print_latency(results)
 
 
-@dataclass(frozen=True)
-class DemoConfig:
-    """Generate a cluttered scene and a camera orbit, stream it through a shipped model, draw the grasps."""
-
-    out: Path = Path("demo.png")
-    """Figure to write."""
-    model: str = "tsgrasp-4"
-    """Shipped model: tsgrasp-4, tsgrasp-1 or contact-graspnet."""
-    save_recording: Path | None = None
-    """Also write the generated clip (directory or .npz) for `tsgrasp stream`."""
-    viz: Literal["none", "rerun"] = "none"
-    """rerun: log depth, points coloured by confidence and grasps to a rerun viewer / .rrd file."""
-    rerun_file: Path = Path("demo.rrd")
-    """Where --viz rerun saves its recording."""
-    scene: DemoSceneConfig = DemoSceneConfig()
-    detector: DetectorConfig = DetectorConfig()
-
-
 def run_demo(cfg: DemoConfig) -> None:
     import numpy as np
 
+    from tsgrasp.atomic import prepare_output
     from tsgrasp.stream import write_recording
     from tsgrasp.stream.run import demo_recording, detector_for, stream_recording
     from tsgrasp.viz import plot_detections
 
+    for path in (cfg.out, cfg.rerun_file if cfg.viz == "rerun" else None):
+        if path is not None:
+            prepare_output(path)
     with console.status("generating a cluttered scene and rendering an orbit"):
         rec, scene = demo_recording(cfg.scene)
     console.print(f"scene: {len(scene.object_ids)} objects, {len(scene.grasps)} ground-truth grasps, "
@@ -197,7 +184,7 @@ def run_demo(cfg: DemoConfig) -> None:
         def on_frame(i, res) -> None:
             bar.update(task, completed=i + 1)
             if logger is not None:
-                logger(i, rec.depth[i], res)
+                logger(i, rec.depth[i].astype(np.float32) * rec.depth_unit, res)
 
         results = stream_recording(detector, rec, on_frame)
     last = results[-1]
@@ -227,7 +214,7 @@ def rerun_logger(cfg: DemoConfig):
         from tsgrasp.viz import gripper_wireframe
 
         rr.set_time("frame", sequence=i)
-        rr.log("camera/depth", rr.DepthImage(depth, meter=1.0 / cfg.detector.depth_unit))
+        rr.log("camera/depth", rr.DepthImage(depth, meter=1.0))  # depth arrives in metres
         if res.all_points_cam is not None:
             c = res.all_confidences
             colors = (np.stack([c, 1 - c, 0 * c], 1) * 255).astype(np.uint8)
@@ -238,20 +225,6 @@ def rerun_logger(cfg: DemoConfig):
     return log_frame
 
 
-@dataclass(frozen=True)
-class ExportConfig:
-    """Export a generated trajectory as a recorded clip (PNG directory or .npz) for `tsgrasp stream`."""
-
-    data: Path
-    """Data set directory from `tsgrasp generate`."""
-    out: Path
-    """Output: a directory name, or a file ending in .npz."""
-    index: int = 0
-    """Which trajectory of the split."""
-    split: str = "test"
-    """train, val or test."""
-
-
 def run_export(cfg: ExportConfig) -> None:
     from tsgrasp.stream import recording_from_dataset, write_recording
 
@@ -260,10 +233,15 @@ def run_export(cfg: ExportConfig) -> None:
 
 
 def run_evaluate(cfg: EvaluateConfig) -> None:
-    from tsgrasp.eval.evaluate import load_methods, run_evaluation
+    from tsgrasp.atomic import prepare_output
+    from tsgrasp.eval.evaluate import load_methods, objects_generate_config, run_evaluation
     from tsgrasp.eval.report import summary_rows, write_clutter_report, write_report
 
+    prepare_output(cfg.out, directory=True)
     methods = load_methods(cfg.methods)
+    if cfg.objects is not None:  # import the meshes and build the scenes with progress bars; evaluation reuses them
+        console.print(f"building {cfg.scenes} scenes from the meshes in {cfg.objects}")
+        generate_with_progress(objects_generate_config(cfg))
     results = None
     with progress_bar() as bar:
         tasks: dict[str, int] = {}
@@ -323,31 +301,73 @@ def run_audit(cfg: AuditConfig) -> None:
         console.print(f"audit written to {cfg.out}")
 
 
+# name → ("module:ConfigClass", runner, one-line description); the module is imported only when the
+# command runs or prints its own --help, so `tsgrasp --help` stays fast (no torch).
+COMMANDS: dict[str, tuple[str, Callable[[Any], Any], str]] = {
+    "info": ("tsgrasp.cli:InfoConfig", run_info, "Show versions and devices."),
+    "generate": ("tsgrasp.data.generate:GenerateConfig", run_generate,
+                 "Generate a synthetic grasp data set of depth videos."),
+    "train": ("tsgrasp.train.trainer:TrainConfig", run_train, "Train a model (single process, or DDP under torchrun)."),
+    "stream": ("tsgrasp.stream.run:StreamConfig", run_stream,
+               "Detect grasps frame by frame in a recorded depth video."),
+    "demo": ("tsgrasp.stream.run:DemoConfig", run_demo,
+             "Generate a scene, stream it through a shipped model, draw the grasps."),
+    "export": ("tsgrasp.stream.run:ExportConfig", run_export, "Export a generated trajectory as a recorded clip."),
+    "evaluate": ("tsgrasp.eval.evaluate:EvaluateConfig", run_evaluate,
+                 "Compare models on held-out scenes: curves, timing, consistency."),
+    "audit": ("tsgrasp.sim.audit:AuditConfig", run_audit,
+              "Execute a sample of a data set's grasp labels in physics (MuJoCo)."),
+}
+
+DESCRIPTION = (f"{tsgrasp.__doc__} Run `tsgrasp COMMAND --help` for a command's options; add --debug anywhere to "
+               "see the full traceback of an error.")
+
+
+def config_class(name: str) -> type:
+    module, attr = COMMANDS[name][0].split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
 def commands() -> dict[str, tuple[type, Callable[[Any], Any], str]]:
-    """Subcommand name → (config class, runner, one-line description)."""
-    return {
-        "info": (InfoConfig, run_info, "Show versions and devices."),
-        "generate": (GenerateConfig, run_generate, "Generate a synthetic grasp data set of depth videos."),
-        "train": (TrainConfig, run_train, "Train a model (single process, or DDP under torchrun)."),
-        "stream": (StreamConfig, run_stream, "Detect grasps frame by frame in a recorded depth video."),
-        "demo": (DemoConfig, run_demo, "Generate a scene, stream it through a shipped model, draw the grasps."),
-        "export": (ExportConfig, run_export, "Export a generated trajectory as a recorded clip."),
-        "evaluate": (EvaluateConfig, run_evaluate, "Compare models on held-out scenes: curves, timing, consistency."),
-        "audit": (AuditConfig, run_audit, "Execute a sample of a data set's grasp labels in physics (MuJoCo)."),
-    }
+    """Subcommand name → (config class, runner, one-line description); imports every command's module."""
+    return {name: (config_class(name), fn, desc) for name, (_, fn, desc) in COMMANDS.items()}
+
+
+def print_overview(argv: list[str]) -> None:
+    """tyro's top-level help (or its error for a missing or unknown command) from field-less stand-ins that
+    carry each command's description, so listing the commands imports none of them."""
+    stand_ins = {name: dataclasses.make_dataclass(name.title(), [], frozen=True) for name in COMMANDS}
+    for name, cls in stand_ins.items():
+        cls.__doc__ = COMMANDS[name][2]
+    tyro.extras.subcommand_cli_from_dict(stand_ins, prog="tsgrasp", description=DESCRIPTION, args=argv)
+
+
+def report_error(name: str, err: BaseException) -> None:
+    """One line naming what went wrong, one with the way on; for user mistakes, not bugs."""
+    message = " ".join(str(err).split()) or type(err).__name__
+    print(f"tsgrasp {name}: error: {message}", file=sys.stderr)
+    print(f"hint: `tsgrasp {name} --help` lists the options; add --debug to see the traceback", file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     logging.basicConfig(level=logging.INFO, format="%(message)s", handlers=[RichHandler(console=console)])
-    table = commands()
-    cfg = tyro.extras.subcommand_cli_from_dict(
-        {name: cls for name, (cls, _, _) in table.items()},
-        prog="tsgrasp",
-        description=tsgrasp.__doc__,
-        args=argv,
-    )
-    runner = {cls: fn for cls, fn, _ in table.values()}[type(cfg)]
-    runner(cfg)
+    if not argv or argv[0] not in COMMANDS:
+        print_overview(argv)  # prints help or a usage error, and exits
+        return
+    name, runner = argv[0], COMMANDS[argv[0]][1]
+    try:
+        cfg = tyro.cli(config_class(name), args=argv[1:], prog=f"tsgrasp {name}", description=COMMANDS[name][2])
+        runner(cfg)
+    except BrokenPipeError:
+        raise  # the reader went away (`| head`): nothing to explain
+    except (ValueError, OSError) as err:  # bad input or an unusable file: the user's to fix, not a crash
+        if debug:
+            raise
+        report_error(name, err)
+        raise SystemExit(2) from None
 
 
 if __name__ == "__main__":

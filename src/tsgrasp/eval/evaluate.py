@@ -28,6 +28,7 @@ import numpy as np
 import torch
 
 from ..data.dataset import DatasetConfig, GraspDataset
+from ..data.library import LibraryConfig
 from ..data.shards import read_trajectory
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
@@ -52,6 +53,9 @@ class EvaluateConfig:
     """Shipped models to compare."""
     objects: Path | None = None
     """Evaluate on scenes generated on the fly from this directory of meshes instead of --data."""
+    library: LibraryConfig = field(default_factory=LibraryConfig)
+    """How --objects meshes are imported, as in `tsgrasp generate` (--library.mesh-unit, --library.rescale,
+    grasp sampling); its mesh_dir is --objects."""
     scenes: int = 100
     """Test scenes (trajectories) to evaluate, at most."""
     seed: int = 0
@@ -122,17 +126,23 @@ def dataset_for(cfg: EvaluateConfig) -> GraspDataset:
     return ds
 
 
-def generate_from_objects(cfg: EvaluateConfig) -> Path:
-    from ..data.generate import GenerateConfig, generate
-    from ..data.library import LibraryConfig
+def objects_generate_config(cfg: EvaluateConfig):
+    """The ``GenerateConfig`` of the scenes ``--objects`` evaluates on (the CLI runs it first with a progress
+    bar; :func:`generate_from_objects` then finds it complete)."""
+    from ..data.generate import GenerateConfig
 
-    out = cfg.out / "scenes"
-    gen = GenerateConfig(out=out, scenes=cfg.scenes, trajectories_per_scene=1, seed=cfg.seed,
-                         library=LibraryConfig(mesh_dir=cfg.objects), split_fractions=(0.0, 0.0, 1.0),
-                         object_split=False)
+    return GenerateConfig(out=cfg.out / "scenes", scenes=cfg.scenes, trajectories_per_scene=1, seed=cfg.seed,
+                          library=dataclasses.replace(cfg.library, mesh_dir=cfg.objects),
+                          split_fractions=(0.0, 0.0, 1.0), object_split=False, workers=cfg.physics.workers)
+
+
+def generate_from_objects(cfg: EvaluateConfig) -> Path:
+    from ..data.generate import generate
+
+    gen = objects_generate_config(cfg)
     for _ in generate(gen):
         pass
-    return out
+    return gen.out
 
 
 def generate_test_set(cfg: EvaluateConfig) -> Path:

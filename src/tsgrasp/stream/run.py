@@ -1,4 +1,6 @@
-"""Running a detector over a whole recording, latency summaries, and the self-contained demo scene."""
+"""Running a detector over a whole recording, latency summaries, the self-contained demo scene, and the
+configs of ``tsgrasp stream``, ``demo`` and ``export`` (the CLI imports them only for the command it runs).
+"""
 
 from __future__ import annotations
 
@@ -6,8 +8,10 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
+import tyro
 
 from ..atomic import atomic_path
 from ..geometry import OrbitConfig, sample_orbit
@@ -117,3 +121,62 @@ def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
         ws = tuple(data["workspace"]) if data.get("workspace") and cfg.workspace is None else cfg.workspace
         cfg = dataclasses.replace(cfg, workspace=ws, max_points_per_frame=data["points_per_frame"])
     return GraspDetector(model, cfg, keep_dense=keep_dense)
+
+
+ModelName = Literal["tsgrasp-4", "tsgrasp-1", "contact-graspnet"]
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    """Run streaming grasp detection over a recorded depth video and save the grasps."""
+
+    input: tyro.conf.Positional[Path]
+    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording)."""
+    out: Path = Path("grasps.npz")
+    """Where to write every frame's grasps (parent directories are created; checked before streaming)."""
+    model: ModelName = "tsgrasp-4"
+    """Shipped model."""
+    training_crop: bool = True
+    """Use the model's training points-per-frame and tabletop workspace (world frame with the table top at z = 0,
+    centred on the origin, as generated clips have). Turn off for your own world frames and set
+    --detector.workspace instead."""
+    depth_unit: float | None = None
+    """Metres per depth count, overriding the clip's own depth_unit (cameras.json / .npz), e.g. when that is
+    wrong. The clip's unit is used otherwise; --detector.depth-unit does not apply to clips."""
+    detector: DetectorConfig = DetectorConfig()
+
+    def __post_init__(self) -> None:
+        if self.depth_unit is not None and not 0 < self.depth_unit < float("inf"):
+            raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    """Generate a cluttered scene and a camera orbit, stream it through a shipped model, draw the grasps."""
+
+    out: Path = Path("demo.png")
+    """Figure to write."""
+    model: ModelName = "tsgrasp-4"
+    """Shipped model."""
+    save_recording: Path | None = None
+    """Also write the generated clip (directory or .npz) for `tsgrasp stream`."""
+    viz: Literal["none", "rerun"] = "none"
+    """rerun: log depth, points coloured by confidence and grasps to a rerun viewer / .rrd file."""
+    rerun_file: Path = Path("demo.rrd")
+    """Where --viz rerun saves its recording."""
+    scene: DemoSceneConfig = DemoSceneConfig()
+    detector: DetectorConfig = DetectorConfig()
+
+
+@dataclass(frozen=True)
+class ExportConfig:
+    """Export a generated trajectory as a recorded clip (PNG directory or .npz) for `tsgrasp stream`."""
+
+    data: Path
+    """Data set directory from `tsgrasp generate`."""
+    out: Path
+    """Output: a directory name, or a file ending in .npz."""
+    index: int = 0
+    """Which trajectory of the split."""
+    split: Literal["train", "val", "test"] = "test"
+    """Split the trajectory is taken from."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Literal
 
 from ..data.dataset import DatasetConfig
 from ..model.heads import HeadConfig
@@ -76,6 +77,10 @@ PRESETS: dict[str, Callable[[], Preset]] = {
     "cgn-cpu": cgn_cpu,
     "cgn-paper": cgn_paper,
 }
+
+
+PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu", "cgn-paper"]
+"""The names of ``PRESETS`` as a type, so ``tsgrasp train --help`` lists the choices (a test keeps them equal)."""
 
 
 def get_preset(name: str) -> Preset:

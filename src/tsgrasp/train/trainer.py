@@ -27,7 +27,7 @@ from torch.utils.data import DataLoader
 from ..data.dataset import GraspDataset, collate
 from ..eval.metrics import average_precision
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
-from .presets import Preset, get_preset
+from .presets import Preset, PresetName, get_preset
 from .tasks import build_task
 
 log = logging.getLogger(__name__)
@@ -39,8 +39,8 @@ class TrainConfig:
 
     data: Path = Path("data/synthetic")
     """Data set directory written by `tsgrasp generate`."""
-    preset: str = "tsgrasp-4-cpu"
-    """tsgrasp-4-cpu, tsgrasp-1-cpu, tsgrasp-4-paper, tsgrasp-1-paper or cgn-cpu."""
+    preset: PresetName = "tsgrasp-4-cpu"
+    """Preset: model, data density, loss and schedule (the -cpu ones made the shipped weights)."""
     out: Path | None = None
     """Run directory (default: runs/<preset>)."""
     max_steps: int | None = None
