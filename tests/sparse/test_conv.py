@@ -257,3 +257,111 @@ def test_parity_major_rows_give_sequential_down_and_up_maps(D):
     assert torch.autograd.gradcheck(lambda f, w: conv(x.replace(f), w, 2, stride=2).feats, (feats, W), eps=1e-6)
     c, Wu = down.feats.clone().requires_grad_(), W_up.clone().requires_grad_()
     assert torch.autograd.gradcheck(lambda f, w: conv_transpose(down.replace(f), w, 2, 2, x).feats, (c, Wu), eps=1e-6)
+
+
+# ---- bf16 ----------------------------------------------------------------------------------------------------
+
+BF16_EPS = 2.0**-8  # one bf16 ulp, relatively (8 significant bits)
+BF16_TOL = 3 * BF16_EPS
+"""Operands rounded to nearest (ε/2 each) and a bf16 matmul result within one ulp (measured: oneDNN's AMX
+kernel's bf16 outputs are off by up to ε, not ε/2), relative to ``Σ |feats| |W|``."""
+
+
+def bf16_bound(case, x, W, coarse=None):
+    """``Σ |feats| |W|`` at each output, what the rounding errors of the products are relative to."""
+    D, kind, k, s = case
+    if kind == "sub":
+        return oracle.submanifold(x.coords, x.feats.abs(), W.abs(), k)
+    if kind == "strided":
+        return oracle.strided(x.coords, x.feats.abs(), W.abs(), k, s)[1]
+    return oracle.transposed(coarse.coords, coarse.feats.abs(), W.abs(), k, s, x.coords)
+
+
+@pytest.mark.parametrize("c_in", [1, 3])
+@pytest.mark.parametrize("case", [(4, "sub", 3, 1), (3, "sub", 3, 1), (4, "strided", 2, 2), (3, "strided", 3, 2),
+                                  (4, "transposed", 2, 2), (3, "transposed", 3, 2)], ids=_case_id)
+def test_bf16_autocast_conv_matches_the_oracle_within_bf16_rounding(case, c_in):
+    D, kind, k, s = case
+    rng = np.random.default_rng(zlib.crc32(repr((case, c_in)).encode()))
+    x = random_tensor(rng, D, c_in, batch=2, extent=5, dtype=torch.float32)
+    W = random_weight(rng, k, D, c_in, 4, dtype=torch.float32)
+    coarse = None
+    if kind == "transposed":
+        sites = oracle.strided_sites(x.coords, s)
+        coarse = SparseTensor(sites, torch.from_numpy(rng.normal(size=(len(sites), c_in))).float(), stride=s)
+    def run():
+        if kind == "sub":
+            return conv(x, W, k).feats
+        if kind == "strided":
+            return sort_rows(*(lambda y: (y.coords, y.feats))(conv(x, W, k, stride=s)))[1]
+        return conv_transpose(coarse, W, k, s, target=x).feats
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        got = run()
+    fp32 = run()
+    x64, W64 = SparseTensor(x.coords, x.feats.double()), W.double()
+    c64 = None if coarse is None else SparseTensor(coarse.coords, coarse.feats.double(), stride=s)
+    want = {"sub": lambda: oracle.submanifold(x.coords, x64.feats, W64, k),
+            "strided": lambda: oracle.strided(x.coords, x64.feats, W64, k, s)[1],
+            "transposed": lambda: oracle.transposed(c64.coords, c64.feats, W64, k, s, x.coords)}[kind]()
+    assert got.dtype == torch.float32  # fp32 in, fp32 out: only the products are bf16
+    err = (got.double() - want).abs()
+    assert bool((err <= BF16_TOL * bf16_bound(case, x64, W64, c64) + 1e-6).all())
+    assert float((got - fp32).abs().max()) > 0  # the bf16 path really ran
+
+
+@pytest.mark.parametrize("case", [(4, "sub", 3, 1), (4, "strided", 2, 2), (4, "transposed", 2, 2)], ids=_case_id)
+def test_bf16_autocast_gradients_match_fp32_within_bf16_rounding(case):
+    D, kind, k, s = case
+    rng = np.random.default_rng(11)
+    x = random_tensor(rng, D, 3, batch=2, extent=5, dtype=torch.float32)
+    if kind == "transposed":
+        sites = oracle.strided_sites(x.coords, s)
+        src = SparseTensor(sites, torch.from_numpy(rng.normal(size=(len(sites), 3))).float(), stride=s)
+    else:
+        src = x
+    W0 = random_weight(rng, k, D, 3, 4, dtype=torch.float32)
+    probe = torch.from_numpy(rng.normal(size=(len(x) if kind != "strided" else len(oracle.strided_sites(x.coords, s)),
+                                              4))).float()
+
+    def grads(bf16: bool):
+        f, W = src.feats.clone().requires_grad_(), W0.clone().requires_grad_()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            if kind == "transposed":
+                y = conv_transpose(src.replace(f), W, k, s, target=x).feats
+            else:
+                y = conv(src.replace(f), W, k, stride=s).feats
+        (y * probe).sum().backward()
+        return f.grad, W.grad
+
+    (gf, gw), (rf, rw) = grads(True), grads(False)
+    assert gf.dtype == gw.dtype == torch.float32  # fp32 master weights get fp32 gradients
+    for got, ref in ((gf, rf), (gw, rw)):
+        rel = float((got - ref).norm() / ref.norm())
+        assert 0 < rel < 4 * BF16_EPS
+
+
+def test_bf16_sums_over_offsets_in_fp32():
+    """Centre weight 1 and 80 neighbour weights of 2^-9 on all-ones features: bf16 holds every operand and
+    product exactly, but a bf16 running sum would stay at 1 (1 + 2^-9 rounds to 1); fp32 gives 1 + 80·2^-9."""
+    grid = torch.stack(torch.meshgrid(*[torch.arange(3)] * 4, indexing="ij"), -1).reshape(-1, 4)
+    x = SparseTensor(torch.cat([torch.zeros(81, 1, dtype=torch.long), grid], 1), torch.ones(81, 2))
+    W = torch.full((81, 2, 1), 2.0**-9)
+    W[:, 1] = 0
+    W[40] = torch.tensor([[1.0], [0.0]])  # the centre offset of a 3^4 kernel
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = conv(x, W, 3).feats
+    centre = int(((x.coords[:, 1:] == 1).all(1)).nonzero())
+    assert float(y[centre, 0]) == 1 + 80 * 2.0**-9
+
+
+def test_bf16_without_autocast_keeps_bf16_activations():
+    rng = np.random.default_rng(12)
+    x = random_tensor(rng, 4, 3, extent=4, dtype=torch.bfloat16)
+    W = random_weight(rng, 3, 4, 3, 2, dtype=torch.float32)  # an fp32 master weight is cast per call
+    y = conv(x, W, 3)
+    assert y.feats.dtype == torch.bfloat16
+    want = oracle.submanifold(x.coords, x.feats.double(), W.bfloat16().double(), 3)
+    bound = oracle.submanifold(x.coords, x.feats.double().abs(), W.bfloat16().double().abs(), 3)
+    assert bool(((y.feats.double() - want).abs() <= BF16_TOL * bound + 1e-6).all())
+    with pytest.raises(ValueError, match="expected dtype torch.float64"):
+        conv(random_tensor(rng, 4, 3, extent=4), W, 3)

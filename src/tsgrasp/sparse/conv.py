@@ -14,48 +14,32 @@ sparse-dense product per group of offsets (:meth:`KernelMap.scatter_plan`); maps
 exactly one pair (transposes of non-overlapping strided maps) gather the products back into output order
 with the map's inverse permutation (faster than scattering them with ``index_copy_``).
 
+Precision: products are computed in the dtype :func:`compute_dtype` picks (the ``torch.autocast`` dtype where
+autocast is on, so a bf16 autocast region reaches these convolutions, else the input's), and summed over
+offsets in fp32 when that dtype is bf16/fp16 (:func:`accumulate_dtype`): a 3^4 submanifold output adds up
+to 81 products, and bf16's 8-bit mantissa would lose the small ones. The result comes back in the input's
+dtype, so fp32 activations stay fp32 between layers (batch norm, residual sums) and only the gathers and
+matmuls run in bf16. Gradients follow the same rule. MKL's CSR product has no bf16 kernel: bf16 products
+are converted to fp32 before it.
+
 Scratch: on CPU the gathered rows and the products live in per-thread buffers reused by every call
-(:func:`scratch`). Fresh multi-megabyte tensors come from ``mmap`` and are paid again in page faults on
-every touch: a cold 3^4 convolution of the benchmark scene took 37 000 minor faults and ~25% of its time.
+(:func:`~tsgrasp.sparse.scratch.scratch`).
 """
 
 from __future__ import annotations
 
 import logging
-import threading
 
 import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
+from .implicit import implicit_conv, implicit_weight_grad
 from .kmap import KernelMap, downsample, strided_map, submanifold_map
+from .scratch import scratch
 from .tensor import SparseTensor
 
 log = logging.getLogger(__name__)
-
-SCRATCH_MAX_ELEMS = 1 << 24
-"""Largest buffer (elements, 64 MB of float32) :func:`scratch` keeps per slot; larger requests are allocated."""
-_scratch = threading.local()
-
-
-def scratch(slot: str, rows: int, cols: int, like: Tensor) -> Tensor:
-    """An uninitialised ``(rows, cols)`` tensor of ``like``'s dtype, on CPU a view of a buffer kept per thread.
-
-    The caller must be done with the view before the next request for the same slot on this thread.
-    """
-    n = rows * cols
-    if like.device.type != "cpu" or n > SCRATCH_MAX_ELEMS:
-        return like.new_empty((rows, cols))
-    buffers = _scratch.__dict__.setdefault("buffers", {})
-    buf = buffers.get((slot, like.dtype))
-    if buf is None or buf.numel() < n:
-        buf = buffers[(slot, like.dtype)] = like.new_empty(max(n, 1 << 16))
-    return buf[:n].view(rows, cols)
-
-
-def release_scratch() -> None:
-    """Free this thread's convolution buffers."""
-    _scratch.__dict__.pop("buffers", None)
 
 
 def gather(feats: Tensor, idx: Tensor, slot: str) -> Tensor:
@@ -78,13 +62,32 @@ def gather_mm(feats: Tensor, idx: Tensor, weight: Tensor, out: Tensor) -> None:
         torch.mm(torch.index_select(feats, 0, rows, out=buf[: rows.shape[0]]), weight, out=out[s : s + step])
 
 
+LOW_PRECISION = (torch.bfloat16, torch.float16)
+
+
+def accumulate_dtype(dtype: torch.dtype) -> torch.dtype:
+    """The dtype products of ``dtype`` are summed in: fp32 for bf16/fp16, else ``dtype`` itself."""
+    return torch.float32 if dtype in LOW_PRECISION else dtype
+
+
+def compute_dtype(feats: Tensor) -> torch.dtype:
+    """The dtype a convolution of ``feats`` multiplies in: the autocast dtype when autocast is enabled for
+    ``feats``' device and ``feats`` is fp32 (autocast leaves fp64 alone, as it does for ``torch.mm``), else
+    ``feats.dtype``."""
+    device = feats.device.type
+    if feats.dtype == torch.float32 and torch.is_autocast_enabled(device):
+        return torch.get_autocast_dtype(device)
+    return feats.dtype
+
+
 def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     """``out (n_out, C_out)`` with ``out[o] = Σ_k Σ_{(i, o) in map k} feats[i] @ weight[k]`` (no autograd).
 
+    ``feats`` and ``weight`` share one dtype, the products' dtype; ``out`` is in :func:`accumulate_dtype` of it.
     Per group of offsets (:meth:`KernelMap.scatter_plan`): gather ``feats[in_k]``, multiply by ``W[k]`` into
     one buffer, then add the buffer into ``out`` with one CSR product (module docstring).
     """
-    c_out = weight.shape[2]
+    c_out, acc = weight.shape[2], accumulate_dtype(feats.dtype)
     b = kmap.bounds
     if kmap.out_once:  # a permutation of the products: no accumulation, gather them into output order
         sequential = kmap.out_sequential  # products already in output order: write them in place
@@ -92,13 +95,15 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
         for k in range(kmap.volume):
             if b[k] < b[k + 1]:
                 gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] : b[k + 1]])
-        return products if sequential else products.index_select(0, kmap.out_order())
+        return (products if sequential else products.index_select(0, kmap.out_order())).to(acc)
     if feats.shape[1] == 1 and kmap.n_out * kmap.volume <= IM2COL_MAX_ELEMS:
-        return im2col_conv(feats, weight, kmap)
+        return im2col_conv(feats, weight, kmap).to(acc)
+    if uses_implicit(feats, kmap):
+        return implicit_conv(feats, weight, kmap).to(acc)
     if kmap.identity is not None:
-        out = feats @ weight[kmap.identity]
+        out = (feats @ weight[kmap.identity]).to(acc)
     else:
-        out = feats.new_zeros((kmap.n_out, c_out))
+        out = feats.new_zeros((kmap.n_out, c_out), dtype=acc)
     for g in kmap.scatter_plan():
         products = scratch("products", g.stop - g.start, c_out, feats)
         for k in range(g.k0, g.k1):
@@ -109,8 +114,16 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
                 torch.mm(feats[b[k] : b[k + 1]], weight[k], out=rows)
             else:
                 gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], rows)
-        out.addmm_(g.matrix(kmap.n_out, feats.dtype), products)
+        if products.dtype != acc:  # no low-precision CSR kernel, and the sum must not round to 8 bits
+            products = scratch("products_acc", products.shape[0], c_out, out).copy_(products)
+        out.addmm_(g.matrix(kmap.n_out, acc), products)
     return out
+
+
+def uses_implicit(feats: Tensor, kmap: KernelMap) -> bool:
+    """Low-precision products of a map that accumulates (not a permutation, not a contiguous read) go through
+    :mod:`.implicit`, which sums them inside one product per block instead of converting them for a scatter."""
+    return feats.dtype in LOW_PRECISION and not kmap.out_once and not kmap.in_sequential and kmap.n_out > 0
 
 
 IM2COL_MAX_ELEMS = 1 << 25
@@ -136,8 +149,10 @@ def im2col_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
 
 
 def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.Size) -> Tensor:
-    """``grad_W[k] = feats[in_k]^T @ grad_out[out_k]`` for every offset."""
-    grad = feats.new_zeros(shape)
+    """``grad_W[k] = feats[in_k]^T @ grad_out[out_k]`` for every offset, in :func:`accumulate_dtype`."""
+    if uses_implicit(feats, kmap):
+        return implicit_weight_grad(feats, grad_out, kmap)
+    grad = feats.new_zeros(shape, dtype=accumulate_dtype(feats.dtype))
     if kmap.identity is not None:
         grad[kmap.identity] = feats.T @ grad_out
     b = kmap.bounds
@@ -146,7 +161,11 @@ def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.S
             continue
         rows = slice(b[k], b[k + 1])
         gathered = feats[rows] if kmap.in_sequential else gather(feats, kmap.in_idx[rows], "gathered")
-        torch.mm(gathered.T, gather(grad_out, kmap.out_idx[rows], "products"), out=grad[k])
+        gathered_grad = gather(grad_out, kmap.out_idx[rows], "products")
+        if grad.dtype == feats.dtype:
+            torch.mm(gathered.T, gathered_grad, out=grad[k])
+        else:  # the matmul sums its pairs in fp32 internally; only its (C_in, C_out) result is rounded
+            grad[k] = gathered.T @ gathered_grad
     return grad
 
 
@@ -160,32 +179,44 @@ def input_grad(grad_out: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
 
 class _KernelMapConv(torch.autograd.Function):
     @staticmethod
-    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:  # type: ignore[override]
-        ctx.save_for_backward(feats, weight)
-        ctx.kmap = kmap
-        return apply_kernel_map(feats, weight, kmap)
+    def forward(ctx, feats: Tensor, weight: Tensor, kmap: KernelMap, dtype: torch.dtype) -> Tensor:  # type: ignore[override]
+        # the low-precision copies are what backward needs: saving them halves the memory kept per layer
+        f, w = feats.to(dtype), weight.to(dtype)
+        ctx.save_for_backward(f, w)
+        ctx.kmap, ctx.dtypes = kmap, (feats.dtype, weight.dtype)
+        return apply_kernel_map(f, w, kmap).to(feats.dtype)
 
     @staticmethod
     @once_differentiable
-    def backward(ctx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
+    def backward(ctx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None, None]:  # type: ignore[override]
         feats, weight = ctx.saved_tensors
         kmap: KernelMap = ctx.kmap
-        grad_out = grad_out.contiguous()
-        grad_feats = input_grad(grad_out, weight, kmap) if ctx.needs_input_grad[0] else None
-        grad_weight = weight_grad(feats, grad_out, kmap, weight.shape) if ctx.needs_input_grad[1] else None
-        return grad_feats, grad_weight, None
+        feats_dtype, weight_dtype = ctx.dtypes
+        grad_out = grad_out.to(feats.dtype).contiguous()
+        grad_feats = grad_weight = None
+        if ctx.needs_input_grad[0]:
+            grad_feats = input_grad(grad_out, weight, kmap).to(feats_dtype)
+        if ctx.needs_input_grad[1]:
+            grad_weight = weight_grad(feats, grad_out, kmap, weight.shape).to(weight_dtype)
+        return grad_feats, grad_weight, None, None
 
 
 def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
-    """Differentiable convolution of ``feats (n_in, C_in)`` by ``weight (K, C_in, C_out)`` over ``kmap``."""
+    """Differentiable convolution of ``feats (n_in, C_in)`` by ``weight (K, C_in, C_out)`` over ``kmap``.
+
+    Products in :func:`compute_dtype` (bf16 inside a bf16 autocast region), sums in fp32 for bf16/fp16, the
+    result and the gradients in the dtypes of ``feats`` and ``weight``. ``weight`` must have ``feats``' dtype
+    unless the products are low precision (then an fp32 master weight is cast per call).
+    """
     if weight.ndim != 3 or weight.shape[0] != kmap.volume or weight.shape[1] != feats.shape[1]:
         want = f"({kmap.volume}, {feats.shape[1]}, C_out)"
         raise ValueError(f"weight: expected shape {want}, got {tuple(weight.shape)}")
     if feats.shape[0] != kmap.n_in:
         raise ValueError(f"feats: expected {kmap.n_in} rows (kernel map inputs), got {feats.shape[0]}")
-    if weight.dtype != feats.dtype:
+    dtype = compute_dtype(feats)
+    if weight.dtype != feats.dtype and (dtype not in LOW_PRECISION or not weight.is_floating_point()):
         raise ValueError(f"weight: expected dtype {feats.dtype} (feats), got {weight.dtype}")
-    return _KernelMapConv.apply(feats, weight, kmap)
+    return _KernelMapConv.apply(feats, weight, kmap, dtype)
 
 
 def _check_kernel(x: SparseTensor, weight: Tensor, kernel_size: int) -> None:
