@@ -24,7 +24,12 @@ HAND_GEOMS = ("palm", "finger_left", "finger_right")
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Physics constants and the grasp-trial motion."""
+    """Physics constants and the grasp-trial motion.
+
+    The motion timings are the shortest that changed nothing measured: on 32 scene grasps of 4 stored test
+    scenes, settle 0.2 s, close 0.4 s, lift at 0.25 m/s and two shake cycles per axis gave the same outcomes
+    as these defaults at 3.9x the cost per trial (653 vs 169 ms in a 10-object scene).
+    """
 
     timestep: float = 0.002
     """Seconds per physics step: 2 ms resolves a 40 N grip on a 50 g finger without jitter; contacts use
@@ -55,19 +60,19 @@ class SimConfig:
     """The hand starts this far back along the approach axis (drawn per trial from the seed), metres."""
     approach_speed: float = 0.2
     """Approach speed along the approach axis, m/s (a careful Cartesian move)."""
-    settle_time: float = 0.2
-    """Time the objects settle on the table before the hand moves, s."""
-    close_time: float = 0.4
-    """Time given to closing the fingers, s."""
+    settle_time: float = 0.1
+    """Time the objects settle on the table before the hand moves, s (stored poses already rest on it)."""
+    close_time: float = 0.3
+    """Time given to closing the fingers, s (they close in ~50 ms; the rest lets the grip settle)."""
     lift_height: float = 0.2
     """Lift after closing, metres (straight up in the world)."""
-    lift_speed: float = 0.25
-    """Lift speed, m/s."""
+    lift_speed: float = 0.4
+    """Lift speed, m/s (0.5 s for the lift)."""
     shake_amplitude: float = 0.02
     """Shake: sinusoidal displacement amplitude along world x, then y, metres."""
     shake_frequency: float = 2.0
     """Shake frequency, Hz: peak acceleration A·(2πf)² ≈ 3.2 m/s² (a third of g) on each axis."""
-    shake_cycles: int = 2
+    shake_cycles: int = 1
     """Shake cycles per axis."""
     start_penetration: float = 0.001
     """A hand geom deeper than this into anything at the start pose (or into the table at the grasp pose)
