@@ -235,7 +235,7 @@ def run_export(cfg: ExportConfig) -> None:
 def run_evaluate(cfg: EvaluateConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.eval.evaluate import load_methods, objects_generate_config, run_evaluation
-    from tsgrasp.eval.report import summary_rows, write_clutter_report, write_report
+    from tsgrasp.eval.report import number, summary_rows, timing, why_undefined, write_clutter_report, write_report
 
     prepare_output(cfg.out, directory=True)
     methods = load_methods(cfg.methods)
@@ -268,9 +268,11 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
     for col in ("method", "AP", "time (s)", "consistency RMSE", *[k.removeprefix("physics_") for k in ks]):
         table.add_column(col)
     for r in summary_rows(results):
-        rmse = f"{r['consistency_rmse']:.4f}" if "consistency_rmse" in r else "-"
-        phys = [f"{r[k]:.3f}" if k in r else "-" for k in ks]
-        table.add_row(r["method"], f"{r['ap']:.4f}", f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f}", rmse, *phys)
+        rmse = (number(r["consistency_rmse"], 4, why_undefined(results, "consistency"))
+                if "consistency_rmse" in r else "-")
+        phys = [number(r[k], 3, why_undefined(results, "physics")) if k in r else "-" for k in ks]
+        table.add_row(r["method"], number(r["ap"], 4, why_undefined(results, "ap")),
+                      timing(r["time_mean_s"], r["time_std_s"], r["time_n"]), rmse, *phys)
     console.print(table)
     console.print(f"report written to {path}")
 

@@ -95,3 +95,24 @@ def test_objects_dir_generates_scenes_on_the_fly(tmp_path):
     results = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
     assert results["frames"] == 1 and "tsgrasp-1" in results["methods"]
     assert (tmp_path / "report" / "scenes" / "meta.json").exists()
+
+
+def test_report_prints_no_nan_and_flags_short_timings(tmp_path):
+    """A test split without positives gave `AP nan`, and 2 timed frames read like a measurement."""
+    from tsgrasp.eval.metrics import thresholds
+
+    ths = thresholds(20).tolist()
+    nan = float("nan")
+    method = {"ap": nan, "precision": [nan] * len(ths), "recall": [nan] * len(ths), "coverage": [0.0] * len(ths),
+              "time_mean_s": 0.1, "time_std_s": 0.01, "time_n": 2}
+    results = {"config": {"points_per_frame": 1500, "workspace": None, "seed": 0, "warmup": 0,
+                          "consistency": {"cell": 0.03}},
+               "frames": 2, "scored_points": 3000, "positive_rate": 0.0, "coverage_upper_bound": nan,
+               "thresholds": ths, "methods": {"tsgrasp-1": method, "tsgrasp-4": {**method, "time_n": 0}},
+               "consistency": {"tsgrasp-1": {"rmse": nan, "rmse_shared": nan, "cells": 0, "shared_cells": 0}}}
+    text = write_report(results, tmp_path / "r").read_text()
+    assert "nan" not in text.lower()
+    assert "n/a (no positive points)" in text and "n/a (no cells to compare)" in text
+    assert "(only 2 timed frames: too few)" in text and "n/a (no timed frames after the warm-up)" in text
+    metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())  # strict JSON: null, never NaN
+    assert metrics["methods"]["tsgrasp-1"]["ap"] is None

@@ -12,13 +12,53 @@ from ..atomic import atomic_path, write_text_atomic
 from ..viz import plt, save_figure
 
 COLORS = {"tsgrasp-4": "tab:blue", "tsgrasp-1": "tab:orange", "contact-graspnet": "tab:green"}
+MIN_TIMED_FRAMES = 5
+"""Timings from fewer frames are flagged in the report: a mean of 2 frames says little."""
+
+
+def number(value: float | None, digits: int, why: str) -> str:
+    """``value`` with ``digits`` decimals, or ``n/a (why)`` when it is missing or not finite: the report
+    says why a metric is undefined instead of printing ``nan``."""
+    if value is None or not np.isfinite(value):
+        return f"n/a ({why})"
+    return f"{value:.{digits}f}"
+
+
+def timing(mean: float, std: float, n: int | None) -> str:
+    """``mean ± std`` seconds, flagged when it comes from fewer than :data:`MIN_TIMED_FRAMES` frames."""
+    if not n:
+        return "n/a (no timed frames after the warm-up)"
+    cell = f"{mean:.3f} ± {std:.3f}"
+    return cell if n >= MIN_TIMED_FRAMES else f"{cell} (only {n} timed frame{'s' if n > 1 else ''}: too few)"
+
+
+def why_undefined(results: dict, metric: str) -> str:
+    """The reason a summary metric can be undefined, from what the results hold."""
+    if metric == "ap":
+        return "no positive points" if results.get("positive_rate", 0) == 0 else "no finite precision-recall point"
+    return {"success_at_0.5": "no prediction above 0.5", "coverage_at_0.5": "no ground-truth contacts",
+            "consistency": "no cells to compare", "physics": "no trials"}[metric]
+
+
+def finite_json(value):
+    """``value`` with NaN/inf floats replaced by None: ``json.dumps`` would write ``NaN``, which is not JSON."""
+    if isinstance(value, float):
+        return value if np.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: finite_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [finite_json(v) for v in value]
+    return value
 
 
 def plot_pr(results: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     for name, m in results["methods"].items():
-        ax.plot(m["recall"], m["precision"], label=f"{name} (AP {m['ap']:.3f})", color=COLORS.get(name))
+        ap = number(m["ap"], 3, why_undefined(results, "ap"))
+        ax.plot(m["recall"], m["precision"], label=f"{name} (AP {ap})", color=COLORS.get(name))
     ax.axhline(results["positive_rate"], color="gray", ls=":", label=f"base rate {results['positive_rate']:.3f}")
+    if results["positive_rate"] == 0:
+        ax.text(0.5, 0.5, "no positive points: AP undefined", ha="center", transform=ax.transAxes)
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1), title="Precision–recall (Fig. 3)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -29,8 +69,9 @@ def plot_sc(results: dict, path: Path) -> Path:
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     for name, m in results["methods"].items():
         ax.plot(m["coverage"], m["precision"], label=name, color=COLORS.get(name))
-    ax.axvline(results["coverage_upper_bound"], color="gray", ls="--",
-               label=f"visible-point bound {results['coverage_upper_bound']:.3f}")
+    bound = results["coverage_upper_bound"]
+    if np.isfinite(bound):
+        ax.axvline(bound, color="gray", ls="--", label=f"visible-point bound {bound:.3f}")
     ax.set(xlabel="coverage", ylabel="success", xlim=(0, 1), ylim=(0, 1), title="Success–coverage (Fig. 4)")
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
@@ -69,6 +110,7 @@ def summary_rows(results: dict) -> list[dict]:
     rows = []
     for name, m in results["methods"].items():
         row = {"method": name, "ap": m["ap"], "time_mean_s": m["time_mean_s"], "time_std_s": m["time_std_s"],
+               "time_n": m.get("time_n"),
                "success_at_0.5": at_threshold(results, m["precision"]),
                "coverage_at_0.5": at_threshold(results, m["coverage"])}
         for key, value in m.get("physics", {}).items():
@@ -90,7 +132,7 @@ def write_report(results: dict, out: Path) -> Path:
     plot_timing(results, out / "inference_time.png")
     write_curves_csv(results, out / "curves.csv")
     rows = summary_rows(results)
-    write_text_atomic(out / "metrics.json", json.dumps({"summary": rows, **results}, indent=1))
+    write_text_atomic(out / "metrics.json", json.dumps(finite_json({"summary": rows, **results}), indent=1))
     cfg = results["config"]
     lines = [
         "# tsgrasp evaluation report",
@@ -107,20 +149,25 @@ def write_report(results: dict, out: Path) -> Path:
         "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        cons = (f"{r['consistency_rmse']:.4f} | {r['consistency_rmse_shared']:.4f}"
-                if "consistency_rmse" in r else "– | –")
-        lines.append(f"| {r['method']} | {r['ap']:.4f} | {r['success_at_0.5']:.4f} | {r['coverage_at_0.5']:.4f} | "
-                     f"{r['time_mean_s']:.3f} ± {r['time_std_s']:.3f} | {cons} |")
+        cons = " | ".join(number(r[k], 4, why_undefined(results, "consistency")) if k in r else "–"
+                          for k in ("consistency_rmse", "consistency_rmse_shared"))
+        scores = " | ".join(number(r[k], 4, why_undefined(results, k))
+                            for k in ("ap", "success_at_0.5", "coverage_at_0.5"))
+        time_cell = timing(r["time_mean_s"], r["time_std_s"], r["time_n"])
+        lines.append(f"| {r['method']} | {scores} | {time_cell} | {cons} |")
     lines += [
         "",
-        f"Coverage upper bound from the visible points: {results['coverage_upper_bound']:.4f}.",
+        "Coverage upper bound from the visible points: "
+        f"{number(results['coverage_upper_bound'], 4, why_undefined(results, 'coverage_at_0.5'))}.",
         "",
         "![precision-recall](precision_recall.png) ![success-coverage](success_coverage.png)",
         "",
         "![inference time](inference_time.png)",
         "",
         "Inference time covers raw points to decoded grasps (voxelization and kernel-map hashing included), "
-        f"mean ± std over the frames after {cfg['warmup']} warm-up frames, in one process on this machine.",
+        f"mean ± std over the frames after {cfg['warmup']} warm-up frames, in one process on this machine"
+        + ("." if min_timed(results) >= MIN_TIMED_FRAMES else f"; fewer than {MIN_TIMED_FRAMES} timed frames are "
+           "flagged as too few to trust."),
     ]
     lines += physics_section(results)
     prov = results.get("provenance")
@@ -151,10 +198,15 @@ def write_report(results: dict, out: Path) -> Path:
             "|---|---|---|---|---|",
         ]
         for name, c in results["consistency"].items():
-            lines.append(f"| {name} | {c['rmse']:.4f} | {c['rmse_shared']:.4f} | {c['cells']} | {c['shared_cells']} |")
+            rmse = " | ".join(number(c[k], 4, why_undefined(results, "consistency")) for k in ("rmse", "rmse_shared"))
+            lines.append(f"| {name} | {rmse} | {c['cells']} | {c['shared_cells']} |")
     path = out / "report.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+def min_timed(results: dict) -> int:
+    return min((m.get("time_n") or 0 for m in results["methods"].values()), default=0)
 
 
 def physics_section(results: dict) -> list[str]:
@@ -178,7 +230,8 @@ def physics_section(results: dict) -> list[str]:
     ]
     for name, ph in rows:
         outcomes = ", ".join(f"{k} {v}" for k, v in ph["outcomes"].items())
-        lines.append(f"| {name} | " + " | ".join(f"{ph[k]:.3f}" for k in ks) + f" | {ph['trials']} | {outcomes} |")
+        cells = " | ".join(number(ph[k], 3, why_undefined(results, "physics")) for k in ks)
+        lines.append(f"| {name} | {cells} | {ph['trials']} | {outcomes} |")
     return lines
 
 
