@@ -32,6 +32,7 @@ from ..files import read_json_object
 from ..geometry import OrbitConfig, sample_orbit
 from .library import (
     LibraryConfig,
+    collect_logs,
     import_acronym,
     import_user_mesh,
     load_library,
@@ -206,12 +207,14 @@ def _init_worker(objects_dir: str) -> None:
         _LIB.setdefault(split_of(obj.object_id), []).append(obj)
 
 
-def _library_task(args: tuple[int, LibraryConfig, int, str]) -> str | None:
+def _library_task(args: tuple[int, LibraryConfig, int, str]) -> tuple[str | None, list[tuple[int, str]]]:
     index, lib_cfg, seed, out = args
     import torch
 
     torch.set_num_threads(1)
-    return make_library_object(index, lib_cfg, seed, Path(out))
+    with collect_logs(f"library object {index}") as lines:  # a worker's log lines are re-logged by the parent
+        object_id = make_library_object(index, lib_cfg, seed, Path(out))
+    return object_id, lines
 
 
 def make_scene(cfg: GenerateConfig, index: int, timings: dict[str, float]) -> SceneRecord:
@@ -267,7 +270,9 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
         return
     tasks = [(i, lib, cfg.seed, str(objects_dir)) for i in range(lib.n_objects + lib.n_random_urdfs)]
     results = pool.imap_unordered(_library_task, tasks) if pool else map(_library_task, tasks)
-    for i, _ in enumerate(results):
+    for i, (_, lines) in enumerate(results):
+        for level, line in lines:
+            log.log(level, "%s", line)
         yield Progress("objects", i + 1, len(tasks))
 
 
