@@ -1,0 +1,67 @@
+import numpy as np
+import pytest
+import torch
+
+from tsgrasp.model.heads import HeadConfig
+from tsgrasp.model.inflate import inflate, inflate_kernel, time_slices
+from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest
+from tsgrasp.model.unet import UNetConfig
+
+
+def single_frame_net() -> TSGraspNet:
+    torch.manual_seed(0)
+    unet = UNetConfig(widths=(8, 12, 16, 16, 12, 12, 8, 8), init_dim=8, out_dim=16, stem_kernel=3, D=3)
+    net = TSGraspNet(TSGraspConfig(frames=1, unet=unet, heads=HeadConfig(in_dim=16, hidden=16)))
+    # non-trivial batch-norm statistics, so the test sees them copied
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm1d):
+            m.running_mean.uniform_(-0.2, 0.2)
+            m.running_var.uniform_(0.5, 2.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.1, 0.1)
+    return net.eval()
+
+
+def cloud(n: int = 3000, seed: int = 0) -> torch.Tensor:
+    rng = np.random.default_rng(seed)
+    pts = rng.uniform([-0.15, -0.15, 0.9], [0.15, 0.15, 1.1], (n, 3))
+    return torch.from_numpy(pts.astype(np.float32))
+
+
+@pytest.mark.parametrize("restrict", [True, False])
+def test_four_identical_frames_give_the_single_frame_outputs(restrict):
+    net1 = single_frame_net()
+    net4 = inflate(net1, frames=4).eval()
+    assert net4.cfg.frames == 4 and net4.cfg.unet.D == 4
+    frame = cloud()
+    with torch.no_grad():
+        p1, poses1, conf1, w1 = predict_newest(net1, [frame])
+        p4, poses4, conf4, w4 = predict_newest(net4, [frame] * 4, restrict=restrict)
+    torch.testing.assert_close(p4, p1)
+    torch.testing.assert_close(conf4, conf1, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(w4, w1, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(poses4, poses1, atol=1e-4, rtol=1e-4)
+    assert conf1.std() > 1e-3  # a net whose outputs are all equal would pass trivially
+
+
+def test_different_frames_change_the_inflated_outputs():
+    net4 = inflate(single_frame_net(), frames=4).eval()
+    frame = cloud()
+    moved = [cloud(seed=k) for k in range(1, 4)] + [frame]
+    with torch.no_grad():
+        same = predict_newest(net4, [frame] * 4)[2]
+        other = predict_newest(net4, moved)[2]
+    # the down-convolutions mix frames, so what older frames show reaches the newest frame's outputs
+    assert (same - other).abs().max() > 1e-4
+
+
+def test_inflate_kernel_layout_and_time_slices():
+    w3 = torch.arange(27 * 2, dtype=torch.float32).reshape(27, 1, 2)
+    w4 = inflate_kernel(w3, 3, "centre").reshape(27, 3, 1, 2)
+    torch.testing.assert_close(w4[:, 1], w3)
+    assert w4[:, 0].abs().sum() == 0 and w4[:, 2].abs().sum() == 0
+    m = inflate_kernel(w3[:8], 2, "mean").reshape(8, 2, 1, 2)
+    torch.testing.assert_close(m.sum(1), w3[:8])
+    assert [time_slices(4, level) for level in range(5)] == [4, 2, 1, 1, 1]
+    with pytest.raises(ValueError, match="single-frame"):
+        inflate(inflate(single_frame_net()))
