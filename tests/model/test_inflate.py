@@ -65,3 +65,27 @@ def test_inflate_kernel_layout_and_time_slices():
     assert [time_slices(4, level) for level in range(5)] == [4, 2, 1, 1, 1]
     with pytest.raises(ValueError, match="single-frame"):
         inflate(inflate(single_frame_net()))
+
+
+def test_training_can_start_from_an_inflated_shipped_model(monkeypatch):
+    import dataclasses
+
+    import tsgrasp.model.pretrained as pretrained
+    from tsgrasp.model.losses import LossConfig
+    from tsgrasp.train.presets import Preset
+    from tsgrasp.train.tasks import build_task
+    from tsgrasp.train.trainer import initialise_from
+
+    net1 = single_frame_net()
+    monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: net1)
+    cfg4 = dataclasses.replace(net1.cfg, frames=4, unet=dataclasses.replace(net1.cfg.unet, D=4))
+    task = build_task(cfg4, LossConfig())
+    initialise_from(task, "tsgrasp-1", Preset("tiny-4", cfg4))
+    frame = cloud()
+    with torch.no_grad():
+        expected = predict_newest(net1, [frame])[2]
+        got = predict_newest(task.net.eval(), [frame] * 4)[2]
+    torch.testing.assert_close(got, expected, atol=1e-5, rtol=1e-4)
+    wider = dataclasses.replace(cfg4, unet=dataclasses.replace(cfg4.unet, init_dim=12))
+    with pytest.raises(ValueError, match="differs from preset"):
+        initialise_from(build_task(wider, LossConfig()), "tsgrasp-1", Preset("wider", wider))

@@ -67,6 +67,10 @@ class TrainConfig:
     """Seed of initialisation, shuffling and dropout."""
     resume: bool = False
     """Continue from the run directory's latest checkpoint."""
+    init_from: str | None = None
+    """Start from a shipped model's weights (e.g. tsgrasp-1); a single-frame net is inflated to the preset's
+    frames (``model.inflate``), so a 4-frame fine-tune starts where the 1-frame model ends. Ignored when
+    resuming from a checkpoint."""
     device: str = "auto"
     """auto, cpu or cuda."""
 
@@ -203,6 +207,22 @@ class RunLogger:
             self.tb.close()
 
 
+def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None) -> None:
+    """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames."""
+    from ..model.inflate import inflate
+    from ..model.pretrained import load_pretrained
+
+    net = load_pretrained(name, weights_dir=weights_dir)
+    frames = getattr(preset.model, "frames", 1)
+    if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
+        net = inflate(net, frames)
+    if net.cfg != preset.model:
+        raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
+                         f"{preset.model}")
+    task.net.load_state_dict(net.state_dict())
+    log.info("initialised from %s (%d frames)", name, frames)
+
+
 def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) -> dict:
     """Run (or resume) training; returns a summary with the final validation metrics."""
     preset = resolve_preset(cfg)
@@ -223,6 +243,8 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
     step, epoch = 0, 0
+    if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
+        initialise_from(task, cfg.init_from, preset)
     if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
         meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
         step, epoch = meta["step"], meta["epoch"]
