@@ -20,6 +20,15 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
 
 
+@pytest.fixture(autouse=True)
+def fp32_when_auto(monkeypatch):
+    """``precision="auto"`` resolves to fp32 in tests whatever the machine measures (tests that exercise the
+    choice itself override the cached probe), so results compare exactly with fp32 references."""
+    import tsgrasp.precision
+
+    monkeypatch.setattr(tsgrasp.precision, "_faster", {"cpu": False, "cuda": False})
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)

@@ -287,3 +287,55 @@ def test_wrong_unit_or_resolution_is_warned_once(caplog):
     with caplog.at_level(logging.WARNING):
         det.push(depths[0], half, poses[0], 2.0)
     assert "is K for a 32x24 image" in caplog.text
+
+
+# ---- precision and threads -----------------------------------------------------------------------------------
+
+BF16_CONF_TOL = 0.02
+"""Largest |conf(bf16) - conf(fp32)| accepted on the shipped models (measured on this clip: 0.004 TSGrasp-4,
+0.004 TSGrasp-1, 0.001 CGN)."""
+
+
+@pytest.mark.parametrize("name", ["tsgrasp-4", "tsgrasp-1", "contact-graspnet"])
+def test_bf16_confidences_match_fp32(name):
+    from tsgrasp.model.pretrained import load_pretrained
+
+    model = load_pretrained(name)
+    depths, poses = clip(4)
+    dense = {}
+    for p in ("fp32", "bf16"):
+        torch.manual_seed(0)  # CGN resamples its input with the global generator
+        det = GraspDetector(model, DetectorConfig(selection=ALL, precision=p), keep_dense=True)
+        assert det.dtype == {"fp32": torch.float32, "bf16": torch.bfloat16}[p]
+        dense[p] = [r.all_confidences for r in run(det, depths, poses)]
+    diff = max(float(np.abs(a - b).max()) for a, b in zip(dense["fp32"], dense["bf16"], strict=True))
+    assert 0 < diff < BF16_CONF_TOL
+
+
+def test_auto_precision_falls_back_to_fp32_where_bf16_is_not_native(monkeypatch):
+    import tsgrasp.precision
+
+    monkeypatch.setattr(tsgrasp.precision, "_faster", {})
+    monkeypatch.setattr(tsgrasp.precision, "native_bf16", lambda device: False)
+    assert GraspDetector(tiny_model(1), DetectorConfig(precision="auto")).dtype == torch.float32
+    monkeypatch.setattr(tsgrasp.precision, "native_bf16", lambda device: True)
+    monkeypatch.setattr(tsgrasp.precision, "_faster", {"cpu": True})  # as if the probe measured bf16 faster
+    assert GraspDetector(tiny_model(1), DetectorConfig(precision="auto")).dtype == torch.bfloat16
+
+
+def test_pushes_run_with_the_thread_policy_and_restore_torch_threads(monkeypatch):
+    before = torch.get_num_threads()
+    det = GraspDetector(tiny_model(1), DetectorConfig(threads=1))
+    seen = []
+    real = det.predict_window
+    monkeypatch.setattr(det, "predict_window", lambda timings: seen.append(torch.get_num_threads()) or real(timings))
+    depths, poses = clip(2)
+    run(det, depths, poses)
+    assert seen == [1, 1] and torch.get_num_threads() == before
+
+
+@pytest.mark.parametrize(("field", "value", "message"), [("precision", "fp16", "DetectorConfig.precision: expected"),
+                                                         ("threads", 0, "threads: expected a positive int or 'auto'")])
+def test_bad_precision_or_threads_are_named(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        DetectorConfig(**{field: value})

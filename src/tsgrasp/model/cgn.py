@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from ..geometry import grasp_from_contact
+from ..precision import autocast
 from .heads import GraspHeads, HeadConfig
 from .losses import LossConfig, grasp_losses
 from .point_ops import farthest_point_sample
@@ -97,12 +98,15 @@ class ContactGraspNet(nn.Module):
 
     @torch.no_grad()
     def predict(self, points_cam: Tensor, generator: torch.Generator | None = None,
-                select: bool = True) -> dict[str, Tensor]:
+                select: bool = True, dtype: torch.dtype = torch.float32) -> dict[str, Tensor]:
         """Grasps for one camera-frame cloud ``(P, 3)``: ``points (S, 3)``, ``poses (S, 4, 4)``, ``conf (S,)``,
         ``width (S,)`` in the camera frame, at CGN's prediction points, and (``select``) ``selected``: the
         indices CGN's own selection keeps (``select_grasps_cgn``). Callers that select grasps themselves pass
-        ``select=False`` so no farthest-point sampling is spent on a result they drop."""
-        xyz, out = self(self.preprocess(points_cam, generator)[None])
+        ``select=False`` so no farthest-point sampling is spent on a result they drop. ``dtype`` bf16 runs the
+        network (not the pre-processing or the grasp geometry) in a bf16 autocast region (:mod:`tsgrasp.precision`)."""
+        cloud = self.preprocess(points_cam, generator)[None]
+        with autocast(dtype, cloud.device):
+            xyz, out = self(cloud)
         out = {k: v[0] for k, v in out.items()}
         poses = grasp_from_contact(xyz[0], out["baseline"], out["approach"], out["width"])
         conf = torch.sigmoid(out["logit"])

@@ -65,6 +65,12 @@ def width_to_bin(width: Tensor) -> Tensor:
     return torch.bucketize(width, edges, right=True)
 
 
+def full_precision(x: Tensor) -> Tensor:
+    """bf16/fp16 outputs (the linear layers' under a bf16 autocast) as fp32, so that normalisation, the
+    Gram-Schmidt step, the grasp frame and the losses are not computed with 8-bit mantissas."""
+    return x.float() if x.dtype in (torch.bfloat16, torch.float16) else x
+
+
 class GraspHeads(nn.Module):
     """``forward(feats (M, in_dim))`` → dict of per-point ``logit (M,)``, ``baseline (M, 3)`` (unit),
     ``approach (M, 3)`` (unit, ⟂ baseline), ``width (M,)`` metres and, when binned, ``width_logits (M, 10)``.
@@ -80,11 +86,11 @@ class GraspHeads(nn.Module):
         self.register_buffer("bin_values", width_bin_values(), persistent=False)
 
     def forward(self, feats: Tensor) -> dict[str, Tensor]:
-        b = nn.functional.normalize(self.baseline(feats), dim=-1)
-        a_raw = self.approach(feats)
+        b = nn.functional.normalize(full_precision(self.baseline(feats)), dim=-1)
+        a_raw = full_precision(self.approach(feats))
         a = nn.functional.normalize(a_raw - (a_raw * b).sum(-1, keepdim=True) * b, dim=-1)
-        out = {"logit": self.conf(feats)[:, 0], "baseline": b, "approach": a}
-        w = self.width(feats)
+        out = {"logit": full_precision(self.conf(feats)[:, 0]), "baseline": b, "approach": a}
+        w = full_precision(self.width(feats))
         if self.cfg.width_mode == "binned":
             out["width_logits"] = w
             out["width"] = self.bin_values[w.argmax(-1)]

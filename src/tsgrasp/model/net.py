@@ -9,6 +9,7 @@ from torch import Tensor, nn
 
 from .. import sparse as sp
 from ..geometry import grasp_from_contact
+from ..precision import autocast
 from .heads import GraspHeads, HeadConfig
 from .unet import SparseUNet, UNetConfig
 
@@ -81,14 +82,15 @@ def stamp_window(frames: list[Tensor], window: int) -> tuple[Tensor, Tensor]:
 
 @torch.no_grad()
 def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, float] | None = None,
-                   restrict: bool = True) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+                   restrict: bool = True, dtype: torch.dtype = torch.float32) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Grasps at the newest frame's points of a window (clouds in the newest camera frame, oldest first).
 
     Returns ``points (P, 3)``, ``poses (P, 4, 4)``, ``conf (P,)``, ``width (P,)``; fills ``timings`` (seconds)
     with the voxelize / backbone / heads stages when given. The backbone runs
     :meth:`~tsgrasp.model.unet.SparseUNet.forward_rows` on the newest frame's voxels: the same outputs as the
     full forward without computing older frames' outputs in the last decoder stage (``restrict=False``: the
-    full forward, for comparison).
+    full forward, for comparison). ``dtype`` bf16 runs the backbone and heads in a bf16 autocast region
+    (:mod:`tsgrasp.precision`); voxelization and grasp geometry stay fp32.
     """
     import time
 
@@ -99,13 +101,14 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, f
     t1 = time.perf_counter()
     newest = t == model.cfg.frames - 1
     voxel_of_point = x.cache.point_index[newest]
-    if restrict and model.cfg.unet.D == 4:  # decoder only where the newest frame's outputs depend on it
-        rows = (x.coords[:, -1] == model.cfg.frames - 1).nonzero()[:, 0]
-        feats = model.backbone.forward_rows(x, rows)[torch.searchsorted(rows, voxel_of_point)]
-    else:
-        feats = sp.slice(model.backbone(x), voxel_of_point)
-    t2 = time.perf_counter()
-    out = model.heads(feats)
+    with autocast(dtype, points.device):
+        if restrict and model.cfg.unet.D == 4:  # decoder only where the newest frame's outputs depend on it
+            rows = (x.coords[:, -1] == model.cfg.frames - 1).nonzero()[:, 0]
+            feats = model.backbone.forward_rows(x, rows)[torch.searchsorted(rows, voxel_of_point)]
+        else:
+            feats = sp.slice(model.backbone(x), voxel_of_point)
+        t2 = time.perf_counter()
+        out = model.heads(feats)
     pts = points[newest]
     poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
     t3 = time.perf_counter()

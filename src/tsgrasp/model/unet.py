@@ -83,8 +83,9 @@ def conv_on(conv: sp.Conv | sp.ConvTranspose, feats: Tensor, km: kmap.KernelMap)
 
 
 def pointwise(conv: sp.Conv, feats: Tensor) -> Tensor:
-    """A 1 x 1 convolution of plain feature rows."""
-    out = feats @ conv.weight[0]
+    """A 1 x 1 convolution of plain feature rows (in their dtype, as the sparse convolutions return theirs,
+    also where a bf16 autocast makes the product bf16)."""
+    out = (feats @ conv.weight[0]).to(feats.dtype)
     return out if conv.bias is None else out + conv.bias
 
 

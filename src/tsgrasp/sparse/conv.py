@@ -123,7 +123,9 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
 def uses_implicit(feats: Tensor, kmap: KernelMap) -> bool:
     """Low-precision products of a map that accumulates (not a permutation, not a contiguous read) go through
     :mod:`.implicit`, which sums them inside one product per block instead of converting them for a scatter."""
-    return feats.dtype in LOW_PRECISION and not kmap.out_once and not kmap.in_sequential and kmap.n_out > 0
+    if feats.dtype not in LOW_PRECISION or kmap.out_once or kmap.in_sequential:
+        return False
+    return kmap.bounds[-1] > 0  # a map of the identity alone (1 x 1 convolutions) is one plain product
 
 
 IM2COL_MAX_ELEMS = 1 << 25

@@ -20,6 +20,7 @@ from collections import deque
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 import torch
@@ -27,6 +28,8 @@ import torch
 from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
 from ..model.cgn import ContactGraspNet
 from ..model.net import TSGraspNet, predict_newest
+from ..precision import Precision, check_precision, resolve_precision
+from ..threads import ThreadPolicy
 from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres
 from .selection import SelectionConfig, select_grasps
 
@@ -51,8 +54,17 @@ class DetectorConfig:
     selection: SelectionConfig = field(default_factory=SelectionConfig)
     seed: int = 0
     """Seed of the per-frame point subsampling."""
+    precision: Precision = "auto"
+    """auto, fp32 or bf16 (tsgrasp.precision): bf16 multiplies in bfloat16 with fp32 sums, batch norm and
+    grasp geometry; auto picks bf16 only where the device has native bf16 and a one-off probe measures it
+    faster."""
+    threads: int | Literal["auto"] = "auto"
+    """Torch threads per push: a count, or auto: the cores other processes leave free (tsgrasp.threads),
+    re-checked every 0.5 s, at most torch's own setting. Oversubscribed OpenMP threads cost seconds per frame."""
 
     def __post_init__(self) -> None:
+        check_precision(self.precision, "DetectorConfig.precision")
+        ThreadPolicy(self.threads)  # validates the value
         if self.max_points_per_frame < 1:
             raise ValueError(f"max_points_per_frame must be >= 1, got {self.max_points_per_frame}")
         check_box(self.workspace, "DetectorConfig.workspace")
@@ -102,6 +114,9 @@ class GraspDetector:
         self.keep_dense = keep_dense
         self.rng = np.random.default_rng(cfg.seed)
         self.device = next(model.parameters()).device
+        self.threads = ThreadPolicy(cfg.threads)
+        with self.threads.applied():  # the precision probe runs with the threads pushes will get
+            self.dtype = resolve_precision(cfg.precision, self.device)
         # one push at a time: the window, the RNG and the result must all belong to the same frame
         self._lock = threading.RLock()
         self._warned: set[str] = set()
@@ -194,7 +209,8 @@ class GraspDetector:
                                   float(stamp)))
         timings = {"points": time.perf_counter() - t0}
         self._dropped_window = 0
-        result = self.predict_window(timings)
+        with self.threads.applied():
+            result = self.predict_window(timings)
         result.window_reset = reset
         result.dropped_far = int(far.sum()) + self._dropped_window
         return result
@@ -225,7 +241,8 @@ class GraspDetector:
             z = newest.points_cam[:, 2]
             if not bool(((z > lo) & (z < hi)).any()):  # nothing CGN would look at: the documented empty result
                 return self.empty(newest, timings)
-            out = self.model.predict(newest.points_cam.to(self.device), select=False)  # we select below
+            # select=False: we select below
+            out = self.model.predict(newest.points_cam.to(self.device), select=False, dtype=self.dtype)
             timings["model"] = time.perf_counter() - t
             positions, poses, conf, widths = out["points"], out["poses"], out["conf"], out["width"]
         else:
@@ -244,7 +261,7 @@ class GraspDetector:
     def run_tsgrasp(self, timings: dict[str, float]):
         window, self._dropped_window = self.window_within_range()
         frames = [f.to(self.device) for f in window]
-        return predict_newest(self.model, frames, timings)
+        return predict_newest(self.model, frames, timings, dtype=self.dtype)
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
         z4, z = np.zeros((0, 4, 4)), np.zeros(0)

@@ -1,0 +1,129 @@
+"""Numeric precision of inference and training: ``"fp32"``, ``"bf16"`` or ``"auto"``.
+
+``bf16`` runs the model inside a ``torch.autocast`` region: the sparse convolutions' gathers and products
+(:mod:`tsgrasp.sparse.conv`), the point MLPs and the heads' linear layers multiply in bfloat16, while the
+weights stay fp32 (the master copy an optimizer updates), sums over kernel offsets, batch norm, the heads'
+outputs, grasp geometry and losses stay fp32. ``auto`` picks bf16 only where the device multiplies bf16
+natively (CPU: AVX512-BF16 or AMX; CUDA: ``torch.cuda.is_bf16_supported``) *and* a one-off measurement in
+this process shows a bf16 sparse convolution faster than fp32; the decision is cached per device type. On a
+CPU without native bf16 the products are emulated and several times slower than fp32, so ``auto`` never
+picks it there and an explicit ``bf16`` logs a warning.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from pathlib import Path
+from typing import Literal
+
+import torch
+
+log = logging.getLogger(__name__)
+
+Precision = Literal["auto", "fp32", "bf16"]
+PRECISIONS = ("auto", "fp32", "bf16")
+DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
+CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
+MARGIN = 0.1
+"""bf16 must beat fp32 by this fraction in the probe: a tie (measured on 2-core CPUs for 32 channels) must
+not flip the choice from one process to the next with the machine's load."""
+_faster: dict[str, bool] = {}
+
+
+def check_precision(value: object, name: str = "precision") -> None:
+    """Raise ``ValueError`` unless ``value`` is one of :data:`PRECISIONS`."""
+    if value not in PRECISIONS:
+        raise ValueError(f"{name}: expected one of {PRECISIONS}, got {value!r}")
+
+
+def cpu_flags(path: Path = Path("/proc/cpuinfo")) -> set[str] | None:
+    """The CPU feature flags the kernel reports (Linux), or None where there is no such file."""
+    try:
+        text = path.read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("flags"):
+            return set(line.split(":", 1)[1].split())
+    return set()
+
+
+def native_bf16(device: torch.device) -> bool:
+    """Whether ``device`` multiplies bf16 in hardware."""
+    if device.type == "cuda":
+        return torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return False
+    flags = cpu_flags()
+    if flags is not None:
+        return any(f in flags for f in CPU_BF16_FLAGS)
+    probe = getattr(torch.cpu, "_is_avx512_bf16_supported", None)  # non-Linux: ask torch's own CPU probe
+    return bool(probe is not None and probe())
+
+
+def probe_input(device: torch.device, channels: int = 32) -> tuple[torch.Tensor, torch.Tensor, object]:
+    """A streaming-like convolution input: a wavy 0.4 m surface seen in 4 frames, each shifted by a voxel
+    (~26k voxels, ~20 neighbours per voxel like the streaming window's finest level), and 3^4 weights."""
+    from . import sparse
+
+    g = torch.Generator().manual_seed(0)
+    u = torch.rand(4, 9000, 2, generator=g) * 0.4 + torch.arange(4)[:, None, None] * 0.005
+    z = 0.02 * torch.sin(40 * u[..., :1]) + 0.01 * torch.cos(30 * u[..., 1:])
+    frame = torch.arange(4).repeat_interleave(9000)
+    x = sparse.voxelize(torch.cat([u, z], -1).reshape(-1, 3).to(device), None, frame.to(device), 0.005)
+    feats = torch.randn(len(x), channels, generator=g).to(device)
+    weight = torch.randn(81, channels, channels, generator=g).to(device) * 0.05
+    return feats, weight, x.cache
+
+
+def time_convs(feats: torch.Tensor, weight: torch.Tensor, cache, reps: int = 3) -> dict[torch.dtype, float]:
+    """Best-of-``reps`` seconds of the convolution in fp32 and in bf16, alternating (so that a change in the
+    machine's load hits both), each on a freshly built map as in a streaming push."""
+    from .sparse import kmap, sparse_conv
+
+    best = {torch.float32: float("inf"), torch.bfloat16: float("inf")}
+    for rep in range(reps + 1):  # the first round warms the allocator and the look-up tables
+        for dtype in best:
+            km = kmap.build_submanifold_map(cache, 3)
+            if feats.device.type == "cuda":
+                torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            with autocast(dtype, feats.device):
+                sparse_conv(feats, weight, km)
+            if feats.device.type == "cuda":
+                torch.cuda.synchronize()
+            if rep:
+                best[dtype] = min(best[dtype], time.perf_counter() - t0)
+    return best
+
+
+def bf16_measures_faster(device: torch.device) -> bool:
+    """One bf16 vs fp32 convolution timing (~0.3 s on a 2-core CPU), cached per device type for the process."""
+    if device.type not in _faster:
+        with torch.no_grad():
+            t = time_convs(*probe_input(device))
+        fp32, bf16 = t[torch.float32], t[torch.bfloat16]
+        _faster[device.type] = bf16 < (1 - MARGIN) * fp32
+        log.info("precision auto on %s: 3^4 conv probe fp32 %.1f ms, bf16 %.1f ms -> %s", device.type,
+                 1e3 * fp32, 1e3 * bf16, "bf16" if _faster[device.type] else "fp32")
+    return _faster[device.type]
+
+
+def resolve_precision(precision: str, device: torch.device | str) -> torch.dtype:
+    """``torch.float32`` or ``torch.bfloat16`` for a :data:`PRECISIONS` value on ``device``."""
+    check_precision(precision)
+    device = torch.device(device)
+    if precision == "auto":
+        return torch.bfloat16 if native_bf16(device) and bf16_measures_faster(device) else torch.float32
+    if precision == "bf16" and not native_bf16(device):
+        log.warning("precision bf16 on %s without native bf16: products are emulated (slower than fp32)", device)
+    return DTYPES[precision]
+
+
+def autocast(dtype: torch.dtype, device: torch.device | str) -> contextlib.AbstractContextManager:
+    """The autocast region of ``dtype`` on ``device`` (a no-op for fp32)."""
+    if dtype == torch.float32:
+        return contextlib.nullcontext()
+    return torch.autocast(torch.device(device).type, dtype=dtype)
