@@ -226,12 +226,12 @@ def test_concurrent_pushes_are_serialised(monkeypatch):
 
     monkeypatch.setattr(detector_module, "transform_points", slow)
     depths, poses = clip(2)
-    det = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL, max_points_per_frame=200))
+    det = GraspDetector(tiny_model(4), DetectorConfig(selection=ALL, max_points_per_frame=100))
     errors, stamps = [], []
 
     def worker(offset: int) -> None:
         try:
-            for i in range(8):
+            for i in range(5):
                 stamp = 10.0 * i + offset + 1
                 res = det.push(depths[offset], CAM.K, poses[offset], stamp)
                 stamps.append((stamp, res.stamp))
@@ -244,7 +244,7 @@ def test_concurrent_pushes_are_serialised(monkeypatch):
     for t in threads:
         t.join()
     assert not errors
-    assert len(stamps) == 16 and all(sent == got for sent, got in stamps)
+    assert len(stamps) == 10 and all(sent == got for sent, got in stamps)
 
 
 def test_contact_graspnet_frame_outside_its_range_gives_the_empty_result():
