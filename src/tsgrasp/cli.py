@@ -238,7 +238,7 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
     from tsgrasp.eval.report import number, summary_rows, timing, why_undefined, write_clutter_report, write_report
 
     prepare_output(cfg.out, directory=True)
-    methods = load_methods(cfg.methods)
+    methods = load_methods(cfg.methods, precision=cfg.precision)
     if cfg.objects is not None:  # import the meshes and build the scenes with progress bars; evaluation reuses them
         console.print(f"building {cfg.scenes} scenes from the meshes in {cfg.objects}")
         generate_with_progress(objects_generate_config(cfg))

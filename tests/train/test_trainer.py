@@ -171,3 +171,41 @@ def test_resume_with_fresh_orbits_takes_the_identical_next_step(tmp_path, data_d
     b = load_file(str(tmp_path / "split/checkpoints/step-0000006.safetensors"))
     params = [k for k in a if k.startswith("model.")]
     assert params and all(torch.equal(a[k], b[k]) for k in params)
+
+
+def test_bf16_mixed_precision_trains_fp32_master_weights(data_dir, tiny):
+    from tsgrasp.data.dataset import GraspDataset, collate
+    from tsgrasp.train.tasks import build_task
+
+    p = tiny_preset()
+    batch = collate([GraspDataset(data_dir, "train", p.data)[i] for i in range(2)])
+    torch.manual_seed(0)
+    task = build_task(p.model, p.loss)
+    torch.manual_seed(1)
+    fp32_loss = float(task(batch)["total"].detach())  # same weights and dropout masks as the first bf16 step
+    task.dtype = torch.bfloat16
+    opt = torch.optim.Adam(task.parameters(), lr=3e-3)
+    first = None
+    for step in range(12):
+        torch.manual_seed(1 + step)
+        loss = task(batch)["total"]
+        assert loss.dtype == torch.float32  # losses are computed outside the autocast region
+        if first is None:
+            first = float(loss.detach())
+            assert abs(first - fp32_loss) < 0.05 * abs(fp32_loss)
+        opt.zero_grad()
+        loss.backward()
+        assert all(q.dtype == torch.float32 and (q.grad is None or q.grad.dtype == torch.float32)
+                   for q in task.parameters())
+        opt.step()
+    task.eval()
+    assert float(task(batch)["total"]) < first
+
+
+def test_train_config_precision(tmp_path, data_dir, tiny):
+    with pytest.raises(ValueError, match="TrainConfig.precision: expected one of"):
+        TrainConfig(data=data_dir, preset=tiny, precision="fp16")
+    cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=2, val_examples=0, precision="bf16")
+    assert train(cfg)["steps"] == 2
+    weights = load_file(str(tmp_path / "run" / "checkpoints" / "step-0000002.safetensors"))
+    assert {w.dtype for w in weights.values() if w.is_floating_point()} == {torch.float32}

@@ -30,6 +30,7 @@ import torch
 from ..data.dataset import DatasetConfig, GraspDataset
 from ..data.library import LibraryConfig
 from ..data.shards import read_trajectory
+from ..precision import Precision, check_precision, resolve_precision
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
@@ -76,8 +77,12 @@ class EvaluateConfig:
     """scenes: curves, timing, consistency and physics columns on stored test scenes; clutter: VGN's
     clutter-removal protocol in physics (``eval/clutter.py``)."""
     clutter: ClutterConfig = field(default_factory=ClutterConfig)
+    precision: Precision = "fp32"
+    """fp32, bf16 or auto (tsgrasp.precision) for every method's network; the report's timings and scores
+    are for this precision."""
 
     def __post_init__(self) -> None:
+        check_precision(self.precision, "EvaluateConfig.precision")
         # accept the comma form too: --methods tsgrasp-4,tsgrasp-1,contact-graspnet
         names = tuple(n for m in self.methods for n in m.split(",") if n)
         object.__setattr__(self, "methods", names)
@@ -106,11 +111,13 @@ def spread_name(name: str) -> str:
     return f"{name} (nn-spread)"
 
 
-def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module] | None = None) -> list[Method]:
+def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module] | None = None,
+                 precision: Precision = "fp32") -> list[Method]:
     from ..model.pretrained import load_pretrained
 
     loader = loader or load_pretrained
-    return [Method(n, loader(n)) for n in names]
+    models = [(n, loader(n)) for n in names]
+    return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device)) for n, m in models]
 
 
 def dataset_for(cfg: EvaluateConfig) -> GraspDataset:

@@ -47,9 +47,12 @@ class Prediction:
 class Method:
     """A named model with the window length it consumes."""
 
-    def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING) -> None:
+    def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING,
+                 dtype: torch.dtype = torch.float32) -> None:
         self.name, self.model, self.selection = name, model.eval(), selection
         self.frames = model.cfg.frames
+        self.dtype = dtype
+        """bf16: the network runs in a bf16 autocast region (``tsgrasp.precision``)."""
 
     @property
     def dense(self) -> bool:
@@ -61,9 +64,9 @@ class Method:
         """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last)."""
         t0 = time.perf_counter()
         if self.dense:
-            pts, poses, conf, width = predict_newest(self.model, window[-self.frames :])
+            pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype)
         else:
-            out = self.model.predict(window[-1], generator, select=False)
+            out = self.model.predict(window[-1], generator, select=False, dtype=self.dtype)
             pts, poses, conf, width = out["points"], out["poses"], out["conf"], out["width"]
         pred = Prediction(pts, conf, poses, width)
         pred.selected = select_grasps(pts, conf, poses, width, window[-1], self.selection)

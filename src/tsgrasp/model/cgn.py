@@ -137,6 +137,8 @@ class CGNTask(nn.Module):
         super().__init__()
         self.net = ContactGraspNet(cfg)
         self.loss_cfg = loss_cfg
+        self.dtype = torch.float32
+        """bf16: the network runs in a bf16 autocast region (mixed precision; the trainer sets it)."""
 
     def gather_inputs(self, batch: dict) -> tuple[Tensor, dict]:
         """Resampled clouds ``(B, N, 3)`` (the newest frame of each example) and their labels."""
@@ -156,7 +158,8 @@ class CGNTask(nn.Module):
 
     def _predict_with_labels(self, batch: dict) -> tuple[Tensor, dict, dict]:
         points, labels = self.gather_inputs(batch)
-        xyz, out = self.net(points)
+        with autocast(self.dtype, points.device):
+            xyz, out = self.net(points)
         # prediction points are FPS picks of the input cloud: find which input row each one is
         rows = torch.stack([nearest_index(xyz[b], points[b]) for b in range(len(points))])
         sub = {k: torch.gather(v, 1, rows) for k, v in labels.items() if k != "grasps"}

@@ -11,6 +11,7 @@ from torch import Tensor, nn
 
 from ..model.losses import LossConfig, grasp_losses
 from ..model.net import TSGraspConfig, TSGraspNet
+from ..precision import autocast
 
 
 class TSGraspTask(nn.Module):
@@ -18,15 +19,22 @@ class TSGraspTask(nn.Module):
         super().__init__()
         self.net = TSGraspNet(model_cfg)
         self.loss_cfg = loss_cfg
+        self.dtype = torch.float32
+        """bf16: the network runs in a bf16 autocast region (mixed precision; the trainer sets it)."""
+
+    def outputs(self, points: Tensor) -> dict[str, Tensor]:
+        # the heads return fp32, so the losses below (and their matmuls) run outside the autocast region
+        with autocast(self.dtype, points.device):
+            return self.net(points)
 
     def forward(self, batch: dict) -> dict[str, Tensor]:
-        out = self.net(batch["points"])
+        out = self.outputs(batch["points"])
         return grasp_losses(batch["points"], out, batch, self.loss_cfg)
 
     @torch.no_grad()
     def point_scores(self, batch: dict) -> tuple[Tensor, Tensor]:
         """Confidences and labels ``(M,)`` of every real (non-padding) point of the batch."""
-        conf = torch.sigmoid(self.net(batch["points"])["logit"])
+        conf = torch.sigmoid(self.outputs(batch["points"])["logit"])
         valid = batch["point_valid"]
         return conf[valid], batch["labels"][valid]
 

@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader
 
 from ..data.dataset import GraspDataset, collate
 from ..eval.metrics import average_precision
+from ..precision import Precision, check_precision, resolve_precision
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from .presets import Preset, PresetName, get_preset
 from .tasks import build_task
@@ -73,9 +74,14 @@ class TrainConfig:
     resuming from a checkpoint."""
     device: str = "auto"
     """auto, cpu or cuda."""
+    precision: Precision = "fp32"
+    """fp32, bf16 or auto (tsgrasp.precision): bf16 is mixed precision, the network's products in bf16
+    (autocast) with fp32 master weights, optimizer, sums, batch norm and losses. fp32 by default so that a
+    run and its resumption use the same numerics whatever a probe measures."""
 
     def __post_init__(self) -> None:
         get_preset(self.preset)  # validates the name
+        check_precision(self.precision, "TrainConfig.precision")
         for name in ("max_steps", "epochs", "batch_size"):
             v = getattr(self, name)
             if v is not None and v < 1:
@@ -239,6 +245,7 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
         log.warning("%s has no validation examples: training runs without validation (pass --val-examples 0 to "
                     "say so, or generate more scenes so some fall in the val split)", cfg.data)
     task = build_task(preset.model, preset.loss).to(device)
+    task.dtype = resolve_precision(cfg.precision, device)
     model = nn.parallel.DistributedDataParallel(task, find_unused_parameters=True) if world > 1 else task
     optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
