@@ -94,7 +94,7 @@ def test_evaluate_objects_builds_its_scenes_with_progress_and_library_options(tm
 
     built = []
     monkeypatch.setattr(cli, "generate_with_progress", built.append)
-    monkeypatch.setattr(evaluate, "load_methods", lambda names: [])
+    monkeypatch.setattr(evaluate, "load_methods", lambda names, **kwargs: [])
 
     def stop(cfg, methods):
         raise ValueError("evaluation reached")
