@@ -22,8 +22,9 @@ def test_load_pretrained_runs_on_a_generated_example(name, tiny_dataset):
     ex = ds[0]
     window = [ex["points"][t][ex["point_valid"][t]] for t in range(2)]
     pred = Method(name, model).predict(window, torch.Generator().manual_seed(0))
-    assert pred.conf.shape == (len(window[-1]),)
-    assert torch.isfinite(pred.conf).all() and ((pred.conf >= 0) & (pred.conf <= 1)).all()
+    conf = pred.grasp_conf  # one per prediction point: every newest-frame point, or CGN's sampled ones
+    assert conf.shape == (len(pred.positions),) and 0 < len(conf) <= len(window[-1])
+    assert torch.isfinite(conf).all() and ((conf >= 0) & (conf <= 1)).all()
     check_rigid(pred.poses.double().numpy())
     assert (pred.positions[:, 2] > 0).all()  # camera frame: in front of the camera
 
