@@ -52,11 +52,14 @@ def test_a_grasp_through_the_table_is_rejected_without_simulating(sim):
     assert not res.success and res.outcome == "table_collision"
 
 
-def test_a_start_pose_inside_the_object_is_rejected(sim):
-    # approach from below the table top is impossible; approach sideways from inside the box instead
-    res = sim.trial(grasp([0, 0, 0.06], [0, 1, 0], [1, 0, 0]), opening=0.01, seed=0)
-    assert res.outcome in ("start_collision", "missed")
-    assert not res.success
+def test_a_start_pose_inside_another_object_is_rejected():
+    # a second box stacked on the first fills the space the hand starts in, 5-10 cm above the grasp
+    T_top = np.eye(4)
+    T_top[2, 3] = BOX[2] + 0.05
+    stacked = GraspSimulator([box_on_table(), SimObject("lid", decompose(trimesh.creation.box(extents=[0.2, 0.2, 0.1])),
+                                                        T_top)])
+    res = stacked.trial(grasp([0, 0, 0.08], [1, 0, 0], [0, 0, -1]))
+    assert not res.success and res.outcome == "start_collision"
 
 
 def test_the_mesh_frame_is_the_body_frame():
