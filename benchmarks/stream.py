@@ -1,82 +1,226 @@
-"""Streaming latency per frame, stage by stage, for TSGrasp-1, TSGrasp-4 and Contact-GraspNet on the same clip.
+"""Streaming latency per frame for TSGrasp-1, TSGrasp-4 and Contact-GraspNet at fp32 and bf16, in one run.
 
-Stages: points (back-projection, crop, cap), voxelize (voxels + point→voxel index), backbone (kernel-map
-hashing + convolutions), heads (+ grasp decoding), selection (threshold, top-k, farthest-point spread); CGN
-has one "model" stage. 45 000 points per frame, the shipped models (untrained presets if none are shipped).
-Then the 4-frame window computed in full vs with the decoder restricted to what the newest frame's outputs
-read (``SparseUNet.forward_rows``), on the same windows, for the shipped and the paper-width network.
+Every time is one ``GraspDetector.push``, raw depth image in, selected grasps out (back-projection, crop and
+cap, the window in the newest camera frame, voxelization and hashing, network, grasp decoding, selection);
+nothing is left outside the timer. 45 000 points per frame; the first 3 frames (TSGrasp-4's window is still
+filling) are warm-up. Sections:
 
-    python benchmarks/stream.py [--frames 10] [--threads 2]
+1. fp32 vs bf16 at a fixed thread count: median and p95 per frame, bf16 / fp32, the ratios the issue asks
+   for, and the bf16 accuracy on this scene: max |Δconf| over every scored point of every frame and the AP
+   of the per-point confidences against the scene's GT contacts (labels within 5 mm).
+2. A busy machine: the detector's defaults (``threads="auto"``, ``precision="auto"``) idle, then with one
+   competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
+   load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
+3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
+
+    python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
+
+``--quick``: 7 frames, fewer repetitions, no paper-width decoder comparison. ``--decoder`` adds the full
+vs newest-frame-restricted decoder comparison (``SparseUNet.forward_rows``).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import subprocess
+import sys
 import time
 from collections import deque
 
 import numpy as np
 import torch
 
+from tsgrasp.data.dataset import DatasetConfig, make_example
+from tsgrasp.eval.metrics import average_precision, labels_at
+from tsgrasp.geometry import transform_points
 from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.stream import DetectorConfig, GraspDetector
-from tsgrasp.stream.run import DemoSceneConfig, demo_recording, stream_recording
+from tsgrasp.stream.run import DemoSceneConfig, demo_recording
+from tsgrasp.threads import machine_cpu_seconds
 from tsgrasp.train.presets import get_preset
 from tsgrasp.train.tasks import build_task
 
 MODELS = {"tsgrasp-1": "tsgrasp-1-cpu", "tsgrasp-4": "tsgrasp-4-cpu", "contact-graspnet": "cgn-cpu"}
+WARMUP = 3
+TARGETS = [("tsgrasp-4", "tsgrasp-1", 1.5), ("tsgrasp-4", "contact-graspnet", 0.5),
+           ("tsgrasp-1", "contact-graspnet", 0.25)]
+"""The issue's per-frame ratios (numerator, denominator, at most)."""
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--frames", type=int, default=10)
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--points", type=int, default=45000)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    rec, _ = demo_recording(DemoSceneConfig(frames=args.frames))
-    print(f"torch {torch.__version__}, {args.threads} threads, {len(rec)} frames of "
-          f"{rec.depth.shape[2]}x{rec.depth.shape[1]}, up to {args.points} points per frame; first 2 frames = warm-up")
-    stages = ["points", "voxelize", "backbone", "heads", "model", "selection"]
-    table = {}
-    for name, preset in MODELS.items():
-        model = load_pretrained(name) if name in available() else build_task(
-            get_preset(preset).model, get_preset(preset).loss).net.eval()
-        det = GraspDetector(model, DetectorConfig(max_points_per_frame=args.points))
-        results = stream_recording(det, rec)[2:]
-        table[name] = {s: float(np.median([r.timings.get(s, 0.0) for r in results])) for s in stages}
-        table[name]["total"] = float(np.median([sum(r.timings.values()) for r in results]))
-    cgn = table["contact-graspnet"]["total"]
-    print("\nmedian ms per frame\n| stage | " + " | ".join(table) + " |\n|---|" + "---|" * len(table))
-    for s in [*stages, "total"]:
-        print(f"| {s} | " + " | ".join(f"{1000 * table[n][s]:.1f}" for n in table) + " |")
-    print("| / CGN | " + " | ".join(f"{table[n]['total'] / cgn:.2f}" for n in table) + " |")
-    t4 = table["tsgrasp-4"]
-    share = (t4["voxelize"] + t4["backbone"]) / t4["total"]
-    print(f"\nTSGrasp-4: voxelize + backbone (incl. hashing) = {100 * share:.0f}% of the frame")
-    window_gain(rec, args.points)
+def load(name: str) -> torch.nn.Module:
+    if name in available():
+        return load_pretrained(name)
+    p = get_preset(MODELS[name])
+    return build_task(p.model, p.loss).net.eval()
 
 
-def window_gain(rec, points: int) -> None:
+class Others:
+    """Cores other processes keep busy over a block of work (machine CPU time minus this process's)."""
+
+    def __enter__(self) -> Others:
+        self.t, self.busy, self.own = time.perf_counter(), machine_cpu_seconds(), time.process_time()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        busy = machine_cpu_seconds()
+        wall = time.perf_counter() - self.t
+        self.cores = None if busy is None or self.busy is None else \
+            max(0.0, (busy - self.busy) - (time.process_time() - self.own)) / wall
+
+
+def stream(model, rec, cfg: DetectorConfig, frames: int | None = None):
+    """Push the recording's frames; returns per-push seconds after warm-up, all results, the detector."""
+    det = GraspDetector(model, cfg, keep_dense=True)
+    times, results = [], []
+    for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+        if frames is not None and i >= frames:
+            break
+        torch.manual_seed(i)  # CGN resamples with the global generator: the same draws in every run
+        t0 = time.perf_counter()
+        results.append(det.push(depth, K, T, stamp))
+        times.append(time.perf_counter() - t0)
+    return times[WARMUP:], results, det
+
+
+def stats(times: list[float]) -> tuple[float, float]:
+    return float(np.median(times)), float(np.percentile(times, 95))
+
+
+def scene_ap(results, rec, scene) -> float:
+    """AP of every frame's per-point confidences (pooled) against labels at the scene's GT contacts."""
+    conf, labels = [], []
+    for i, r in enumerate(results[WARMUP:], start=WARMUP):
+        world = transform_points(rec.T_world_cams[i], r.all_points_cam.astype(np.float64))
+        conf.append(r.all_confidences)
+        labels.append(labels_at(world, scene.contacts))
+    return average_precision(np.concatenate(conf), np.concatenate(labels))
+
+
+def precision_section(models, rec, scene, args) -> dict:
+    print(f"\n## 1. fp32 vs bf16, {args.threads} threads (median / p95 ms per frame, {len(rec) - WARMUP} frames)\n")
+    print("| model | fp32 median | fp32 p95 | bf16 median | bf16 p95 | bf16 / fp32 | max abs Δconf | AP fp32 "
+          "| AP bf16 |\n|---|---|---|---|---|---|---|---|---|")
+    med: dict[str, dict[str, float]] = {"fp32": {}, "bf16": {}}
+    for name, model in models.items():
+        runs = {}
+        for p in ("fp32", "bf16"):
+            cfg = DetectorConfig(max_points_per_frame=args.points, precision=p, threads=args.threads)
+            runs[p] = stream(model, rec, cfg)
+            med[p][name] = stats(runs[p][0])[0]
+        (m32, p32), (m16, p16) = stats(runs["fp32"][0]), stats(runs["bf16"][0])
+        dconf = max(float(np.abs(a.all_confidences - b.all_confidences).max())
+                    for a, b in zip(runs["fp32"][1], runs["bf16"][1], strict=True) if len(a.all_confidences))
+        ap32, ap16 = scene_ap(runs["fp32"][1], rec, scene), scene_ap(runs["bf16"][1], rec, scene)
+        print(f"| {name} | {1e3 * m32:.0f} | {1e3 * p32:.0f} | {1e3 * m16:.0f} | {1e3 * p16:.0f} | {m16 / m32:.2f} "
+              f"| {dconf:.4f} | {ap32:.4f} | {ap16:.4f} |")
+    print("\n| ratio (median) | target | fp32 | bf16 |\n|---|---|---|---|")
+    for a, b, target in TARGETS:
+        cells = [f"{med[p][a] / med[p][b]:.2f} {'ok' if med[p][a] / med[p][b] <= target else 'MISSED'}" for p in med]
+        print(f"| {a} / {b} | <= {target} | " + " | ".join(cells) + " |")
+    return med
+
+
+def competitor() -> subprocess.Popen:
+    """One CPU-bound process (a busy loop), the issue's 'one other CPU-bound process'."""
+    return subprocess.Popen([sys.executable, "-c", "while True: pass"])
+
+
+def busy_section(models, rec, args) -> None:
+    n = len(rec)
+    print(f"\n## 2. busy machine: detector defaults (threads=auto, precision=auto), idle vs one competing "
+          f"CPU-bound process; fixed threads={args.threads} under the same load ({args.busy_frames - WARMUP} frames)\n")
+    rows = {}
+    for name, model in models.items():
+        with Others() as o:
+            t, _, det = stream(model, rec, DetectorConfig(max_points_per_frame=args.points))
+        rows[name] = {"idle": stats(t), "idle_threads": det.threads.chosen, "idle_others": o.cores,
+                      "dtype": str(det.dtype).replace("torch.", "")}
+    proc = competitor()
+    try:
+        time.sleep(0.5)  # let it reach the scheduler's steady state
+        for name, model in models.items():
+            with Others() as o:
+                t, _, det = stream(model, rec, DetectorConfig(max_points_per_frame=args.points))
+            rows[name].update(busy=stats(t), busy_threads=det.threads.chosen, busy_others=o.cores)
+            with Others() as o:
+                cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
+                t, _, _ = stream(model, rec, cfg, frames=min(n, args.busy_frames))
+            rows[name].update(fixed=stats(t), fixed_others=o.cores)
+    finally:
+        proc.kill()
+        proc.wait()
+    print("| model | precision | idle: median / p95 ms (threads, others) | busy: median / p95 ms (threads, others) "
+          f"| busy / idle | busy, threads={args.threads}: median / p95 ms (others) |\n|---|---|---|---|---|---|")
+    for name, r in rows.items():
+        ratio = r["busy"][0] / r["idle"][0]
+        print(f"| {name} | {r['dtype']} | {cell(r['idle'], r['idle_threads'], r['idle_others'])} "
+              f"| {cell(r['busy'], r['busy_threads'], r['busy_others'])} "
+              f"| {ratio:.2f} {'ok' if ratio <= 1.5 else 'MISSED'} | {cell(r['fixed'], None, r['fixed_others'])} |")
+
+
+def cell(times: tuple[float, float], threads: int | None, others: float | None) -> str:
+    extra = ", ".join(x for x in (None if threads is None else f"{threads} thr",
+                                  None if others is None else f"{others:.1f} cores") if x)
+    return f"{1e3 * times[0]:.0f} / {1e3 * times[1]:.0f} ({extra})"
+
+
+def train_batch(rec, scene, preset):
+    p = get_preset(preset)
+    raw = {"depth": rec.depth[:4].astype(np.float32) * rec.depth_unit, "T_world_cams": rec.T_world_cams[:4],
+           "K": rec.K, "grasps": scene.grasps, "contacts": scene.contacts}
+    data = DatasetConfig(frames=4, points_per_frame=p.data.points_per_frame, workspace=p.data.workspace)
+    ex = make_example(raw, data, np.random.default_rng(0))
+    T = p.data.frames
+    batch = {k: ex[k][-T:][None].repeat(p.batch_size, *([1] * ex[k][-T:].ndim))
+             for k in ("points", "point_valid", "labels", "grasp_index", "width")}
+    batch["grasps"] = [ex["grasps"]] * p.batch_size
+    return p, batch
+
+
+def train_section(rec, scene, reps: int) -> None:
+    print(f"\n## 3. one training step (median of {reps}, after one warm-up step)\n")
+    print("| preset | batch | fp32 s | bf16 s | fp32 / bf16 |\n|---|---|---|---|---|")
+    for preset in MODELS.values():
+        p, batch = train_batch(rec, scene, preset)
+        med = {}
+        for dtype in (torch.float32, torch.bfloat16):
+            torch.manual_seed(0)
+            task = build_task(p.model, p.loss)
+            task.dtype = dtype
+            opt = torch.optim.Adam(task.parameters(), 1e-4)
+            times = []
+            for _ in range(reps + 1):
+                t0 = time.perf_counter()
+                loss = task(batch)["total"]
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                times.append(time.perf_counter() - t0)
+            med[dtype] = float(np.median(times[1:]))
+        f, b = med[torch.float32], med[torch.bfloat16]
+        print(f"| {preset} | {p.batch_size} | {f:.3f} | {b:.3f} | {f / b:.2f} |")
+
+
+def decoder_section(rec, points: int) -> None:
     """The whole 4-frame window recomputed (full decoder) vs the decoder restricted to the newest frame, on
     the same windows, alternating; for the shipped CPU model and the paper-width network (random weights)."""
-    nets = {"tsgrasp-4 (shipped)": load_pretrained("tsgrasp-4") if "tsgrasp-4" in available() else None,
-            "tsgrasp-4-paper (untrained)": build_task(get_preset("tsgrasp-4-paper").model,
-                                                      get_preset("tsgrasp-4-paper").loss).net.eval()}
-    cheap = load_pretrained("tsgrasp-1") if "tsgrasp-1" in available() else nets["tsgrasp-4-paper (untrained)"]
-    det = GraspDetector(cheap, DetectorConfig(max_points_per_frame=points))
+    paper = get_preset("tsgrasp-4-paper")
+    nets = {"tsgrasp-4 (shipped)": load("tsgrasp-4"),
+            "tsgrasp-4-paper (untrained)": build_task(paper.model, paper.loss).net.eval()}
+    det = GraspDetector(load("tsgrasp-1"), DetectorConfig(max_points_per_frame=points, precision="fp32"))
     det.window = deque(maxlen=4)  # the windows a 4-frame model would see
     windows = []
-    for i in range(min(len(rec), 7)):
-        det.push(rec.depth[i], rec.K, rec.T_world_cams[i], float(rec.stamps[i]))
+    for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+        if i >= 7:
+            break
+        det.push(depth, K, T, stamp)
         if len(det.window) == 4:
             windows.append(det.window_in_newest_frame())
-    print(f"\nfull window vs newest-frame decoder (predict_newest, median s over {len(windows)} windows)")
-    print("| model | full | newest-frame decoder | ratio | max |conf diff| |\n|---|---|---|---|---|")
+    print(f"\n## 4. full window vs newest-frame decoder (predict_newest, median s over {len(windows)} windows)\n")
+    print("| model | full | newest-frame decoder | ratio | max abs Δconf |\n|---|---|---|---|---|")
     for name, net in nets.items():
-        if net is None:
-            continue
         full, rows, diff = [], [], 0.0
         for frames in windows:
             t = time.perf_counter()
@@ -88,6 +232,33 @@ def window_gain(rec, points: int) -> None:
             diff = max(diff, float((conf - ref).abs().max()))
         f, r = float(np.median(full)), float(np.median(rows))
         print(f"| {name} | {f:.3f} | {r:.3f} | {r / f:.2f} | {diff:.1e} |")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=10)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--points", type=int, default=45000)
+    ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
+    args = ap.parse_args()
+    if args.quick:
+        args.frames, args.busy_frames = min(args.frames, 7), min(args.busy_frames, 5)
+    torch.set_num_threads(args.threads)
+    rec, scene = demo_recording(DemoSceneConfig(frames=args.frames))
+    load1 = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+    print(f"torch {torch.__version__}, {os.cpu_count()} CPUs, load average {load1:.2f} at start; {len(rec)} frames of "
+          f"{rec.depth.shape[2]}x{rec.depth.shape[1]}, up to {args.points} points per frame, first {WARMUP} = warm-up")
+    models = {name: load(name) for name in MODELS}
+    for name in models:
+        if name not in available():
+            print(f"{name}: no shipped weights, untrained {MODELS[name]} preset")
+    precision_section(models, rec, scene, args)
+    busy_section(models, rec, args)
+    train_section(rec, scene, 2 if args.quick else 3)
+    if args.decoder:
+        decoder_section(rec, args.points)
 
 
 if __name__ == "__main__":

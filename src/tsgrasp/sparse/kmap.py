@@ -20,7 +20,7 @@ from __future__ import annotations
 import itertools
 import logging
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
@@ -157,14 +157,20 @@ class ScatterGroup:
     stop: int
     crow: Tensor
     col: Tensor
+    _matrices: dict = field(default_factory=dict, repr=False, compare=False)
 
     def matrix(self, n_out: int, dtype: torch.dtype) -> Tensor:
-        """``S (n_out, stop - start)`` CSR with unit values in ``dtype``."""
-        n = self.stop - self.start
-        ones = torch.ones(n, dtype=dtype, device=self.col.device)
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-            return torch.sparse_csr_tensor(self.crow, self.col, ones, (n_out, n), check_invariants=False)
+        """``S (n_out, stop - start)`` CSR with unit values in ``dtype``, built once per dtype (every conv on
+        the map and its backward reuse it: one allocation and one parallel fill fewer per call)."""
+        key = (n_out, dtype)
+        if key not in self._matrices:
+            n = self.stop - self.start
+            ones = torch.ones(n, dtype=dtype, device=self.col.device)
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+                self._matrices[key] = torch.sparse_csr_tensor(self.crow, self.col, ones, (n_out, n),
+                                                              check_invariants=False)
+        return self._matrices[key]
 
 
 PAIR_CHUNK = 1 << 17
