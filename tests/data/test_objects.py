@@ -3,7 +3,8 @@ import logging
 import numpy as np
 import pytest
 
-from tsgrasp.data.objects import FAMILIES, iter_mesh_dir, make_procedural, split_of
+from tsgrasp.data.families import FAMILIES, procedural_family
+from tsgrasp.data.objects import family_from_id, iter_mesh_dir, make_procedural, object_split, split_of
 
 
 @pytest.mark.parametrize("index", range(len(FAMILIES)))
@@ -12,7 +13,40 @@ def test_every_family_is_graspable_size(index):
     ext = np.sort(mesh.extents)
     assert ext[0] <= 0.075 + 1e-9 and 0.05 - 1e-9 <= ext[2] <= 0.22 + 1e-9
     assert np.isfinite(mesh.vertices).all()
-    assert object_id.startswith(sorted(FAMILIES)[index])
+    assert object_id.startswith(list(FAMILIES)[index] + "_") and procedural_family(index) == list(FAMILIES)[index]
+
+
+def test_household_families_exist_and_earlier_objects_keep_their_family():
+    assert {"box", "can", "bottle", "mug", "bowl", "tool", "blob", "plate"} <= set(FAMILIES)
+    # objects 0-9 were made before can/tool/plate/blob were added: appending keeps their ids
+    assert [procedural_family(i) for i in range(10)] == sorted(list(FAMILIES)[:10])
+    assert procedural_family(10) == "can" and procedural_family(10 + len(FAMILIES)) == "can"
+
+
+def test_families_have_their_shapes():
+    rng = np.random.default_rng
+    plate = FAMILIES["plate"](rng(0))
+    assert np.sort(plate.extents)[0] <= 0.02 and np.sort(plate.extents)[1] >= 0.05  # thin and flat
+    tool = FAMILIES["tool"](rng(0))
+    assert np.max(tool.extents) >= 3 * np.sort(tool.extents)[0]  # long handle
+    blob = FAMILIES["blob"](rng(3))
+    assert blob.volume < 0.999 * blob.convex_hull.volume  # dented: not convex
+    can = FAMILIES["can"](rng(0))
+    assert can.volume < 0.999 * can.convex_hull.volume  # recessed lid inside its rim
+    for name in ("can", "tool", "plate", "blob"):  # closed surfaces: volumes, contacts, convex parts
+        assert all(FAMILIES[name](rng(s)).is_watertight for s in range(5)), name
+
+
+def test_held_out_families_are_test_objects_only():
+    ids = [f"mug_0_{i:05d}" for i in range(200)]
+    assert {object_split(i, "mug", ("mug",)) for i in ids} == {"test"}
+    assert [object_split(i, "box", ("mug",)) for i in ids] == [split_of(i) for i in ids]
+
+
+def test_family_from_id_reads_prefixes():
+    assert family_from_id("mug_0_00012") == "mug"
+    assert family_from_id("Mug_10f6e09036_0.0002682") == "Mug"  # ACRONYM file names
+    assert family_from_id("scan42") == "mesh" and family_from_id("017_box") == "mesh"
 
 
 def test_split_is_stable_and_roughly_proportional():

@@ -30,16 +30,18 @@ import tsgrasp
 from ..atomic import clean_stale_temps, write_text_atomic
 from ..files import read_json_object
 from ..geometry import OrbitConfig, sample_orbit
+from .cache import library_dir, library_record, link_objects
 from .library import (
     LibraryConfig,
     collect_logs,
     import_acronym,
     import_user_mesh,
+    library_families,
     load_library,
     make_library_object,
     user_mesh_tasks,
 )
-from .objects import split_of
+from .objects import object_split, split_of
 from .render import RenderConfig, render_trajectory
 from .scenes import SceneConfig, build_scene, scene_mesh
 from .shards import SceneRecord, TrajectoryRecord, open_h5, write_shard
@@ -69,6 +71,8 @@ class GenerateConfig:
     """Write preview.png (a scene, its grasps and depth frames) after generating."""
     object_split: bool = True
     """Scenes use only objects of their own split (False: every object, e.g. to evaluate on your meshes)."""
+    holdout_family: tuple[str, ...] = ()
+    """Object families held out of training: all their objects are test objects (a generalisation test)."""
     library: LibraryConfig = LibraryConfig()
     scene: SceneConfig = SceneConfig()
     render: RenderConfig = RenderConfig()
@@ -83,6 +87,14 @@ class GenerateConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if abs(sum(self.split_fractions) - 1) > 1e-6:
             raise ValueError(f"split_fractions must sum to 1, got {self.split_fractions}")
+        if self.holdout_family and not self.object_split:
+            raise ValueError(f"--holdout-family {' '.join(self.holdout_family)} needs the object split: with "
+                             "--no-object-split every scene uses every object, the held-out ones included")
+
+    @property
+    def library_seed(self) -> int:
+        """Seed of the objects: ``library.seed``, else the data set's."""
+        return self.seed if self.library.seed is None else self.library.seed
 
     @property
     def n_shards(self) -> int:
@@ -119,7 +131,7 @@ def comparable(config: dict) -> dict[str, object]:
             else:
                 flat[f"{prefix}{k}"] = v
     walk({k: v for k, v in config.items() if k not in RESUME_FREE}, "")
-    for key in ("library.mesh_dir", "library.acronym_dir"):
+    for key in ("library.mesh_dir", "library.acronym_dir", "library.cache"):
         if flat.get(key) not in (None, "None"):
             flat[key] = str(Path(str(flat[key])).expanduser().resolve())
     return flat
@@ -135,7 +147,9 @@ def check_meta(cfg: GenerateConfig) -> None:
     if meta_path.exists():
         old = read_json_object(meta_path, "the data set record (config, seed, tsgrasp version)", ("config",))
         before, now = comparable(old["config"]), comparable(cfg.to_json())
-        diff = sorted(k for k in before.keys() | now.keys() if before.get(k) != now.get(k))
+        # a field added since the data set was made had its default's effect then (that is how fields are added)
+        defaults = comparable(GenerateConfig().to_json())
+        diff = sorted(k for k in before.keys() | now.keys() if before.get(k, defaults.get(k)) != now.get(k))
         if diff:
             raise ValueError(f"{cfg.out} was generated with a different config (differs in {diff}); "
                              "use a new --out directory")
@@ -157,13 +171,17 @@ def check_splits(cfg: GenerateConfig) -> None:
     they used to fall back to every object silently, mixing test objects into training scenes."""
     if not cfg.object_split:
         return
-    ids = [p.stem for p in (cfg.out / "objects").glob("*.h5")]
-    have = {split_of(i) for i in ids}
+    families = library_families(cfg.out / "objects")
+    unknown = sorted(set(cfg.holdout_family) - set(families.values()))
+    if unknown:
+        raise ValueError(f"--holdout-family {' '.join(unknown)}: no library object is of that family; the library "
+                         f"has {', '.join(sorted(set(families.values())))}")
+    have = {object_split(i, f, cfg.holdout_family) for i, f in families.items()}
     missing = sorted({scene_split(cfg, i) for i in range(cfg.scenes)} - have)
     if missing:
-        raise ValueError(f"scenes of split {missing} need objects of that split, but none of the {len(ids)} library "
-                         "objects is in it (objects are split 0.8/0.1/0.1 by a hash of their id): add objects, pass "
-                         "--no-object-split to let every scene use every object, or set --split-fractions so no "
+        raise ValueError(f"scenes of split {missing} need objects of that split, but none of the {len(families)} "
+                         "library objects is in it (objects are split 0.8/0.1/0.1 by a hash of their id): add objects, "
+                         "pass --no-object-split to let every scene use every object, or set --split-fractions so no "
                          "scene falls in that split")
 
 
@@ -197,14 +215,14 @@ def shard_done(cfg: GenerateConfig, shard: int) -> bool:
 _LIB: dict[str, list] = {}
 
 
-def _init_worker(objects_dir: str) -> None:
+def _init_worker(objects_dir: str, holdout: tuple[str, ...] = ()) -> None:
     import torch
 
     torch.set_num_threads(1)  # one worker per core; torch's own threads would oversubscribe
-    everything = load_library(Path(objects_dir))
+    everything = load_library(Path(objects_dir), holdout=holdout)
     _LIB.clear()
     for obj in everything:
-        _LIB.setdefault(split_of(obj.object_id), []).append(obj)
+        _LIB.setdefault(object_split(obj.object_id, obj.family, holdout), []).append(obj)
 
 
 def _library_task(args: tuple[int, LibraryConfig, int, str]) -> tuple[str | None, list[tuple[int, str]]]:
@@ -257,6 +275,9 @@ def shard_path(out: Path, shard: int) -> Path:
 
 def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Progress]:
     objects_dir = cfg.out / "objects"
+    if cfg.library.cache is not None:
+        record = library_record(cfg.to_json()["library"], cfg.library_seed)
+        link_objects(objects_dir, library_dir(cfg.library.cache, record))
     objects_dir.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(objects_dir)
     lib = cfg.library
@@ -268,7 +289,7 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
         for i, _ in enumerate(import_acronym(lib, objects_dir)):
             yield Progress("objects", i + 1, total)
         return
-    tasks = [(i, lib, cfg.seed, str(objects_dir)) for i in range(lib.n_objects + lib.n_random_urdfs)]
+    tasks = [(i, lib, cfg.library_seed, str(objects_dir)) for i in range(lib.n_objects + lib.n_random_urdfs)]
     results = pool.imap_unordered(_library_task, tasks) if pool else map(_library_task, tasks)
     for i, (_, lines) in enumerate(results):
         for level, line in lines:
@@ -286,7 +307,7 @@ def _user_mesh_task(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:
 def import_mesh_dir(cfg: GenerateConfig, pool: mp.pool.Pool | None, objects_dir: Path) -> Iterator[Progress]:
     """Import and label ``--library.mesh-dir`` on the worker pool; each mesh's log lines (rescales, skips,
     sampler warnings) are logged here, naming the file."""
-    tasks = user_mesh_tasks(cfg.library, cfg.seed, objects_dir)
+    tasks = user_mesh_tasks(cfg.library, cfg.library_seed, objects_dir)
     results = pool.imap_unordered(_user_mesh_task, tasks) if pool else map(import_user_mesh, tasks)
     kept = 0
     for i, (object_id, lines) in enumerate(results):
@@ -320,10 +341,10 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
             yield Progress("shards", done, cfg.n_shards, skipped=True)
         objects_dir = str(cfg.out / "objects")
         if cfg.workers > 1:
-            pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(objects_dir,))
+            pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(objects_dir, cfg.holdout_family))
             results = pool.imap_unordered(_shard_task, [(cfg, s) for s in todo])
         else:
-            _init_worker(objects_dir)
+            _init_worker(objects_dir, cfg.holdout_family)
             results = map(_shard_task, [(cfg, s) for s in todo])
         for _, timings in results:
             done += 1

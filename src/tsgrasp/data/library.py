@@ -21,9 +21,20 @@ import trimesh
 
 from ..atomic import atomic_path
 from ..files import resolve_inside
+from .families import procedural_family
 from .grasps import GraspSamplerConfig, ObjectGrasps, fill_acronym, read_acronym, sample_object_grasps
-from .objects import ObjectConfig, list_mesh_files, load_mesh, make_procedural, make_random_urdf, split_of, user_mesh
-from .scenes import LibraryObject, compute_stable_poses
+from .objects import (
+    ObjectConfig,
+    family_from_id,
+    list_mesh_files,
+    load_mesh,
+    make_procedural,
+    make_random_urdf,
+    object_split,
+    user_mesh,
+)
+from .poses import compute_stable_poses
+from .scenes import LibraryObject
 from .shards import open_h5
 
 log = logging.getLogger(__name__)
@@ -47,6 +58,12 @@ class LibraryConfig:
     instead of keeping its true size."""
     acronym_dir: Path | None = None
     """A real ACRONYM tree: ``grasps/*.h5`` with mesh paths relative to this directory."""
+    seed: int | None = None
+    """Seed of the procedural objects and their grasp labels (default: the data set's --seed). Data sets of
+    different seeds share one cached library (``cache``) when they give it the same seed."""
+    cache: Path | None = None
+    """Build the library in, or reuse it from, ``CACHE/library-<key>``, keyed by every library setting and the
+    seed, so several data sets share one library; the data set's ``objects`` is then a link to it."""
     objects: ObjectConfig = ObjectConfig()
     grasps: GraspSamplerConfig = GraspSamplerConfig()
 
@@ -59,8 +76,8 @@ class LibraryConfig:
             raise ValueError("give mesh_dir or acronym_dir, not both")
 
 
-def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps) -> Path:
-    """Write mesh + grasp file for one object atomically; returns the h5 path."""
+def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps, family: str) -> Path:
+    """Write mesh + grasp file (with ``object/family``) for one object atomically; returns the h5 path."""
     mesh_path = out_dir / f"{object_id}.ply"
     with atomic_path(mesh_path) as tmp:
         mesh.export(tmp, file_type="ply")
@@ -70,6 +87,7 @@ def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: Ob
         fill_acronym(f, grasps, mesh_path.name)
         f["object/stable_poses"] = poses
         f["object/stable_probs"] = probs
+        f["object/family"] = family
     return h5_path
 
 
@@ -82,22 +100,28 @@ def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path
         made = make_random_urdf(index - cfg.n_objects, cfg.objects)
         if made is None:
             return None
-        object_id, mesh = made
+        (object_id, mesh), family = made, "urdf"
     else:
-        object_id, mesh = make_procedural(index, seed, cfg.objects)
+        (object_id, mesh), family = make_procedural(index, seed, cfg.objects), procedural_family(index)
     if (out_dir / f"{object_id}.h5").exists():
         return object_id
     grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, index]), cfg.grasps)
     if not grasps.positives.success.any():
         log.warning("object %s has no successful grasp; kept as clutter only", object_id)
-    save_object(out_dir, object_id, mesh, grasps)
+    save_object(out_dir, object_id, mesh, grasps, family)
     return object_id
 
 
 def user_mesh_tasks(cfg: LibraryConfig, seed: int, out_dir: Path) -> list[tuple]:
     """One task per mesh file of ``cfg.mesh_dir`` for :func:`import_user_mesh` (ids checked for clashes)."""
-    return [(i, object_id, str(path), cfg, seed, str(out_dir))
+    return [(i, object_id, str(path), cfg, seed, str(out_dir), user_family(cfg.mesh_dir, path))
             for i, (object_id, path) in enumerate(list_mesh_files(cfg.mesh_dir))]
+
+
+def user_family(root: Path, path: Path) -> str:
+    """A user mesh's family: its top-level folder under ``root`` (``mugs/a.obj`` → ``mugs``), else ``mesh``."""
+    parts = Path(path).relative_to(root).parts
+    return parts[0] if len(parts) > 1 else "mesh"
 
 
 def import_user_mesh(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:
@@ -106,7 +130,7 @@ def import_user_mesh(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:
     Returns the object id (None if the mesh was skipped) and the log lines it produced, each naming the
     mesh file, for the parent process to log: spawned workers have no log handlers of their own.
     """
-    i, object_id, path, cfg, seed, out_dir = task
+    i, object_id, path, cfg, seed, out_dir, family = task
     out_dir = Path(out_dir)
     with collect_logs(path) as lines:
         if (out_dir / f"{object_id}.h5").exists():
@@ -117,7 +141,7 @@ def import_user_mesh(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:
         grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, i]), cfg.grasps)
         if not grasps.positives.success.any():
             log.warning("object %s has no successful grasp; kept as clutter only", object_id)
-        save_object(out_dir, object_id, mesh, grasps)
+        save_object(out_dir, object_id, mesh, grasps, family)
     return object_id, lines
 
 
@@ -171,18 +195,19 @@ def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str]:
             continue
         # ACRONYM grasps are in the mesh's own frame; re-centring would move them, so keep the frame as is
         grasps, _, _ = read_acronym(path, mesh)
-        save_object(out_dir, object_id, mesh, grasps)
+        save_object(out_dir, object_id, mesh, grasps, family_from_id(object_id))  # ACRONYM: Category_hash_scale
         yield object_id
 
 
 def load_library_object(h5_path: Path) -> LibraryObject:
-    """Read one object (mesh, grasps, stable poses) back from the library; errors name the file."""
+    """Read one object (mesh, grasps, stable poses, family) back from the library; errors name the file."""
     open_h5(h5_path, "a library object file").close()  # a clear error for a file h5py cannot open
     try:
         grasps, mesh_file, _ = read_acronym(h5_path)
         with h5py.File(h5_path, "r") as f:
             poses = np.asarray(f["object/stable_poses"])
             probs = np.asarray(f["object/stable_probs"])
+            family = read_family(f, h5_path.stem)
     except (KeyError, OSError) as err:
         raise ValueError(f"{h5_path}: expected a library object file (ACRONYM grasps plus object/stable_poses "
                          f"and object/stable_probs), reading it failed ({err})") from err
@@ -191,10 +216,45 @@ def load_library_object(h5_path: Path) -> LibraryObject:
         mesh = trimesh.load(mesh_path, force="mesh", process=False)
     except Exception as err:  # noqa: BLE001 - trimesh raises many types for a bad file; all mean "unreadable"
         raise ValueError(f"{mesh_path}: expected the PLY mesh of {h5_path.name}, could not read it ({err})") from err
-    return LibraryObject(h5_path.stem, mesh, grasps, poses, probs)
+    return LibraryObject(h5_path.stem, mesh, grasps, poses, probs, family)
 
 
-def load_library(out_dir: Path, split: str | None = None) -> list[LibraryObject]:
-    """All library objects under ``out_dir`` (optionally one split), sorted by id for determinism."""
-    paths = sorted(Path(out_dir).glob("*.h5"))
-    return [load_library_object(p) for p in paths if split is None or split_of(p.stem) == split]
+def read_family(f: h5py.File, object_id: str) -> str:
+    """``object/family`` of an open library file; files written before it was recorded name it by id prefix."""
+    if "object/family" not in f:
+        return family_from_id(object_id)
+    value = f["object/family"][()]
+    return value.decode() if isinstance(value, bytes) else str(value)
+
+
+def library_families(out_dir: Path) -> dict[str, str]:
+    """Object id → family of every object under ``out_dir``, sorted by id (reads only the family records)."""
+    families = {}
+    for path in sorted(Path(out_dir).glob("*.h5")):
+        with open_h5(path, "a library object file") as f:
+            families[path.stem] = read_family(f, path.stem)
+    return families
+
+
+def dataset_holdout(out_dir: Path) -> tuple[str, ...]:
+    """The held-out families recorded in the ``meta.json`` of the data set whose ``objects`` is ``out_dir``."""
+    from ..files import read_json_object
+
+    meta = Path(out_dir).parent / "meta.json"
+    if not meta.exists():
+        return ()
+    config = read_json_object(meta, "the data set record (config, seed, tsgrasp version)", ("config",))["config"]
+    return tuple(config.get("holdout_family", ()))
+
+
+def load_library(out_dir: Path, split: str | None = None,
+                 holdout: tuple[str, ...] | None = None) -> list[LibraryObject]:
+    """All library objects under ``out_dir`` (optionally one split), sorted by id for determinism.
+
+    Objects of a ``holdout`` family are test objects; by default the held-out families are those of the data
+    set ``out_dir`` belongs to (its ``meta.json``), so every reader splits a data set's objects alike.
+    """
+    holdout = dataset_holdout(out_dir) if holdout is None else holdout
+    families = library_families(out_dir)
+    return [load_library_object(Path(out_dir) / f"{oid}.h5") for oid, family in families.items()
+            if split is None or object_split(oid, family, holdout) == split]

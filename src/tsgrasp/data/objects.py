@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import hashlib
 import logging
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import trimesh
+
+from .families import FAMILIES, procedural_family
 
 log = logging.getLogger(__name__)
 
@@ -26,6 +28,18 @@ def split_of(object_id: str, fractions: tuple[float, float, float] = (0.8, 0.1, 
     u = int(hashlib.sha1(object_id.encode()).hexdigest()[:12], 16) / float(16**12)
     edges = np.cumsum(fractions)
     return SPLITS[min(int(np.searchsorted(edges, u, side="right")), 2)]
+
+
+def object_split(object_id: str, family: str, holdout: tuple[str, ...] = ()) -> str:
+    """The split of an object: ``test`` for a held-out family (``--holdout-family``), else by its id hash."""
+    return "test" if family in holdout else split_of(object_id)
+
+
+def family_from_id(object_id: str) -> str:
+    """The family an id names by its prefix (``mug_0_00012`` → ``mug``, ACRONYM's ``Mug_<hash>_<scale>`` →
+    ``Mug``); ids without one → ``mesh``. For library files written before families were recorded."""
+    head, _, _ = object_id.partition("_")
+    return head if head and not head.isdigit() and head != object_id else "mesh"
 
 
 @dataclass(frozen=True)
@@ -42,108 +56,6 @@ class ObjectConfig:
     def __post_init__(self) -> None:
         if not 0 < self.min_extent < self.max_extent:
             raise ValueError(f"need 0 < min_extent < max_extent, got {self.min_extent}, {self.max_extent}")
-
-
-# -- procedural families. Each maker takes a Generator and returns a watertight mesh in metres. --------
-
-
-def make_box(rng: np.random.Generator) -> trimesh.Trimesh:
-    return trimesh.creation.box(extents=rng.uniform([0.03, 0.03, 0.03], [0.07, 0.15, 0.2]))
-
-
-def make_cylinder(rng: np.random.Generator) -> trimesh.Trimesh:
-    return trimesh.creation.cylinder(radius=rng.uniform(0.015, 0.035), height=rng.uniform(0.05, 0.2), sections=32)
-
-
-def make_capsule(rng: np.random.Generator) -> trimesh.Trimesh:
-    return trimesh.creation.capsule(height=rng.uniform(0.03, 0.12), radius=rng.uniform(0.015, 0.033))
-
-
-def make_sphere(rng: np.random.Generator) -> trimesh.Trimesh:
-    return trimesh.creation.icosphere(subdivisions=3, radius=rng.uniform(0.02, 0.036))
-
-
-def make_superquadric(rng: np.random.Generator) -> trimesh.Trimesh:
-    """Convex superellipsoid (exponents in (0.3, 1.8]): hull of its parametric surface."""
-    a = rng.uniform([0.015, 0.02, 0.02], [0.035, 0.06, 0.09])
-    e1, e2 = rng.uniform(0.3, 1.8, size=2)
-    eta, omega = np.meshgrid(np.linspace(-np.pi / 2, np.pi / 2, 24), np.linspace(-np.pi, np.pi, 48))
-
-    def spow(x: np.ndarray, e: float) -> np.ndarray:
-        return np.sign(x) * np.abs(x) ** e
-
-    pts = np.stack(
-        [
-            a[0] * spow(np.cos(eta), e1) * spow(np.cos(omega), e2),
-            a[1] * spow(np.cos(eta), e1) * spow(np.sin(omega), e2),
-            a[2] * spow(np.sin(eta), e1),
-        ],
-        axis=-1,
-    ).reshape(-1, 3)
-    return trimesh.convex.convex_hull(pts)
-
-
-def make_convex_hull(rng: np.random.Generator) -> trimesh.Trimesh:
-    pts = rng.normal(size=(rng.integers(8, 30), 3)) * rng.uniform([0.01, 0.02, 0.02], [0.025, 0.05, 0.07])
-    return trimesh.convex.convex_hull(pts)
-
-
-def make_mug(rng: np.random.Generator) -> trimesh.Trimesh:
-    r, h = rng.uniform(0.03, 0.045), rng.uniform(0.07, 0.11)
-    wall = rng.uniform(0.004, 0.008)
-    body = trimesh.creation.cylinder(radius=r, height=h, sections=40)
-    cavity = trimesh.creation.cylinder(radius=r - wall, height=h, sections=40).apply_translation([0, 0, wall + 1e-3])
-    handle = trimesh.creation.torus(major_radius=h * 0.3, minor_radius=rng.uniform(0.005, 0.008))
-    handle.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
-    handle.apply_translation([r + h * 0.18, 0, 0])
-    return trimesh.boolean.union([trimesh.boolean.difference([body, cavity]), handle])
-
-
-def make_bowl(rng: np.random.Generator) -> trimesh.Trimesh:
-    r = rng.uniform(0.05, 0.08)
-    wall = rng.uniform(0.005, 0.01)
-    outer = trimesh.creation.icosphere(subdivisions=3, radius=r)
-    inner = trimesh.creation.icosphere(subdivisions=3, radius=r - wall)
-    cut = trimesh.creation.box(extents=[3 * r, 3 * r, 2 * r]).apply_translation([0, 0, r * rng.uniform(0.7, 1.0)])
-    return trimesh.boolean.difference([outer, inner, cut])
-
-
-def make_bottle(rng: np.random.Generator) -> trimesh.Trimesh:
-    r, h = rng.uniform(0.025, 0.037), rng.uniform(0.1, 0.16)
-    neck_r, neck_h = r * rng.uniform(0.35, 0.5), rng.uniform(0.03, 0.05)
-    body = trimesh.creation.cylinder(radius=r, height=h, sections=32)
-    shoulder = trimesh.creation.cone(radius=r, height=r * 1.2, sections=32).apply_translation([0, 0, h / 2 - 1e-3])
-    neck = trimesh.creation.cylinder(radius=neck_r, height=neck_h, sections=24)
-    neck.apply_translation([0, 0, h / 2 + r * 0.9 + neck_h / 2 - 0.01])
-    return trimesh.boolean.union([body, shoulder, neck])
-
-
-def make_bracket(rng: np.random.Generator) -> trimesh.Trimesh:
-    """L, T or U profile made of boxes, boolean-unioned."""
-    t = rng.uniform(0.012, 0.025)
-    length, depth = rng.uniform(0.06, 0.15), rng.uniform(0.02, 0.05)
-    arm = rng.uniform(0.04, 0.1)
-    shape = rng.choice(["L", "T", "U"])
-    base = trimesh.creation.box(extents=[length, depth, t])
-    parts = [base]
-    xs = {"L": [-length / 2 + t / 2], "T": [0.0], "U": [-length / 2 + t / 2, length / 2 - t / 2]}[shape]
-    for x in xs:
-        parts.append(trimesh.creation.box(extents=[t, depth, arm]).apply_translation([x, 0, arm / 2 - t / 2]))
-    return trimesh.boolean.union(parts)
-
-
-FAMILIES: dict[str, Callable[[np.random.Generator], trimesh.Trimesh]] = {
-    "box": make_box,
-    "cylinder": make_cylinder,
-    "capsule": make_capsule,
-    "sphere": make_sphere,
-    "superquadric": make_superquadric,
-    "hull": make_convex_hull,
-    "mug": make_mug,
-    "bowl": make_bowl,
-    "bottle": make_bottle,
-    "bracket": make_bracket,
-}
 
 
 def check_mesh(mesh: trimesh.Trimesh, name: str) -> str | None:
@@ -183,8 +95,7 @@ def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig, name: str = "mesh",
 
 def make_procedural(object_id: int, seed: int, cfg: ObjectConfig = ObjectConfig()) -> tuple[str, trimesh.Trimesh]:
     """Procedural object number ``object_id``: families cycle, shape parameters come from ``(seed, id)``."""
-    names = sorted(FAMILIES)
-    family = names[object_id % len(names)]
+    family = procedural_family(object_id)
     rng = np.random.default_rng([seed, object_id])
     for _ in range(10):
         mesh = fit_to_gripper(FAMILIES[family](rng), cfg, f"{family} {object_id}")

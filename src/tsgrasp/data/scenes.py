@@ -16,6 +16,7 @@ from shapely.geometry import MultiPoint
 
 from ..geometry import PandaGripper, transform_points
 from .grasps import ObjectGrasps, gripper_collides
+from .poses import compute_stable_poses  # noqa: F401 - re-exported: the library and benchmarks import it here
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +58,8 @@ class LibraryObject:
     grasps: ObjectGrasps
     stable_poses: np.ndarray  # (S, 4, 4) T_table_obj resting on z = 0
     stable_probs: np.ndarray  # (S,)
+    family: str = "mesh"
+    """Object family (``families.py``; a user mesh's folder; an ACRONYM category)."""
 
 
 @dataclass
@@ -73,16 +76,6 @@ class Scene:
     @property
     def widths(self) -> np.ndarray:
         return np.linalg.norm(self.contacts[:, 1] - self.contacts[:, 0], axis=-1)
-
-
-def compute_stable_poses(mesh: trimesh.Trimesh, min_prob: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
-    """Resting poses of ``mesh`` on z = 0 from its convex hull (cheap, and all that contact depends on)."""
-    hull = mesh.convex_hull
-    poses, probs = trimesh.poses.compute_stable_poses(hull, n_samples=1)
-    keep = probs > min_prob
-    if not keep.any():
-        keep = probs == probs.max()
-    return np.asarray(poses)[keep], np.asarray(probs)[keep] / probs[keep].sum()
 
 
 def table_mesh(cfg: SceneConfig) -> trimesh.Trimesh:

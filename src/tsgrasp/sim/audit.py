@@ -19,6 +19,7 @@ import h5py
 import numpy as np
 
 from ..data.library import load_library_object
+from ..data.objects import family_from_id
 from ..data.scenes import LibraryObject, SceneConfig, hits_table
 from .parts import DecompositionConfig, object_parts
 from .trial import TrialJob, TrialResult, run_jobs
@@ -53,10 +54,12 @@ class AuditConfig:
             raise ValueError("objects and scenes must be >= 0, grasps and workers >= 1")
 
 
-def family_of(object_id: str) -> str:
-    """The family an object id names: ``mug_0_00012`` → ``mug``; ids without a family prefix → ``mesh``."""
-    head, _, _ = object_id.partition("_")
-    return head if head and not head.isdigit() and head != object_id else "mesh"
+def family_of(object_id: str, library: dict[str, LibraryObject] | None = None) -> str:
+    """An object's family: the one its library file records (``object/family``) when ``library`` holds it,
+    else the one its id names (``mug_0_00012`` → ``mug``; ids without a family prefix → ``mesh``)."""
+    if library is not None and object_id in library:
+        return library[object_id].family
+    return family_from_id(object_id)
 
 
 def sim_object(root: Path, obj: LibraryObject, T_world_obj: np.ndarray, cfg: AuditConfig, i: int) -> SimObject:
@@ -165,7 +168,7 @@ def run_audit(cfg: AuditConfig, progress: Callable[[str, int, int], None] | None
     results = run_jobs(jobs, cfg.sim, cfg.workers, (lambda d, t: progress("trials", d, t)) if progress else None)
     rows: dict[str, list] = {"alone": [], "scenes": []}
     for (where, labels, owners), res in zip(meta, results, strict=True):
-        rows[where] += [(family_of(o), bool(lab), r) for o, lab, r in zip(owners, labels, res, strict=True)]
+        rows[where] += [(family_of(o, library), bool(lab), r) for o, lab, r in zip(owners, labels, res, strict=True)]
     return {"config": {"data": str(root), "objects": len(chosen), "grasps": cfg.grasps, "scenes": cfg.scenes,
                        "seed": cfg.seed},
             "alone": tally(rows["alone"]), "scenes": tally(rows["scenes"])}
