@@ -51,3 +51,32 @@ def test_look_at():
 def test_bad_config():
     with pytest.raises(ValueError, match="distance_range"):
         OrbitConfig(distance_range=(2.0, 1.0))
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(2, 6))
+def test_wrist_camera_approaches_its_target(seed, n):
+    from tsgrasp.geometry import ApproachConfig, sample_approach
+
+    cfg = ApproachConfig()
+    target = np.array([0.05, -0.1, 0.04])
+    poses = sample_approach(n, np.random.default_rng(seed), target, cfg)
+    assert poses.shape == (n, 4, 4)
+    dists = np.linalg.norm(poses[:, :3, 3] - target, axis=1)
+    shake = 4 * cfg.shake  # the sideways shake moves the camera a little off its sphere
+    assert 0.5 - shake <= dists[0] <= 0.8 + shake and 0.3 - shake <= dists[-1] <= 0.5 + shake
+    assert np.all(np.diff(dists) <= 2 * shake)  # closing in, never backing off beyond the shake
+    for T in poses:
+        check_rigid(T)
+        target_cam = transform_points(invert(T), target[None])[0]
+        # the target stays near the optical axis: pointing error of a few degrees, plus the shake
+        off_axis = math.degrees(math.atan2(np.linalg.norm(target_cam[:2]), target_cam[2]))
+        assert target_cam[2] > 0 and off_axis < 4 * cfg.pointing_std_deg + math.degrees(shake / 0.3)
+
+
+def test_wrist_config_is_checked():
+    from tsgrasp.geometry import ApproachConfig
+
+    with pytest.raises(ValueError, match="the camera approaches"):
+        ApproachConfig(start_distance_range=(0.3, 0.4), end_distance_range=(0.3, 0.6))
+    with pytest.raises(ValueError, match="fov_y_deg"):
+        ApproachConfig(fov_y_deg=200)

@@ -27,8 +27,18 @@ import torch
 from torch.utils.data import Dataset
 
 from ..files import resolve_inside
-from ..geometry import OrbitConfig, PinholeCamera, invert, points_to_latest_frame, sample_orbit, transform_points
+from ..geometry import (
+    ApproachConfig,
+    OrbitConfig,
+    PinholeCamera,
+    invert,
+    points_to_latest_frame,
+    sample_approach,
+    sample_orbit,
+    transform_points,
+)
 from .labels import label_points
+from .mix import view_target
 from .render import RenderConfig, render_trajectory, sample_points
 from .sensors import SENSORS
 from .shards import list_examples, open_h5, read_trajectory
@@ -48,15 +58,15 @@ class DatasetConfig:
     """Render a new random orbit of the stored scene in every epoch (seeded by seed, epoch and index)."""
     seed: int = 0
     """Seed of point sampling and of fresh trajectories."""
-    sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
+    sensor: Literal["none", "structured-light", "underwater-stereo", "random"] = "none"
     """Augment with a sensor model (``sensors.py``): applied to the clean render with fresh trajectories,
-    else on top of the stored depth."""
+    else on top of the stored depth; ``random`` draws none or one of the models per example (equal odds)."""
     workspace: tuple[float, float, float, float, float, float] | None = None
     """Keep only points inside this world box (x_min, y_min, z_min, x_max, y_max, z_max) before sampling."""
 
     def __post_init__(self) -> None:
-        if self.sensor != "none" and self.sensor not in SENSORS:
-            raise ValueError(f"sensor must be 'none' or one of {sorted(SENSORS)}, got {self.sensor!r}")
+        if self.sensor not in ("none", "random") and self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be 'none', 'random' or one of {sorted(SENSORS)}, got {self.sensor!r}")
         if self.frames < 1 or self.points_per_frame < 1:
             raise ValueError(f"frames and points_per_frame must be >= 1, got {self.frames}, {self.points_per_frame}")
         ws = self.workspace
@@ -68,17 +78,22 @@ class GraspDataset(Dataset):
     """Examples of one split of a generated data set directory."""
 
     def __init__(self, root: Path, split: str | None = "train", cfg: DatasetConfig = DatasetConfig(),
-                 render: RenderConfig = RenderConfig(), orbit: OrbitConfig = OrbitConfig()) -> None:
+                 render: RenderConfig = RenderConfig(), orbit: OrbitConfig = OrbitConfig(),
+                 wrist: ApproachConfig = ApproachConfig()) -> None:
         self.root, self.split, self.cfg, self.render, self.orbit = Path(root), split, cfg, render, orbit
+        self.wrist = wrist
         shards = sorted((self.root / "shards").glob("shard-*.h5"))
         if not shards:
             raise ValueError(f"no shards under {self.root}/shards; run `tsgrasp generate --out {self.root}` first")
         self.index: list[tuple[Path, str, str, int]] = []
+        self.tags: list[dict[str, str]] = []
+        """Per example: its ``split``, ``scene_type`` and ``trajectory`` kind (to split results by them)."""
         for path in shards:
-            for scene_key, traj_key, n in list_examples(path, split):
+            for scene_key, traj_key, n, tags in list_examples(path, split, with_tags=True):
                 if n < cfg.frames:
                     raise ValueError(f"{path}:{scene_key}/{traj_key} has {n} frames, fewer than frames={cfg.frames}")
                 self.index += [(path, scene_key, traj_key, start) for start in range(n - cfg.frames + 1)]
+                self.tags += [tags] * (n - cfg.frames + 1)
         self._files: dict[Path, h5py.File] = {}
         self._meshes = None
         self.epoch = 0
@@ -101,11 +116,18 @@ class GraspDataset(Dataset):
         path, scene_key, traj_key, start = self.index[i]
         rec = read_trajectory(self._file(path), scene_key, traj_key, slice(start, start + self.cfg.frames))
         rng = np.random.default_rng([self.cfg.seed, i])
-        sensor = SENSORS[self.cfg.sensor]() if self.cfg.sensor != "none" else None
         if self.cfg.fresh_trajectories:
             rng = np.random.default_rng([self.cfg.seed, 2, self.epoch, i])
-            rec["T_world_cams"] = sample_orbit(self.cfg.frames, rng, self.orbit)
+        sensor = pick_sensor(self.cfg.sensor, rng)
+        if self.cfg.fresh_trajectories:
             render = dataclasses.replace(self.render, noise_std=0.0) if sensor is not None else self.render
+            if rec["trajectory"] == "wrist":  # a wrist view is re-drawn as a wrist view, with its camera
+                target = view_target(rec["T_world_objs"], rng)
+                rec["T_world_cams"] = sample_approach(self.cfg.frames, rng, target, self.wrist)
+                render = dataclasses.replace(render, fov_y_deg=self.wrist.fov_y_deg)
+            else:
+                rec["T_world_cams"] = sample_orbit(self.cfg.frames, rng, self.orbit)
+            rec["K"] = render.camera.K
             rec["depth"] = render_trajectory(self.scene_mesh_of(rec), rec["T_world_cams"], rng, render)
         if sensor is not None:
             rec["depth"] = np.stack([sensor.apply(d, rng) for d in rec["depth"]])
@@ -126,7 +148,15 @@ class GraspDataset(Dataset):
                 path = resolve_inside(self.root / "objects", f"{oid}.h5", f"{self.root}/shards: object_ids")
                 self._meshes[oid] = load_library_object(path).mesh
             parts.append(self._meshes[oid].copy().apply_transform(T))
-        return trimesh.util.concatenate([*parts, table_mesh(SceneConfig())])
+        fixtures = [rec["bin"].mesh()] if rec.get("bin") is not None else []
+        return trimesh.util.concatenate([*parts, *fixtures, table_mesh(SceneConfig())])
+
+
+def pick_sensor(name: str, rng: np.random.Generator):
+    """The sensor model of ``DatasetConfig.sensor`` for one example (``random``: none or one of them)."""
+    if name == "random":
+        name = (["none", *sorted(SENSORS)])[int(rng.integers(len(SENSORS) + 1))]
+    return SENSORS[name]() if name != "none" else None
 
 
 def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dict[str, torch.Tensor]:

@@ -22,6 +22,7 @@ import multiprocessing as mp
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -29,8 +30,9 @@ import tsgrasp
 
 from ..atomic import clean_stale_temps, write_text_atomic
 from ..files import read_json_object
-from ..geometry import OrbitConfig, sample_orbit
+from ..geometry import ApproachConfig, OrbitConfig
 from .cache import library_dir, library_record, link_objects
+from .layouts import BinConfig, PileConfig
 from .library import (
     LibraryConfig,
     collect_logs,
@@ -41,9 +43,10 @@ from .library import (
     make_library_object,
     user_mesh_tasks,
 )
+from .mix import DISTRIBUTIONS, compose_scene, draw, sample_views
 from .objects import object_split, split_of
-from .render import RenderConfig, render_trajectory
-from .scenes import SceneConfig, build_scene, scene_mesh
+from .render import RayScene, RenderConfig, render_trajectory
+from .scenes import SceneConfig, scene_mesh
 from .shards import SceneRecord, TrajectoryRecord, open_h5, write_shard
 
 log = logging.getLogger(__name__)
@@ -73,10 +76,16 @@ class GenerateConfig:
     """Scenes use only objects of their own split (False: every object, e.g. to evaluate on your meshes)."""
     holdout_family: tuple[str, ...] = ()
     """Object families held out of training: all their objects are test objects (a generalisation test)."""
+    distribution: Literal["paper", "robot"] = "paper"
+    """Scene types and camera trajectories (``mix.py``): paper = objects apart on a table seen along 1.5–2.5 m
+    orbits (Eqs. 7–9); robot = tables, bins and piles, mostly approached by a wrist camera from 0.8 to 0.3 m."""
     library: LibraryConfig = LibraryConfig()
     scene: SceneConfig = SceneConfig()
+    bin: BinConfig = BinConfig()
+    pile: PileConfig = PileConfig()
     render: RenderConfig = RenderConfig()
     orbit: OrbitConfig = OrbitConfig()
+    wrist: ApproachConfig = ApproachConfig()
     split_fractions: tuple[float, float, float] = (0.8, 0.1, 0.1)
     """Train/val/test fractions of scenes (by index hash). Objects are always split 0.8/0.1/0.1 by id hash
     and a scene only uses objects of its own split, so `0 0 1` makes a test-only set of unseen objects."""
@@ -244,13 +253,15 @@ def make_scene(cfg: GenerateConfig, index: int, timings: dict[str, float]) -> Sc
     objects = _LIB.get(split, []) if cfg.object_split else [o for objs in _LIB.values() for o in objs]
     if not objects:  # check_splits refuses this before any work; never fall back to other splits' objects
         raise ValueError(f"scene {index} is in split {split!r}, which has no library objects")
-    scene = build_scene(objects, rng, cfg.scene)
+    mix = DISTRIBUTIONS[cfg.distribution]
+    scene = compose_scene(draw(mix.scenes, rng), objects, rng, cfg.scene, cfg.bin, cfg.pile)
     t1 = time.perf_counter()
-    mesh = scene_mesh(scene, cfg.scene)
+    rays = RayScene(scene_mesh(scene, cfg.scene))  # one ray structure for every trajectory of the scene
     trajs = []
     for _ in range(cfg.trajectories_per_scene):
-        poses = sample_orbit(cfg.frames, rng, cfg.orbit)
-        trajs.append(TrajectoryRecord(render_trajectory(mesh, poses, rng, cfg.render), poses, cfg.render.camera.K))
+        kind = draw(mix.trajectories, rng)
+        poses, render = sample_views(kind, scene, rng, cfg)
+        trajs.append(TrajectoryRecord(render_trajectory(rays, poses, rng, render), poses, render.camera.K, kind))
     t2 = time.perf_counter()
     timings["scene"] = timings.get("scene", 0.0) + t1 - t0
     timings["render"] = timings.get("render", 0.0) + t2 - t1

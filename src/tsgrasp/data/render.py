@@ -44,19 +44,39 @@ class RenderConfig:
         return PinholeCamera.from_fov(self.width, self.height, self.fov_y_deg)
 
 
-def render_depth(mesh: trimesh.Trimesh, camera: PinholeCamera, T_world_cam: np.ndarray,
+class RayScene:
+    """A world-frame mesh as an embree scene, built once and cast at by every frame of a scene.
+
+    Rays go straight to embree with the pixel directions of ``PinholeCamera.pixel_rays`` (z = 1 in the camera
+    frame), so the hit distance along a ray *is* the depth: no hit points or normalisation are computed, which
+    made trimesh's ``intersects_location`` 3x slower for depth. Coordinates are shifted to the mesh's lowest
+    corner first (float32 precision, as trimesh does).
+    """
+
+    def __init__(self, mesh: trimesh.Trimesh) -> None:
+        from embreex import mesh_construction, rtcore_scene
+
+        self.origin = np.asarray(mesh.vertices, dtype=np.float64).min(axis=0)
+        self.scene = rtcore_scene.EmbreeScene()
+        mesh_construction.TriangleMesh(self.scene, (mesh.vertices - self.origin).astype(np.float32),
+                                       np.asarray(mesh.faces, dtype=np.int32))
+
+    def depth(self, camera: PinholeCamera, T_world_cam: np.ndarray, z_max: float = np.inf) -> np.ndarray:
+        """Noise-free depth ``(H, W)`` float32 metres seen from ``T_world_cam``; 0 where no surface is hit."""
+        R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
+        dirs = (camera.pixel_rays().reshape(-1, 3) @ R.T).astype(np.float32)
+        origins = np.broadcast_to((t - self.origin).astype(np.float32), dirs.shape)
+        hit = self.scene.run(np.ascontiguousarray(origins), dirs, output=1)
+        depth = np.where(hit["geomID"] >= 0, hit["tfar"], 0).astype(np.float32)
+        depth[depth > z_max] = 0.0
+        return depth.reshape(camera.height, camera.width)
+
+
+def render_depth(mesh: trimesh.Trimesh | RayScene, camera: PinholeCamera, T_world_cam: np.ndarray,
                  z_max: float = np.inf) -> np.ndarray:
     """Noise-free depth ``(H, W)`` float32 metres of ``mesh`` (world frame); 0 where no surface is hit."""
-    dirs_cam = camera.pixel_rays().reshape(-1, 3)
-    R, t = T_world_cam[:3, :3], T_world_cam[:3, 3]
-    dirs = dirs_cam @ R.T
-    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    origins = np.broadcast_to(t, dirs.shape)
-    locs, ray_idx, _ = mesh.ray.intersects_location(origins, dirs, multiple_hits=False)
-    depth = np.zeros(len(dirs_cam), dtype=np.float32)
-    depth[ray_idx] = (locs - t) @ R[:, 2]
-    depth[depth > z_max] = 0.0
-    return depth.reshape(camera.height, camera.width)
+    scene = mesh if isinstance(mesh, RayScene) else RayScene(mesh)
+    return scene.depth(camera, T_world_cam, z_max)
 
 
 def add_depth_noise(depth: np.ndarray, rng: np.random.Generator, std: float, clip: float) -> np.ndarray:
@@ -71,12 +91,14 @@ def add_depth_noise(depth: np.ndarray, rng: np.random.Generator, std: float, cli
     return noisy
 
 
-def render_trajectory(mesh: trimesh.Trimesh, T_world_cams: np.ndarray, rng: np.random.Generator,
+def render_trajectory(mesh: trimesh.Trimesh | RayScene, T_world_cams: np.ndarray, rng: np.random.Generator,
                       cfg: RenderConfig = RenderConfig()) -> np.ndarray:
-    """Noisy depth frames ``(T, H, W)`` float32 metres for poses ``T_world_cams (T, 4, 4)``."""
+    """Noisy depth frames ``(T, H, W)`` float32 metres for poses ``T_world_cams (T, 4, 4)`` (pass a
+    ``RayScene`` to reuse one scene's ray structure across trajectories)."""
     cam = cfg.camera
+    scene = mesh if isinstance(mesh, RayScene) else RayScene(mesh)
     return np.stack([
-        add_depth_noise(render_depth(mesh, cam, T, cfg.z_max), rng, cfg.noise_std, cfg.noise_clip)
+        add_depth_noise(scene.depth(cam, T, cfg.z_max), rng, cfg.noise_std, cfg.noise_clip)
         for T in T_world_cams
     ])
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import shapely
@@ -17,6 +18,9 @@ from shapely.geometry import MultiPoint
 from ..geometry import PandaGripper, transform_points
 from .grasps import ObjectGrasps, gripper_collides
 from .poses import compute_stable_poses  # noqa: F401 - re-exported: the library and benchmarks import it here
+
+if TYPE_CHECKING:
+    from .layouts import Bin
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +76,10 @@ class Scene:
     contacts: np.ndarray  # (W, 2, 3)
     grasp_object: np.ndarray  # (W,) index into object_ids
     meshes: list[trimesh.Trimesh] = field(default_factory=list, repr=False)
+    scene_type: str = "table"
+    """``table`` (objects apart at stable poses), ``bin`` (dropped into a bin) or ``pile`` (``layouts.py``)."""
+    bin: Bin | None = None
+    """The bin of a ``bin`` scene (a fixture: rendered and collision-checked, never grasped)."""
 
     @property
     def widths(self) -> np.ndarray:
@@ -123,8 +131,10 @@ def hits_table(T_world_grasp: np.ndarray, gripper: PandaGripper, allowance: floa
 
 
 def scene_grasps(placed: list[LibraryObject], poses: list[np.ndarray], rng: np.random.Generator,
-                 cfg: SceneConfig, gripper: PandaGripper) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Positive object grasps moved into the scene, minus those whose gripper hits the table or a neighbour."""
+                 cfg: SceneConfig, gripper: PandaGripper,
+                 fixture_points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positive object grasps moved into the scene, minus those whose gripper hits the table, a neighbour or
+    a fixture (``fixture_points (F, 3)``, world frame, e.g. a bin's surface)."""
     seeds = rng.integers(2**31, size=len(placed))
     surfaces = [
         transform_points(T, trimesh.sample.sample_surface(o.mesh, cfg.collision_points, seed=int(s))[0])
@@ -140,8 +150,9 @@ def scene_grasps(placed: list[LibraryObject], poses: list[np.ndarray], rng: np.r
         ok = ~hits_table(Tg, gripper, cfg.table_allowance)
         near = [j for j in range(len(placed)) if j != i and
                 np.linalg.norm(centres[j] - centres[i]) < radii[i] + radii[j] + reach]
-        if near and ok.any():
-            ok[ok] &= ~gripper_collides(Tg[ok], np.concatenate([surfaces[j] for j in near]), gripper, 0.0)
+        others = [surfaces[j] for j in near] + ([fixture_points] if fixture_points is not None else [])
+        if others and ok.any():
+            ok[ok] &= ~gripper_collides(Tg[ok], np.concatenate(others), gripper, 0.0)
         all_T.append(Tg[ok])
         all_c.append(transform_points(T, pos.contacts[ok]))
         all_i.append(np.full(int(ok.sum()), i))
@@ -162,8 +173,10 @@ def build_scene(library: list[LibraryObject], rng: np.random.Generator, cfg: Sce
 
 
 def scene_mesh(scene: Scene, cfg: SceneConfig = SceneConfig(), with_table: bool = True) -> trimesh.Trimesh:
-    """All placed objects (and the table) as one world-frame mesh, for rendering."""
+    """All placed objects (and the table and a bin) as one world-frame mesh, for rendering."""
     parts = [m.copy().apply_transform(T) for m, T in zip(scene.meshes, scene.T_world_objs, strict=True)]
+    if scene.bin is not None:
+        parts.append(scene.bin.mesh())
     if with_table:
         parts.append(table_mesh(cfg))
     return trimesh.util.concatenate(parts)

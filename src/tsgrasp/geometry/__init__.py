@@ -25,13 +25,14 @@ from .se3 import (
     rotate_vectors,
     transform_points,
 )
-from .trajectory import OrbitConfig, look_at, orbit_pose, sample_orbit
+from .trajectory import ApproachConfig, OrbitConfig, look_at, orbit_pose, sample_approach, sample_orbit
 
 __all__ = [
     "CONTROL_POINTS",
     "PANDA_DEPTH",
     "PANDA_MAX_WIDTH",
     "SYMMETRIC_CONTROL_POINTS",
+    "ApproachConfig",
     "OrbitConfig",
     "PandaGripper",
     "PinholeCamera",
@@ -52,6 +53,7 @@ __all__ = [
     "orthonormalize",
     "points_to_latest_frame",
     "rotate_vectors",
+    "sample_approach",
     "sample_orbit",
     "transform_points",
 ]

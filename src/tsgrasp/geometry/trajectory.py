@@ -75,3 +75,79 @@ def sample_orbit(n_frames: int, rng: np.random.Generator, cfg: OrbitConfig = Orb
     step = math.radians(rng.normal(0.0, cfg.yaw_step_std_deg)) if cfg.yaw_step_std_deg > 0 else 0.0
     target = np.asarray(cfg.target, dtype=float)
     return np.stack([orbit_pose(target, distance, elevation, theta0 + i * step) for i in range(n_frames)])
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """Wrist-camera trajectories: a camera on the arm (or in the hand) closing in on a target, the views a robot
+    sees before a grasp, unlike the paper's distant orbits. Angles in degrees where the name says so."""
+
+    start_distance_range: tuple[float, float] = (0.5, 0.8)
+    """Camera distance to the target at the first frame, uniform, metres."""
+    end_distance_range: tuple[float, float] = (0.3, 0.5)
+    """Distance at the last frame, uniform, metres (never farther than the start: the camera approaches)."""
+    elevation_deg_range: tuple[float, float] = (35.0, 90.0)
+    """Elevation of the viewing direction above the horizontal, uniform, degrees."""
+    yaw_step_std_deg: float = 3.0
+    """Std of the per-frame azimuth step (the arm also swings sideways), degrees; one step per trajectory."""
+    roll_deg_range: tuple[float, float] = (-180.0, 180.0)
+    """Camera roll about its optical axis (the wrist's rotation), uniform, degrees, one per trajectory."""
+    shake: float = 0.005
+    """Std of a per-frame sideways offset of the camera (hand-held shake, arm vibration), metres."""
+    pointing_std_deg: float = 1.5
+    """Std of a per-frame error in where the camera points, degrees."""
+    fov_y_deg: float = 58.0
+    """Vertical field of view of the wrist camera (RealSense D4xx depth: 58°), degrees."""
+
+    def __post_init__(self) -> None:
+        for name in ("start_distance_range", "end_distance_range", "roll_deg_range"):
+            lo, hi = getattr(self, name)
+            if lo > hi or (name != "roll_deg_range" and lo <= 0):
+                raise ValueError(f"{name} must satisfy 0 < lo <= hi, got {getattr(self, name)}")
+        if self.end_distance_range[1] > self.start_distance_range[1]:
+            raise ValueError(f"end_distance_range {self.end_distance_range} must not reach beyond "
+                             f"start_distance_range {self.start_distance_range}: the camera approaches")
+        lo, hi = self.elevation_deg_range
+        if not -90 <= lo <= hi <= 90:
+            raise ValueError(f"elevation_deg_range must lie in [-90, 90] with lo <= hi, got {(lo, hi)}")
+        if min(self.yaw_step_std_deg, self.shake, self.pointing_std_deg) < 0:
+            raise ValueError("yaw_step_std_deg, shake and pointing_std_deg must be >= 0")
+        if not 5 <= self.fov_y_deg <= 150:
+            raise ValueError(f"fov_y_deg must be in [5, 150], got {self.fov_y_deg}")
+
+
+def small_rotation(rng: np.random.Generator, std_rad: float) -> np.ndarray:
+    """A random rotation ``(3, 3)`` by an angle ~ |N(0, std)| about a uniformly random axis (Rodrigues)."""
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    angle = rng.normal(0.0, std_rad)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + math.sin(angle) * K + (1 - math.cos(angle)) * K @ K
+
+
+def sample_approach(n_frames: int, rng: np.random.Generator, target: np.ndarray,
+                    cfg: ApproachConfig = ApproachConfig()) -> np.ndarray:
+    """One approaching trajectory of ``n_frames`` poses ``T_world_cam (n_frames, 4, 4)`` towards ``target``.
+
+    The distance falls linearly from a start to an end distance, the azimuth steps by a constant Δθ, the
+    camera rolls by one angle about its optical axis, and every frame gets a little shake and pointing error.
+    """
+    if n_frames < 1:
+        raise ValueError(f"n_frames must be >= 1, got {n_frames}")
+    start = rng.uniform(*cfg.start_distance_range)
+    end = min(rng.uniform(*cfg.end_distance_range), start)
+    elevation = math.radians(rng.uniform(*cfg.elevation_deg_range))
+    theta0 = rng.uniform(0.0, 2 * math.pi)
+    step = math.radians(rng.normal(0.0, cfg.yaw_step_std_deg)) if cfg.yaw_step_std_deg > 0 else 0.0
+    roll = math.radians(rng.uniform(*cfg.roll_deg_range))
+    c, s = math.cos(roll), math.sin(roll)
+    R_roll = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    target = np.asarray(target, dtype=float)
+    poses = []
+    for i in range(n_frames):
+        distance = start + (end - start) * (i / (n_frames - 1) if n_frames > 1 else 1.0)
+        T = orbit_pose(target, distance, elevation, theta0 + i * step)
+        T[:3, :3] = T[:3, :3] @ R_roll @ small_rotation(rng, math.radians(cfg.pointing_std_deg))
+        T[:3, 3] += T[:3, :2] @ rng.normal(0.0, cfg.shake, size=2)  # sideways in the image plane
+        poses.append(T)
+    return np.stack(poses)
