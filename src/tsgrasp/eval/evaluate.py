@@ -184,6 +184,20 @@ def command_for(cfg, prefix: str = "") -> list[str]:
     return out
 
 
+def generate_command(root: Path) -> str | None:
+    """The ``tsgrasp generate`` command that made a data set with default settings, from its meta.json
+    (None when the set used settings the short form cannot state, e.g. a mesh directory)."""
+    try:
+        c = json.loads((Path(root) / "meta.json").read_text())["config"]
+    except (OSError, ValueError, KeyError):
+        return None
+    if c.get("library", {}).get("mesh_dir") or c.get("library", {}).get("acronym_dir"):
+        return None
+    split = " ".join(str(f) for f in c["split_fractions"])
+    return (f"tsgrasp generate --out DIR --scenes {c['scenes']} --frames {c['frames']} "
+            f"--trajectories-per-scene {c['trajectories_per_scene']} --split-fractions {split} --seed {c['seed']}")
+
+
 def hash_dataset(root: Path) -> str:
     """SHA-256 over the data set's meta.json and shards (names and bytes), in sorted order."""
     h = hashlib.sha256()
@@ -254,7 +268,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         yield "physics trials", k + 1, len(jobs), None
     results = summarize(stats, ths, bound, cfg, n, n_points, n_pos)
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
-                             "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)])}
+                             "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
+                             "generate_command": generate_command(ds.root), "threads": torch.get_num_threads()}
     if cfg.consistency.enabled:
         table: dict = {}
         for done, total, table in consistency_rmse(ds, methods, min(cfg.consistency.scenes, n), cfg):  # noqa: B007

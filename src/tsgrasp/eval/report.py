@@ -164,8 +164,12 @@ def write_report(results: dict, out: Path) -> Path:
         "",
         "![inference time](inference_time.png)",
         "",
-        "Inference time covers raw points to decoded grasps (voxelization and kernel-map hashing included), "
-        f"mean ± std over the frames after {cfg['warmup']} warm-up frames, in one process on this machine"
+        "Time per frame covers raw points to selected grasps (voxelization, kernel maps, network, decoding and the "
+        "streaming API's selection; for CGN its resampling, not its own FPS selection; the nn-spread entry adds "
+        "the separately timed spreading of CGN's confidences to every point), mean ± std over the frames after "
+        f"{cfg['warmup']} warm-up frames, in one process on this machine"
+        + (f" with {results['provenance']['threads']} torch thread(s)" if "threads" in results.get("provenance", {})
+           else "")
         + ("." if min_timed(results) >= MIN_TIMED_FRAMES else f"; fewer than {MIN_TIMED_FRAMES} timed frames are "
            "flagged as too few to trust."),
     ]
@@ -181,6 +185,8 @@ def write_report(results: dict, out: Path) -> Path:
             f"Test data `{prov['data']}` (SHA-256 of meta.json + shards `{prov['data_sha256']}`), seed {prov['seed']}, "
             f"{prov['scenes']} scenes. Without `--data`, `tsgrasp evaluate` generates the test set from the seed.",
         ]
+        if prov.get("generate_command"):
+            lines += ["", f"The test data were made by `{prov['generate_command']}`."]
     if (out / "clutter.md").exists():
         lines += ["", "Clutter removal in physics: [clutter.md](clutter.md)."]
     if "consistency" in results:
