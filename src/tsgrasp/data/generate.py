@@ -65,7 +65,11 @@ class GenerateConfig:
     trajectories_per_scene: int = 2
     """Independent camera orbits rendered per scene (each is one training example)."""
     workers: int = 1
-    """Worker processes."""
+    """Worker processes (with --backend ray and no --ray-address: CPUs of the local Ray instance)."""
+    backend: Literal["local", "ray"] = "local"
+    """Where the shard tasks run: local worker processes, or Ray tasks (optional extra ``ray``)."""
+    ray_address: str | None = None
+    """Ray cluster to run on (``auto``, ``HOST:PORT``, ``ray://HOST:10001``); none starts a local instance."""
     seed: int = 0
     """Seed of everything: objects, scenes, trajectories, noise."""
     scenes_per_shard: int = 10
@@ -125,7 +129,7 @@ class Progress:
 
 
 # fields that may change between runs on one data set: where it lives, how it is computed, how far it goes
-RESUME_FREE = ("out", "workers", "preview", "scenes")
+RESUME_FREE = ("out", "workers", "preview", "scenes", "backend", "ray_address")
 
 
 def comparable(config: dict) -> dict[str, object]:
@@ -351,7 +355,11 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
         if done:
             yield Progress("shards", done, cfg.n_shards, skipped=True)
         objects_dir = str(cfg.out / "objects")
-        if cfg.workers > 1:
+        if cfg.backend == "ray":
+            from .ray_backend import run_shards
+
+            results = run_shards(cfg, todo)
+        elif cfg.workers > 1:
             pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(objects_dir, cfg.holdout_family))
             results = pool.imap_unordered(_shard_task, [(cfg, s) for s in todo])
         else:
