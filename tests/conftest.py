@@ -38,6 +38,7 @@ def tiny_config(out: Path, **overrides) -> GenerateConfig:
     """A data set small enough for unit tests: few objects, few candidates, small images."""
     base = dict(
         out=out, scenes=3, frames=2, trajectories_per_scene=1, scenes_per_shard=2, seed=3,
+        split_fractions=(0.8, 0.0, 0.2),  # 3 scenes have no val scene; generation refuses a split left empty
         library=LibraryConfig(n_objects=10, grasps=GraspSamplerConfig(n_candidates=300)),
         render=RenderConfig(width=96, height=96),
     )

@@ -57,7 +57,7 @@ def test_holdout_names_must_exist_and_need_the_object_split(tmp_path, tiny_datas
 
 def test_data_sets_share_a_cached_library(tmp_path):
     lib = LibraryConfig(n_objects=4, seed=11, cache=tmp_path / "cache", grasps=GraspSamplerConfig(n_candidates=100))
-    a = tiny_config(tmp_path / "a", scenes=1, seed=1, library=lib, object_split=False)
+    a = tiny_config(tmp_path / "a", scenes=1, seed=1, library=lib, object_split=False, split_fractions=(1.0, 0.0, 0.0))
     run(a)
     made = {p.name: p.stat().st_mtime_ns for p in (a.out / "objects").glob("*.h5")}
     assert len(made) == 4 and (a.out / "objects").is_symlink()
@@ -76,7 +76,7 @@ def test_a_cache_directory_recording_another_library_is_refused(tmp_path):
     import json
 
     lib = LibraryConfig(n_objects=2, cache=tmp_path / "cache", grasps=GraspSamplerConfig(n_candidates=50))
-    cfg = tiny_config(tmp_path / "a", scenes=1, library=lib, object_split=False)
+    cfg = tiny_config(tmp_path / "a", scenes=1, library=lib, object_split=False, split_fractions=(1.0, 0.0, 0.0))
     run(cfg)
     record = (cfg.out / "objects").resolve() / "library.json"
     edited = json.loads(record.read_text())

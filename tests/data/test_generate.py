@@ -175,7 +175,8 @@ def test_generate_from_a_real_acronym_layout_tree(tmp_path):
         f["object/scale"] = 0.01
         f["grasps/transforms"] = T
         f["grasps/qualities/flex/object_in_gripper"] = np.array([1, 1])
-    cfg = tiny_config(tmp_path / "out", scenes=1, library=LibraryConfig(acronym_dir=root), object_split=False)
+    cfg = tiny_config(tmp_path / "out", scenes=1, library=LibraryConfig(acronym_dir=root), object_split=False,
+                      split_fractions=(1.0, 0.0, 0.0))
     for _ in generate(cfg):
         pass
     lib = load_library(cfg.out / "objects")
@@ -267,3 +268,22 @@ def test_a_split_without_objects_is_refused_not_filled_from_other_splits(tmp_pat
     with pytest.raises(ValueError, match=r"scenes of split \['test'\] need objects of that split"):
         list(generate(cfg))
     assert not list((out / "shards").glob("*.h5"))
+
+
+def test_a_set_too_small_for_its_splits_is_refused_before_any_work(tmp_path):
+    """3 scenes at 0.8/0.1/0.1 made a set without val or test scenes; `tsgrasp evaluate` failed later."""
+    from dataclasses import replace
+
+    cfg = replace(tiny_config(tmp_path / "small"), split_fractions=(0.8, 0.1, 0.1))
+    with pytest.raises(ValueError, match=r"3 scenes at --split-fractions 0.8 0.1 0.1 give no val scene .*"
+                                         r"pass --scenes 11 \(the fewest .* --seed 3\), or make a set without it: "
+                                         r"--split-fractions 0.9 0 0.1"):
+        list(generate(cfg))
+    assert not cfg.out.exists()  # refused before anything was written
+    with pytest.raises(ValueError, match="give no val and no test scene"):
+        list(generate(replace(cfg, scenes=1)))
+    # the suggested fix is accepted
+    from tsgrasp.data.generate import check_scene_splits
+
+    check_scene_splits(replace(cfg, scenes=11))
+    check_scene_splits(replace(cfg, split_fractions=(0.9, 0.0, 0.1)))

@@ -48,7 +48,6 @@ def test_acronym_mesh_paths_stay_inside_the_tree(tmp_path):
 
 def test_mesh_import_runs_on_workers_with_progress_and_named_logs(tmp_path, caplog):
     import logging
-    from dataclasses import replace
 
     from tsgrasp.data.generate import generate
     from tsgrasp.data.grasps import GraspSamplerConfig
@@ -61,7 +60,8 @@ def test_mesh_import_runs_on_workers_with_progress_and_named_logs(tmp_path, capl
     trimesh.creation.cylinder(radius=0.03, height=0.1).export(meshes / "can.stl")
     trimesh.creation.box(extents=[50.0, 60.0, 80.0]).export(meshes / "crate_mm.obj")  # millimetres read as m
     lib = LibraryConfig(mesh_dir=meshes, grasps=GraspSamplerConfig(n_candidates=100))
-    cfg = replace(tiny_config(tmp_path / "out", scenes=1, object_split=False, library=lib), workers=2)
+    cfg = tiny_config(tmp_path / "out", scenes=1, object_split=False, library=lib, split_fractions=(1.0, 0.0, 0.0),
+                      workers=2)
     progress = []
     with caplog.at_level(logging.WARNING):
         for p in generate(cfg):

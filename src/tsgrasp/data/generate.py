@@ -44,7 +44,7 @@ from .library import (
     user_mesh_tasks,
 )
 from .mix import DISTRIBUTIONS, compose_scene, draw, sample_views
-from .objects import object_split, split_of
+from .objects import SPLITS, object_split, split_of
 from .render import RayScene, RenderConfig, render_trajectory
 from .scenes import SceneConfig, scene_mesh
 from .shards import SceneRecord, TrajectoryRecord, open_h5, write_shard
@@ -177,6 +177,33 @@ def check_meta(cfg: GenerateConfig) -> None:
 
 def scene_split(cfg: GenerateConfig, index: int) -> str:
     return split_of(f"scene-{cfg.seed}-{index}", cfg.split_fractions)
+
+
+def check_scene_splits(cfg: GenerateConfig) -> None:
+    """Refuse, before anything is written, a data set too small to give each split of nonzero fraction a scene:
+    `tsgrasp evaluate` and validation would only find out that there is no test or val scene after the run."""
+    wanted = {s for s, f in zip(SPLITS, cfg.split_fractions, strict=True) if f > 0}
+    have = {scene_split(cfg, i) for i in range(cfg.scenes)}
+    empty = [s for s in SPLITS if s in wanted - have]
+    if not empty:
+        return
+    enough, seen = None, set(have)
+    for n in range(cfg.scenes + 1, 100_000):
+        seen.add(scene_split(cfg, n - 1))
+        if wanted <= seen:
+            enough = n
+            break
+    keep = [s for s in SPLITS if s in wanted and s not in empty]
+    # the empty splits' share goes to the first split that has scenes, so the suggestion sums to 1
+    moved = {s: f for s, f in zip(SPLITS, cfg.split_fractions, strict=True) if s not in empty}
+    moved[keep[0]] += sum(f for s, f in zip(SPLITS, cfg.split_fractions, strict=True) if s in empty)
+    without = " ".join(f"{moved.get(s, 0.0):g}" for s in SPLITS)
+    fractions = " ".join(f"{f:g}" for f in cfg.split_fractions)
+    more = (f"pass --scenes {enough} (the fewest that give every split a scene with --seed {cfg.seed})" if enough
+            else "pass more --scenes")
+    raise ValueError(f"{cfg.scenes} scenes at --split-fractions {fractions} give no {' and no '.join(empty)} scene "
+                     f"(a scene's split is drawn from a hash of its index): {more}, or make a set without it: "
+                     f"--split-fractions {without}")
 
 
 def check_splits(cfg: GenerateConfig) -> None:
@@ -337,6 +364,9 @@ def import_mesh_dir(cfg: GenerateConfig, pool: mp.pool.Pool | None, objects_dir:
 
 def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     """Run generation, yielding a ``Progress`` after each object and shard (so callers can draw bars)."""
+    if (cfg.out / "meta.json").exists():
+        check_meta(cfg)  # resuming: a changed config is the clearer refusal
+    check_scene_splits(cfg)  # before a new set writes anything
     cfg.out.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(cfg.out)
     check_meta(cfg)
