@@ -14,6 +14,7 @@ filling) are warm-up. Sections:
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
+                                [--sections precision,busy,train]
 
 ``--quick``: 7 frames, fewer repetitions, no paper-width decoder comparison. ``--decoder`` adds the full
 vs newest-frame-restricted decoder comparison (``SparseUNet.forward_rows``).
@@ -242,6 +243,7 @@ def main() -> None:
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
+    ap.add_argument("--sections", default="precision,busy,train", help="comma-separated subset to run")
     args = ap.parse_args()
     if args.quick:
         args.frames, args.busy_frames = min(args.frames, 7), min(args.busy_frames, 5)
@@ -254,9 +256,13 @@ def main() -> None:
     for name in models:
         if name not in available():
             print(f"{name}: no shipped weights, untrained {MODELS[name]} preset")
-    precision_section(models, rec, scene, args)
-    busy_section(models, rec, args)
-    train_section(rec, scene, 2 if args.quick else 3)
+    sections = set(args.sections.split(","))
+    if "precision" in sections:
+        precision_section(models, rec, scene, args)
+    if "busy" in sections:
+        busy_section(models, rec, args)
+    if "train" in sections:
+        train_section(rec, scene, 2 if args.quick else 3)
     if args.decoder:
         decoder_section(rec, args.points)
 
