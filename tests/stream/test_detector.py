@@ -44,7 +44,9 @@ def run(detector: GraspDetector, depths, poses):
 def test_stream_equals_offline_windows():
     model = tiny_model(4)
     depths, poses = clip()
-    det = GraspDetector(model, DetectorConfig(selection=ALL), keep_dense=True)
+    # one thread on both sides: threads="auto" would pick the count from the machine's load, and a different
+    # count sums in another order (seen once as a 4e-4 difference on a loaded machine)
+    det = GraspDetector(model, DetectorConfig(selection=ALL, threads=1), keep_dense=True)
     results = run(det, depths, poses)
     # offline: the last full window, fused by hand, through the plain batched forward
     pts = [CAM.depth_to_points(d, 0.05, 6.0) for d in depths[-4:]]
@@ -52,8 +54,13 @@ def test_stream_equals_offline_windows():
     fused = [transform_points(T_latest @ T, p.astype(np.float64)) for p, T in zip(pts, poses[-4:], strict=True)]
     points = torch.from_numpy(np.concatenate(fused)).float()
     frame = torch.cat([torch.full((len(p),), t) for t, p in enumerate(pts)])
-    with torch.no_grad():
-        out = model.forward_points(points, torch.zeros_like(frame), frame)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with torch.no_grad():
+            out = model.forward_points(points, torch.zeros_like(frame), frame)
+    finally:
+        torch.set_num_threads(threads)
     offline = torch.sigmoid(out["logit"][frame == 3]).numpy()
     dense = results[-1].all_confidences
     np.testing.assert_allclose(np.sort(dense), np.sort(offline), atol=1e-5)
