@@ -7,7 +7,7 @@ import trimesh
 from tsgrasp.eval.clutter import ClutterConfig, on_table
 from tsgrasp.eval.consistency import ConsistencyConfig
 from tsgrasp.eval.evaluate import EvaluateConfig, command_for, load_methods, run_evaluation
-from tsgrasp.eval.metrics import labels_at, thresholds
+from tsgrasp.eval.metrics import calibration_counts, expected_calibration_error, labels_at, thresholds
 from tsgrasp.eval.physics import PhysicsEvalConfig, success_at_k
 from tsgrasp.eval.report import at_threshold, write_clutter_report
 from tsgrasp.sim import TrialResult
@@ -79,3 +79,13 @@ def test_clutter_protocol_runs_and_reports(tmp_path):
     assert "| tsgrasp-4 |" in path.read_text()
     assert (cfg.out / "clutter.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((cfg.out / "clutter.json").read_text())["protocol"] == "clutter"
+
+
+def test_expected_calibration_error_is_zero_when_calibrated_and_the_gap_otherwise():
+    rng = np.random.default_rng(0)
+    conf = rng.uniform(0, 1, 200_000)
+    calibrated = rng.uniform(0, 1, conf.shape) < conf
+    assert expected_calibration_error(calibration_counts(conf, calibrated)) < 0.01
+    overconfident = np.full(1000, 0.9), np.r_[np.ones(300, bool), np.zeros(700, bool)]
+    assert expected_calibration_error(calibration_counts(*overconfident)) == pytest.approx(0.6)
+    assert np.isnan(expected_calibration_error(np.zeros((10, 3))))

@@ -63,7 +63,10 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
         assert 0 <= ph["success@1"] <= 1 and 0 <= ph["success@10"] <= 1
         assert sum(ph["outcomes"].values()) == ph["trials"]
     assert "physics" not in results["methods"]["contact-graspnet (nn-spread)"]
-    assert "## Physics" in text and "## Reproduce" in text
+    assert "## Physics" in text and "## Reproduce" in text and "## Calibration" in text
+    assert (cfg.out / "reliability.png").read_bytes()[:4] == b"\x89PNG"
+    for m in results["methods"].values():
+        assert np.asarray(m["reliability"]).shape == (10, 3)
     prov = results["provenance"]
     assert len(prov["data_sha256"]) == 64 and prov["command"].startswith("tsgrasp evaluate --data ")
     # deterministic for a seed

@@ -35,7 +35,15 @@ from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
 from .methods import Method
-from .metrics import coverage_counts, coverage_upper_bound, labels_at, pr_counts, thresholds
+from .metrics import (
+    calibration_counts,
+    coverage_counts,
+    coverage_upper_bound,
+    expected_calibration_error,
+    labels_at,
+    pr_counts,
+    thresholds,
+)
 from .physics import PhysicsEvalConfig, SceneObjects, frame_job, success_at_k
 
 log = logging.getLogger(__name__)
@@ -97,12 +105,14 @@ class MethodStats:
     pr: np.ndarray
     cov: np.ndarray
     times: list[float] = field(default_factory=list)
+    calib: np.ndarray = field(default_factory=lambda: np.zeros((10, 3)))
     physics: list = field(default_factory=list)
 
     def add(self, conf: np.ndarray, labels: np.ndarray, points: np.ndarray, contacts: np.ndarray,
             ths: np.ndarray, seconds: float) -> None:
         self.pr += pr_counts(conf, labels, ths)
         self.cov += coverage_counts(points, conf, contacts, ths)
+        self.calib += calibration_counts(conf, labels, len(self.calib))
         self.times.append(seconds)
 
 
@@ -320,6 +330,7 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
             "ap": average_precision_from_curve(precision, recall),
             "precision": precision.tolist(), "recall": recall.tolist(), "coverage": coverage.tolist(),
             "time_mean_s": float(t.mean()), "time_std_s": float(t.std()), "time_n": len(t),
+            "ece": expected_calibration_error(s.calib), "reliability": s.calib.tolist(),
         }
         if s.physics:
             out["methods"][name]["physics"] = success_at_k(s.physics, cfg.physics.top_k)

@@ -98,3 +98,23 @@ def coverage_upper_bound(points: np.ndarray, gt_contacts: np.ndarray, radius: fl
     """Contacts with any observed point within ``radius`` (what a perfect predictor could cover), and total."""
     c = coverage_counts(points, np.ones(len(np.asarray(points).reshape(-1, 3))), gt_contacts, np.array([0.5]), radius)
     return int(c[0, 0]), int(c[0, 1])
+
+
+def calibration_counts(conf: np.ndarray, label: np.ndarray, n_bins: int = 10) -> np.ndarray:
+    """Per confidence bin ``(n_bins, 3)``: points, summed confidence, positives (summed over frames later)."""
+    conf = np.asarray(conf, dtype=np.float64).reshape(-1)
+    label = np.asarray(label, dtype=np.float64).reshape(-1)
+    b = np.minimum((conf * n_bins).astype(np.int64), n_bins - 1)
+    out = np.zeros((n_bins, 3))
+    np.add.at(out, b, np.stack([np.ones_like(conf), conf, label], axis=1))
+    return out
+
+
+def expected_calibration_error(counts: np.ndarray) -> float:
+    """ECE = Σ_b (n_b / N) · |positive rate_b − mean confidence_b| from ``calibration_counts``."""
+    n = counts[:, 0]
+    if n.sum() == 0:
+        return float("nan")
+    used = n > 0
+    gap = np.abs(counts[used, 2] / n[used] - counts[used, 1] / n[used])
+    return float((n[used] * gap).sum() / n.sum())

@@ -130,6 +130,8 @@ def write_report(results: dict, out: Path) -> Path:
     plot_pr(results, out / "precision_recall.png")
     plot_sc(results, out / "success_coverage.png")
     plot_timing(results, out / "inference_time.png")
+    if all("reliability" in m for m in results["methods"].values()):
+        plot_reliability(results, out / "reliability.png")
     write_curves_csv(results, out / "curves.csv")
     rows = summary_rows(results)
     write_text_atomic(out / "metrics.json", json.dumps(finite_json({"summary": rows, **results}), indent=1))
@@ -174,6 +176,7 @@ def write_report(results: dict, out: Path) -> Path:
            "flagged as too few to trust."),
     ]
     lines += physics_section(results)
+    lines += calibration_section(results)
     prov = results.get("provenance")
     if prov:
         lines += [
@@ -284,3 +287,37 @@ def write_clutter_report(results: dict, out: Path) -> Path:
     path = out / "clutter.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+def plot_reliability(results: dict, path: Path) -> Path:
+    """Reliability diagram: positive rate against mean confidence per confidence bin, with each ECE."""
+    fig, ax = plt.subplots(figsize=(5.5, 4.5))
+    ax.plot([0, 1], [0, 1], color="gray", ls=":", label="calibrated")
+    for name, m in results["methods"].items():
+        c = np.asarray(m["reliability"], dtype=float)
+        used = c[:, 0] > 0
+        ax.plot(c[used, 1] / c[used, 0], c[used, 2] / c[used, 0], marker="o", color=COLORS.get(name),
+                label=f"{name} (ECE {number(m['ece'], 3, 'no points')})")
+    ax.set(xlabel="mean confidence in bin", ylabel="share of positive points", xlim=(0, 1), ylim=(0, 1),
+           title="Reliability (10 confidence bins)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    return save_figure(fig, path)
+
+
+def calibration_section(results: dict) -> list[str]:
+    rows = [(n, m) for n, m in results["methods"].items() if "ece" in m]
+    if not rows:
+        return []
+    lines = ["", "## Calibration", "",
+             "Expected calibration error over 10 confidence bins at each method's scored points (0 = a confidence "
+             "of c means a share c of positives); `threshold=0.5` in the streaming API means what it says only "
+             "for a calibrated model.", "", "| method | ECE | points with confidence ≥ 0.5 | their positive share |",
+             "|---|---|---|---|"]
+    for name, m in rows:
+        c = np.asarray(m["reliability"], dtype=float)
+        hi = c[len(c) // 2 :]
+        share = number(hi[:, 2].sum() / hi[:, 0].sum() if hi[:, 0].sum() else float("nan"), 3,
+                       "no point reached 0.5")
+        lines.append(f"| {name} | {number(m['ece'], 3, 'no scored points')} | {int(hi[:, 0].sum())} | {share} |")
+    return lines + ["", "![reliability](reliability.png)"]
