@@ -1,72 +1,86 @@
-"""Data-generation throughput: four-frame examples per hour on this machine, with a per-stage breakdown.
+"""Data-generation throughput: the object stage per object and four-frame examples per hour, by stage.
 
-Part 1 times each stage in this process (1 core) on the same objects and scenes:
-objects (mesh making), grasps (antipodal labelling), placement (+ scene grasp filtering), render,
-labels (point sampling + KD-tree labels, done when an example is read), write (HDF5 shard).
-Part 2 runs the real ``generate`` with --workers 2 end to end and reports wall-clock examples per hour.
+Part 1 times the object stage in this process (1 thread) per step: mesh making, grasp labelling (antipodal
+sampling + gripper collision test), stable poses, writing the object files; two objects of every family.
+Part 2 times the scene stage per step on that library: scene layout (placement or settling, plus the scene
+grasp filter), rendering, the shard write, and the labels a training example computes when it is read.
+Part 3 runs the real ``generate`` with ``--workers`` processes on a library built beforehand (shared through
+``--library.cache``, so the object stage is excluded) and reports wall-clock examples per hour.
 
-    python benchmarks/data_generation.py [--scenes 20] [--workers 2]
+    python benchmarks/data_generation.py [--scenes 40] [--workers 2] [--distribution paper|robot]
+
+The load average is printed before and after: other processes on the machine slow every number.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 from tsgrasp.data.dataset import DatasetConfig, make_example
+from tsgrasp.data.families import FAMILIES, procedural_family
 from tsgrasp.data.generate import GenerateConfig, generate
 from tsgrasp.data.grasps import sample_object_grasps
-from tsgrasp.data.library import LibraryConfig
+from tsgrasp.data.layouts import BinConfig, PileConfig
+from tsgrasp.data.library import LibraryConfig, save_object
+from tsgrasp.data.mix import DISTRIBUTIONS, compose_scene, draw, sample_views
 from tsgrasp.data.objects import make_procedural
-from tsgrasp.data.render import RenderConfig, render_trajectory
-from tsgrasp.data.scenes import LibraryObject, SceneConfig, build_scene, compute_stable_poses, scene_mesh
+from tsgrasp.data.poses import compute_stable_poses
+from tsgrasp.data.render import RayScene, render_trajectory
+from tsgrasp.data.scenes import LibraryObject, SceneConfig, scene_mesh
 from tsgrasp.data.shards import SceneRecord, TrajectoryRecord, write_shard
-from tsgrasp.geometry import sample_orbit
 
 
-def time_stages(n_objects: int, n_scenes: int, trajs: int, frames: int) -> dict[str, float]:
-    t = {k: 0.0 for k in ("objects", "grasps", "placement", "render", "labels", "write")}
+def time_objects(n_objects: int, out: Path) -> tuple[dict[str, float], list[LibraryObject]]:
+    t = dict.fromkeys(("mesh", "grasps", "stable poses", "files"), 0.0)
     lib = []
     for i in range(n_objects):
         t0 = time.perf_counter()
         oid, mesh = make_procedural(i, 0)
         t1 = time.perf_counter()
-        grasps = sample_object_grasps(mesh, np.random.default_rng(i))
-        poses, probs = compute_stable_poses(mesh)
+        grasps = sample_object_grasps(mesh, np.random.default_rng([0, 7, i]))
         t2 = time.perf_counter()
-        t["objects"] += t1 - t0
-        t["grasps"] += t2 - t1
-        lib.append(LibraryObject(oid, mesh, grasps, poses, probs))
-    render = RenderConfig()
+        poses, probs = compute_stable_poses(mesh)
+        t3 = time.perf_counter()
+        save_object(out, oid, mesh, grasps, procedural_family(i), (poses, probs))
+        t4 = time.perf_counter()
+        for k, dt in zip(t, (t1 - t0, t2 - t1, t3 - t2, t4 - t3), strict=True):
+            t[k] += dt
+        lib.append(LibraryObject(oid, mesh, grasps, poses, probs, procedural_family(i)))
+    return t, lib
+
+
+def time_scenes(lib: list[LibraryObject], n_scenes: int, trajs: int, cfg: GenerateConfig) -> dict[str, float]:
+    t = dict.fromkeys(("layout", "render", "write", "labels (at read)"), 0.0)
+    mix = DISTRIBUTIONS[cfg.distribution]
     records = []
     for s in range(n_scenes):
         rng = np.random.default_rng(s)
         t0 = time.perf_counter()
-        scene = build_scene(lib, rng, SceneConfig())
+        scene = compose_scene(draw(mix.scenes, rng), lib, rng, SceneConfig(), BinConfig(), PileConfig())
         t1 = time.perf_counter()
-        mesh = scene_mesh(scene)
+        rays = RayScene(scene_mesh(scene))
         trajectories = []
         for _ in range(trajs):
-            poses = sample_orbit(frames, rng)
-            trajectories.append(TrajectoryRecord(render_trajectory(mesh, poses, rng, render), poses, render.camera.K))
+            kind = draw(mix.trajectories, rng)
+            poses, render = sample_views(kind, scene, rng, cfg)
+            trajectories.append(TrajectoryRecord(render_trajectory(rays, poses, rng, render), poses, render.camera.K,
+                                                 kind))
         t2 = time.perf_counter()
         for tr in trajectories:
-            rec = {
-                "depth": tr.depth,
-                "T_world_cams": tr.T_world_cams,
-                "K": tr.K,
-                "grasps": scene.grasps,
-                "contacts": scene.contacts,
-            }
-            make_example(rec, DatasetConfig(frames=frames), rng)
+            rec = {"depth": tr.depth, "T_world_cams": tr.T_world_cams, "K": tr.K, "grasps": scene.grasps,
+                   "contacts": scene.contacts}
+            make_example(rec, DatasetConfig(frames=cfg.frames), rng)
         t3 = time.perf_counter()
-        t["placement"] += t1 - t0
+        t["layout"] += t1 - t0
         t["render"] += t2 - t1
-        t["labels"] += t3 - t2
+        t["labels (at read)"] += t3 - t2
         records.append(SceneRecord(s, "train", scene, trajectories))
     with tempfile.TemporaryDirectory() as d:
         t0 = time.perf_counter()
@@ -76,73 +90,64 @@ def time_stages(n_objects: int, n_scenes: int, trajs: int, frames: int) -> dict[
     return t
 
 
-def end_to_end(scenes: int, workers: int, trajs: int, n_objects: int) -> tuple[float, float]:
-    with tempfile.TemporaryDirectory() as d:
-        cfg = GenerateConfig(
-            out=Path(d),
-            scenes=scenes,
-            workers=workers,
-            trajectories_per_scene=trajs,
-            scenes_per_shard=max(1, scenes // (2 * workers)),
-            library=LibraryConfig(n_objects=n_objects),
-        )
-        t0 = time.perf_counter()
-        t_lib = None
-        for p in generate(cfg):
-            if p.stage == "objects" and p.done == p.total:
-                t_lib = time.perf_counter() - t0
-        return t_lib or 0.0, time.perf_counter() - t0
+def end_to_end(cache: Path, out: Path, scenes: int, workers: int, trajs: int, n_objects: int,
+               distribution: str) -> float:
+    """Seconds of the scene stage of ``generate`` (the library is built first, outside the clock)."""
+    lib = LibraryConfig(n_objects=n_objects, cache=cache, seed=0)
+    base = dict(scenes=scenes, workers=workers, trajectories_per_scene=trajs, distribution=distribution,
+                scenes_per_shard=max(1, scenes // (4 * workers)), library=lib, object_split=False,
+                split_fractions=(1.0, 0.0, 0.0))
+    for _ in generate(GenerateConfig(out=out / "warm", **{**base, "scenes": 1})):
+        pass  # builds the cached library
+    t0 = time.perf_counter()
+    for _ in generate(GenerateConfig(out=out / "timed", **base)):
+        pass
+    return time.perf_counter() - t0
+
+
+def print_table(title: str, t: dict[str, float], units: dict[str, tuple[int, str]]) -> None:
+    print(f"\n{title}")
+    print(f"{'stage':<18}{'total s':>9}{'per unit':>12}  unit")
+    for k, v in t.items():
+        n, unit = units[k]
+        print(f"{k:<18}{v:>9.2f}{1000 * v / n:>9.1f} ms  per {unit}")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--objects", type=int, default=30)
-    ap.add_argument("--scenes", type=int, default=20)
+    ap.add_argument("--objects", type=int, default=2 * len(FAMILIES))
+    ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--trajectories", type=int, default=2)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--distribution", choices=sorted(DISTRIBUTIONS), default="paper")
     args = ap.parse_args()
+    torch.set_num_threads(1)
     frames = 4
-    t = time_stages(args.objects, args.scenes, args.trajectories, frames)
-    n_ex = args.scenes * args.trajectories
-    print(
-        f"\nPart 1 — one process, {args.objects} objects, {args.scenes} scenes x {args.trajectories} "
-        f"trajectories x {frames} frames, 300x300"
-    )
-    print(f"{'stage':<12}{'total s':>10}{'per unit':>14}  unit")
-    units = {
-        "objects": args.objects,
-        "grasps": args.objects,
-        "placement": args.scenes,
-        "render": n_ex,
-        "labels": n_ex,
-        "write": n_ex,
-    }
-    names = {
-        "objects": "object",
-        "grasps": "object",
-        "placement": "scene",
-        "render": "example",
-        "labels": "example",
-        "write": "example",
-    }
-    for k, v in t.items():
-        print(f"{k:<12}{v:>10.2f}{1000 * v / units[k]:>11.1f} ms  per {names[k]}")
-    per_example = (t["placement"] + t["render"] + t["write"]) / n_ex
-    print(
-        f"generation cost per example (library built once, labels at load time): {1000 * per_example:.0f} ms"
-        f" -> {3600 / per_example:,.0f} examples/hour/core"
-    )
+    print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; distribution {args.distribution}")
+    cfg = GenerateConfig(frames=frames, distribution=args.distribution)
+    with tempfile.TemporaryDirectory() as d:
+        t_obj, lib = time_objects(args.objects, Path(d))
+    print_table(f"Part 1 - object stage, one process, {args.objects} objects ({len(FAMILIES)} families)", t_obj,
+                dict.fromkeys(t_obj, (args.objects, "object")))
+    print(f"object stage: {sum(t_obj.values()) / args.objects:.3f} s per object")
 
-    t_lib, t_all = end_to_end(args.scenes, args.workers, args.trajectories, args.objects)
-    scenes_time = t_all - t_lib
-    print(
-        f"\nPart 2 — `generate` end to end with {args.workers} workers: library {t_lib:.1f} s "
-        f"({args.objects} objects), scenes {scenes_time:.1f} s for {n_ex} examples"
-    )
-    print(
-        f"throughput (scenes stage): {3600 * n_ex / scenes_time:,.0f} four-frame examples/hour; "
-        f"including the library: {3600 * n_ex / t_all:,.0f}/hour"
-    )
+    n_ex = args.scenes * args.trajectories
+    t = time_scenes(lib, args.scenes, args.trajectories, cfg)
+    units = {"layout": (args.scenes, "scene"), "render": (n_ex, "example"), "write": (n_ex, "example"),
+             "labels (at read)": (n_ex, "example")}
+    print_table(f"Part 2 - scene stage, one process, {args.scenes} scenes x {args.trajectories} trajectories x "
+                f"{frames} frames, 300x300", t, units)
+    per_example = (t["layout"] + t["render"] + t["write"]) / n_ex
+    print(f"generation cost per example (labels are computed when an example is read): {1000 * per_example:.0f} ms"
+          f" -> {3600 / per_example:,.0f} examples/hour/core")
+
+    with tempfile.TemporaryDirectory() as d:
+        wall = end_to_end(Path(d) / "cache", Path(d), args.scenes, args.workers, args.trajectories, args.objects,
+                          args.distribution)
+    print(f"\nPart 3 - `generate --workers {args.workers}` end to end on a cached {args.objects}-object library: "
+          f"{n_ex} examples in {wall:.1f} s")
+    print(f"throughput: {3600 * n_ex / wall:,.0f} four-frame examples/hour (objects excluded)")
+    print(f"load average {os.getloadavg()[0]:.2f} at the end")
 
 
 if __name__ == "__main__":

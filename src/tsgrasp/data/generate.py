@@ -362,6 +362,27 @@ def import_mesh_dir(cfg: GenerateConfig, pool: mp.pool.Pool | None, objects_dir:
                          "warnings above for each file's reason)")
 
 
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def worker_pool(ctx, workers: int, initializer=None, initargs: tuple = ()) -> mp.pool.Pool:
+    """A pool of single-threaded workers: spawned children read the BLAS/OpenMP thread variables when numpy
+    and torch load, before any initializer runs, so they are set to 1 while the pool starts (one worker per
+    core; a BLAS pool per worker would oversubscribe the cores)."""
+    import os
+
+    saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+    os.environ.update(dict.fromkeys(THREAD_VARIABLES, "1"))
+    try:
+        return ctx.Pool(workers, initializer=initializer, initargs=initargs)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
 def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     """Run generation, yielding a ``Progress`` after each object and shard (so callers can draw bars)."""
     if (cfg.out / "meta.json").exists():
@@ -373,7 +394,7 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     (cfg.out / "shards").mkdir(exist_ok=True)
     clean_stale_temps(cfg.out / "shards")
     ctx = mp.get_context("spawn")
-    pool = ctx.Pool(cfg.workers) if cfg.workers > 1 else None
+    pool = worker_pool(ctx, cfg.workers) if cfg.workers > 1 else None
     try:
         yield from build_library(cfg, pool)
         if pool is not None:
@@ -390,7 +411,7 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
 
             results = run_shards(cfg, todo)
         elif cfg.workers > 1:
-            pool = ctx.Pool(cfg.workers, initializer=_init_worker, initargs=(objects_dir, cfg.holdout_family))
+            pool = worker_pool(ctx, cfg.workers, _init_worker, (objects_dir, cfg.holdout_family))
             results = pool.imap_unordered(_shard_task, [(cfg, s) for s in todo])
         else:
             _init_worker(objects_dir, cfg.holdout_family)

@@ -143,7 +143,7 @@ def is_antipodal(contacts: np.ndarray, normals: np.ndarray, baseline: np.ndarray
 
 
 def gripper_collides(T_frame_grasp: np.ndarray, points: np.ndarray, gripper: PandaGripper, margin: float,
-                     width: float | None = None, chunk: int = 512) -> np.ndarray:
+                     width: float | None = None, chunk: int = 128) -> np.ndarray:
     """Whether each grasp ``(M, 4, 4)`` has any of ``points (P, 3)`` (same frame) inside its gripper boxes.
 
     The test is the hot loop of data generation. All gripper-frame coordinates of a chunk of grasps come

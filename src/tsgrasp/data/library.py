@@ -76,12 +76,14 @@ class LibraryConfig:
             raise ValueError("give mesh_dir or acronym_dir, not both")
 
 
-def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps, family: str) -> Path:
-    """Write mesh + grasp file (with ``object/family``) for one object atomically; returns the h5 path."""
+def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps, family: str,
+                stable: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
+    """Write mesh + grasp file (with ``object/family`` and the ``stable`` poses, computed when not given) for
+    one object atomically; returns the h5 path."""
     mesh_path = out_dir / f"{object_id}.ply"
     with atomic_path(mesh_path) as tmp:
         mesh.export(tmp, file_type="ply")
-    poses, probs = compute_stable_poses(mesh)
+    poses, probs = compute_stable_poses(mesh) if stable is None else stable
     h5_path = out_dir / f"{object_id}.h5"
     with atomic_path(h5_path) as tmp, h5py.File(tmp, "w") as f:
         fill_acronym(f, grasps, mesh_path.name)
