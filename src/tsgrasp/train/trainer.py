@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from torch import nn
-from torch.utils.data import DataLoader
 
 from ..data.dataset import GraspDataset, collate
 from ..eval.metrics import average_precision
 from ..precision import Precision, check_precision, resolve_precision
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
+from .loading import EpochBatches, WaitClock, make_loader
 from .presets import Preset, PresetName, get_preset
 from .tasks import build_task
 
@@ -62,8 +62,11 @@ class TrainConfig:
     """Validation examples per epoch (0 disables validation)."""
     val_every: int = 1
     """Epochs between validations."""
-    num_workers: int = 0
-    """DataLoader worker processes per rank."""
+    num_workers: int = 1
+    """DataLoader worker processes per rank; they persist across epochs and prepare batches while the model
+    steps (0: make each batch in the training process, between steps)."""
+    prefetch_factor: int = 2
+    """Batches each worker keeps ready ahead of the step."""
     seed: int = 0
     """Seed of initialisation, shuffling and dropout."""
     resume: bool = False
@@ -88,6 +91,9 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {v}")
         if self.checkpoint_every < 1 or self.log_every < 1 or self.val_every < 1:
             raise ValueError("checkpoint_every, log_every and val_every must be >= 1")
+        if self.num_workers < 0 or self.prefetch_factor < 1:
+            raise ValueError(f"need num_workers >= 0 and prefetch_factor >= 1, got {self.num_workers}, "
+                             f"{self.prefetch_factor}")
 
     @property
     def run_dir(self) -> Path:
@@ -262,23 +268,25 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     total = cfg.max_steps or preset.epochs * steps_per_epoch
     val: dict[str, float] = {}
     done = False
+    # one loader for the run (train/loading.py): its workers persist and prefetch; each index carries its
+    # epoch, since fresh orbits are seeded by epoch (so resuming renders the same views)
+    sampler = EpochBatches(lambda e: epoch_batches(len(train_ds), preset.batch_size, cfg.seed, e, rank, world))
+    loader = make_loader(train_ds, sampler, collate, cfg.num_workers, cfg.prefetch_factor, cfg.seed,
+                         pin_memory=device.type == "cuda")
+    clock = WaitClock()
     while not done and epoch < preset.epochs:
-        batches = epoch_batches(len(train_ds), preset.batch_size, cfg.seed, epoch, rank, world)
-        first = step - epoch * steps_per_epoch  # > 0 only when resuming mid-epoch
-        train_ds.set_epoch(epoch)  # fresh orbits are seeded by epoch, so resuming renders the same views
-        # a private generator: the loader must not draw from the global RNG, or a resumed run's dropout
-        # masks would differ from the uninterrupted run's
-        loader = DataLoader(train_ds, batch_sampler=batches[max(first, 0):], collate_fn=collate,
-                            num_workers=cfg.num_workers, generator=torch.Generator().manual_seed(cfg.seed + epoch))
-        for batch in loader:
+        sampler.start(epoch, step - epoch * steps_per_epoch)  # first batch > 0 only when resuming mid-epoch
+        for batch in clock.batches(loader):
             losses = model(to_device(batch, device))
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
             optimizer.step()
             step += 1
+            clock.tick()
             values = {k: float(v.detach()) for k, v in losses.items()}
             if logger is not None and step % cfg.log_every == 0:
-                logger.log("train", step, {**values, "lr": optimizer.param_groups[0]["lr"], "epoch": epoch})
+                logger.log("train", step, {**values, "lr": optimizer.param_groups[0]["lr"], "epoch": epoch,
+                                           "data_s": clock.wait, "step_s": clock.step})
             if rank == 0 and step % cfg.checkpoint_every == 0:
                 save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler)
             if on_step is not None and rank == 0:
@@ -296,7 +304,9 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
                     logger.log("val", step, {**val, "epoch": epoch})
                 if on_step is not None and val:
                     on_step(StepEvent(step, total, epoch, {}, val))
-    summary = {"steps": step, "epochs": epoch, "wall_s": time.time() - t_start, "world_size": world}
+            clock.restart()  # validation is not step time
+    summary = {"steps": step, "epochs": epoch, "wall_s": time.time() - t_start, "world_size": world,
+               "data_wait_share": clock.share}
     if rank == 0:
         val = validate(task, val_ds, cfg.val_examples, preset.batch_size, device)
         save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler, extra={**summary, **val})
