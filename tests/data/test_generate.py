@@ -287,3 +287,22 @@ def test_a_set_too_small_for_its_splits_is_refused_before_any_work(tmp_path):
 
     check_scene_splits(replace(cfg, scenes=11))
     check_scene_splits(replace(cfg, split_fractions=(0.9, 0.0, 0.1)))
+
+
+def test_a_set_made_before_new_fields_existed_still_resumes(tmp_path, tiny_dataset):
+    """meta.json of an older version lacks the fields added since; their defaults reproduce what it did."""
+    import json
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    meta = json.loads((cfg.out / "meta.json").read_text())
+    for key in ("distribution", "holdout_family", "wrist", "bin", "pile", "backend", "ray_address"):
+        del meta["config"][key]
+    del meta["config"]["library"]["seed"], meta["config"]["library"]["cache"]
+    (cfg.out / "meta.json").write_text(json.dumps(meta))
+    before = mtimes(cfg.out)
+    events = list(generate(cfg))
+    assert any(e.skipped for e in events) and mtimes(cfg.out) == before
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match=r"differs in \['distribution'\]"):
+        list(generate(replace(cfg, distribution="robot")))

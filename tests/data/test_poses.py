@@ -3,7 +3,7 @@ import pytest
 import trimesh
 
 from tsgrasp.data.objects import make_procedural
-from tsgrasp.data.poses import compute_stable_poses, edge_neighbours, solid_angles
+from tsgrasp.data.poses import compute_stable_poses, solid_angles
 
 
 def resting_height(mesh, T):
@@ -43,9 +43,19 @@ def test_solid_angles_cover_the_sphere():
     assert solid_angles(hull.triangles, np.zeros(3)).sum() == pytest.approx(4 * np.pi)
 
 
-def test_open_meshes_are_refused():
-    with pytest.raises(ValueError, match="expected a closed hull"):
-        edge_neighbours(np.array([[0, 1, 2]]))
+def test_flat_meshes_are_refused():
+    flat = trimesh.Trimesh([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], [[0, 1, 2], [1, 3, 2]])
+    with pytest.raises(ValueError, match=r"expected a solid object \(at least 4 vertices not in one plane\)"):
+        compute_stable_poses(flat)
+
+
+def test_hulls_trimesh_leaves_open_are_handled():
+    """trimesh's convex hull of some superquadrics had open edges (its vertex merging); qhull's never has."""
+    _, mesh = make_procedural(149, 0)
+    assert not mesh.convex_hull.is_watertight
+    poses, probs = compute_stable_poses(mesh)
+    assert len(poses) > 0 and probs.sum() == pytest.approx(1.0)
+    assert all(resting_height(mesh, T).min() == pytest.approx(0.0, abs=1e-9) for T in poses)
 
 
 @pytest.mark.parametrize("index", [1, 2, 7])  # bowl, box, mug

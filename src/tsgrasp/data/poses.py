@@ -5,8 +5,8 @@ projects inside it; otherwise the object topples across the edge the projection 
 neighbouring triangle, until it reaches a resting face. A resting face's probability is the solid angle,
 seen from the centre of mass, of all triangles that topple onto it (a uniformly random drop direction),
 summed over the coplanar triangles of one facet. This is the quasi-static model trimesh implements with a
-topple graph and sampling in Python; done as array operations it costs ~5 ms per object instead of
-~0.4 s (a sphere's or capsule's hull has thousands of triangles), a third of the object stage.
+topple graph and sampling in Python; done as array operations on qhull's hull it costs ~5 ms per object
+instead of ~0.4 s (a sphere's or capsule's hull has thousands of triangles), a third of the object stage.
 """
 
 from __future__ import annotations
@@ -26,31 +26,41 @@ def solid_angles(triangles: np.ndarray, origin: np.ndarray) -> np.ndarray:
     return 2 * np.arctan2(numer, denom)
 
 
-def edge_neighbours(faces: np.ndarray) -> np.ndarray:
-    """``(n, 3)``: the face across edge ``k`` of each face, edges ordered (v0 v1), (v1 v2), (v2 v0)."""
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
-    _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
-    if (counts != 2).any():
-        raise ValueError(f"expected a closed hull (every edge shared by two faces), got edge counts {set(counts)}")
-    order = np.argsort(inverse, kind="stable")  # the two face-edges of each unique edge are adjacent here
-    pair = order.reshape(-1, 2)
-    other = np.empty(len(edges), dtype=np.int64)
-    other[pair[:, 0]], other[pair[:, 1]] = pair[:, 1], pair[:, 0]
-    return (other // 3).reshape(-1, 3)
+def solid_hull(points: np.ndarray):
+    """scipy's convex hull of ``points`` (triangulated facets, outward plane equations, the facet across from
+    each corner); unlike ``trimesh.convex_hull``, whose vertex merging left a few superquadric hulls with open
+    edges, qhull's own triangulation is always closed."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    try:
+        return ConvexHull(np.asarray(points, dtype=np.float64), qhull_options="Qt")
+    except QhullError as err:
+        raise ValueError(f"expected a solid object (at least 4 vertices not in one plane), qhull failed: "
+                         f"{str(err).splitlines()[0]}") from err
+
+
+def hull_centre_of_mass(triangles: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    """Centre of mass ``(3,)`` of the solid convex hull bounded by ``triangles``, from tetrahedra on ``inside``."""
+    a, b, c = triangles[:, 0] - inside, triangles[:, 1] - inside, triangles[:, 2] - inside
+    volume = np.abs(np.einsum("ij,ij->i", a, np.cross(b, c)))
+    centroids = inside + (a + b + c) / 4
+    return (volume[:, None] * centroids).sum(0) / volume.sum()
 
 
 def topple_targets(triangles: np.ndarray, normals: np.ndarray, neighbours: np.ndarray,
                    com: np.ndarray, eps: float = 1e-9) -> np.ndarray:
-    """The resting face ``(n,)`` each face ends on (itself when the centre of mass projects inside it)."""
+    """The resting face ``(n,)`` each face ends on (itself when the centre of mass projects inside it);
+    ``neighbours[f, i]`` is the face across the edge opposite corner ``i`` of face ``f``."""
     v0, v1, v2 = triangles[:, 0], triangles[:, 1], triangles[:, 2]
     q = com - np.einsum("ij,ij->i", com - v0, normals)[:, None] * normals
-    # barycentric coordinates of q: lam[:, i] < 0 means q lies beyond the edge opposite vertex i
+    # barycentric coordinates of q: lam[:, i] < 0 means q lies beyond the edge opposite vertex i (the ratio
+    # of two signed areas, so a face wound against its normal gives the same coordinates)
     area = np.einsum("ij,ij->i", np.cross(v1 - v0, v2 - v0), normals)
     lam = np.stack([np.einsum("ij,ij->i", np.cross(vb - q, vc - q), normals) / area
                     for vb, vc in ((v1, v2), (v2, v0), (v0, v1))], axis=1)
     worst = lam.argmin(axis=1)
     resting = lam.min(axis=1) >= -eps
-    target = np.where(resting, np.arange(len(lam)), neighbours[np.arange(len(lam)), (worst + 1) % 3])
+    target = np.where(resting, np.arange(len(lam)), neighbours[np.arange(len(lam)), worst])
     for _ in range(int(np.ceil(np.log2(len(target) + 1))) + 2):  # pointer jumping: path length halves
         target = target[target]
     # a numerical cycle (faces toppling onto each other) cannot rest: each of its faces rests where it is
@@ -71,10 +81,11 @@ def rest_on_plane(normal: np.ndarray, vertices: np.ndarray, com: np.ndarray) -> 
 def compute_stable_poses(mesh: trimesh.Trimesh, min_prob: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
     """Resting poses ``T_table_obj (S, 4, 4)`` of ``mesh`` on z = 0 and their probabilities ``(S,)``, most
     likely first; poses below ``min_prob`` are dropped (the most likely one is always kept)."""
-    hull = mesh.convex_hull
-    triangles, normals = hull.triangles, hull.face_normals
-    com = hull.center_mass
-    target = topple_targets(triangles, normals, edge_neighbours(hull.faces), com)
+    hull = solid_hull(mesh.vertices)
+    triangles = hull.points[hull.simplices]
+    normals = hull.equations[:, :3]
+    com = hull_centre_of_mass(triangles, hull.points[hull.vertices].mean(axis=0))
+    target = topple_targets(triangles, normals, hull.neighbors, com)
     weight = np.bincount(target, weights=solid_angles(triangles, com), minlength=len(triangles))
     sinks = np.flatnonzero(weight > 0)
     # coplanar resting triangles (one facet, the projection on their shared edge) are one pose
@@ -84,5 +95,5 @@ def compute_stable_poses(mesh: trimesh.Trimesh, min_prob: float = 0.005) -> tupl
     first = sinks[first]
     order = np.argsort(-probs, kind="stable")
     keep = order[probs[order] > min_prob] if (probs > min_prob).any() else order[:1]
-    poses = np.stack([rest_on_plane(normals[first[g]], hull.vertices, com) for g in keep])
+    poses = np.stack([rest_on_plane(normals[first[g]], hull.points[hull.vertices], com) for g in keep])
     return poses, probs[keep] / probs[keep].sum()
