@@ -180,7 +180,7 @@ def test_generate_from_a_real_acronym_layout_tree(tmp_path):
     for _ in generate(cfg):
         pass
     lib = load_library(cfg.out / "objects")
-    assert [o.object_id for o in lib] == ["Box_abc_0.01"]
+    assert [o.object_id for o in lib] == ["Box_abc_0.01"] and lib[0].family == "Box"  # the ACRONYM category
     assert np.allclose(lib[0].mesh.extents, [0.04, 0.08, 0.1])
     assert lib[0].grasps.positives.transforms.shape == (1, 4, 4)  # the second grasp has no valid contacts
     assert shard_path(cfg.out, 0).exists()
