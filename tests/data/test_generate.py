@@ -306,3 +306,19 @@ def test_a_set_made_before_new_fields_existed_still_resumes(tmp_path, tiny_datas
 
     with pytest.raises(ValueError, match=r"differs in \['distribution'\]"):
         list(generate(replace(cfg, distribution="robot")))
+
+
+def test_a_set_of_an_older_generator_is_not_extended_with_different_scenes(tmp_path, tiny_dataset):
+    """The same seed makes other scenes since the stable-pose change: mixing them into an old set is refused."""
+    import json
+    from dataclasses import replace
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    meta = json.loads((cfg.out / "meta.json").read_text())
+    assert meta["format"] == 2
+    meta["format"] = 1
+    (cfg.out / "meta.json").write_text(json.dumps(meta))
+    list(generate(cfg))  # complete: opens and resumes as a no-op
+    assert json.loads((cfg.out / "meta.json").read_text())["format"] == 1  # the set keeps its own format
+    with pytest.raises(ValueError, match=r"made by an older generator \(format 1, now 2\).*2 missing shards"):
+        list(generate(replace(cfg, scenes=6)))

@@ -150,13 +150,20 @@ def comparable(config: dict) -> dict[str, object]:
     return flat
 
 
-def check_meta(cfg: GenerateConfig) -> None:
-    """Write ``meta.json`` or, when resuming, refuse a config that would mix two data sets or shrink one.
+FORMAT = 2
+"""Generator format: bumped when the same config and seed no longer make the same scenes (2: issue 15's stable
+poses and ray casting), so a set of an older format is never extended with scenes that differ from its own."""
+
+
+def check_meta(cfg: GenerateConfig) -> int:
+    """Write ``meta.json`` or, when resuming, refuse a config that would mix two data sets or shrink one;
+    returns the generator format the set was made with.
 
     A resumed run may use another path to the same directory, other workers, and more scenes (the set is
     extended); fewer scenes than ``meta.json`` records are refused, since the extra shards would stay.
     """
     meta_path = cfg.out / "meta.json"
+    made_by = FORMAT
     if meta_path.exists():
         old = read_json_object(meta_path, "the data set record (config, seed, tsgrasp version)", ("config",))
         before, now = comparable(old["config"]), comparable(cfg.to_json())
@@ -171,8 +178,19 @@ def check_meta(cfg: GenerateConfig) -> None:
             raise ValueError(f"{cfg.out} holds a data set of {recorded} scenes (meta.json); --scenes {cfg.scenes} "
                              f"would leave the other {recorded - cfg.scenes} on disk. Pass --scenes {recorded} (or "
                              "more, to extend it) to resume, or use a new --out directory")
-    meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": 1}
+        made_by = int(old.get("format", 1))
+    meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": made_by}
     write_text_atomic(meta_path, json.dumps(meta, indent=2, sort_keys=True))
+    return made_by
+
+
+def check_format(cfg: GenerateConfig, made_by: int, todo: list[int]) -> None:
+    """Refuse to add shards to a set made by an older generator: its scene ``i`` would differ from what the same
+    config and seed make now (a complete set still opens and resumes as a no-op)."""
+    if todo and made_by < FORMAT:
+        raise ValueError(f"{cfg.out} was made by an older generator (format {made_by}, now {FORMAT}) that placed "
+                         f"and rendered scenes differently; its {len(todo)} missing shards would not match the others. "
+                         "Generate the set anew in a new --out directory")
 
 
 def scene_split(cfg: GenerateConfig, index: int) -> str:
@@ -390,7 +408,7 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     check_scene_splits(cfg)  # before a new set writes anything
     cfg.out.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(cfg.out)
-    check_meta(cfg)
+    made_by = check_meta(cfg)
     (cfg.out / "shards").mkdir(exist_ok=True)
     clean_stale_temps(cfg.out / "shards")
     ctx = mp.get_context("spawn")
@@ -402,6 +420,7 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
             pool.join()
         check_splits(cfg)
         todo = [s for s in range(cfg.n_shards) if not shard_done(cfg, s)]
+        check_format(cfg, made_by, todo)
         done = cfg.n_shards - len(todo)
         if done:
             yield Progress("shards", done, cfg.n_shards, skipped=True)
