@@ -208,6 +208,14 @@ def generate_command(root: Path) -> str | None:
             f"--trajectories-per-scene {c['trajectories_per_scene']} --split-fractions {split} --seed {c['seed']}")
 
 
+def data_format(root: Path) -> int:
+    """The generator format a data set was written with (``meta.json``; 1 before formats were recorded)."""
+    try:
+        return int(json.loads((Path(root) / "meta.json").read_text()).get("format", 1))
+    except (OSError, ValueError):
+        return 1
+
+
 def hash_dataset(root: Path) -> str:
     """SHA-256 over the data set's meta.json and shards (names and bytes), in sorted order."""
     h = hashlib.sha256()
@@ -279,7 +287,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     results = summarize(stats, ths, bound, cfg, n, n_points, n_pos)
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
                              "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
-                             "generate_command": generate_command(ds.root), "threads": torch.get_num_threads()}
+                             "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
+                             "threads": torch.get_num_threads()}
     if cfg.consistency.enabled:
         table: dict = {}
         for done, total, table in consistency_rmse(ds, methods, min(cfg.consistency.scenes, n), cfg):  # noqa: B007

@@ -189,7 +189,12 @@ def write_report(results: dict, out: Path) -> Path:
             f"{prov['scenes']} scenes. Without `--data`, `tsgrasp evaluate` generates the test set from the seed.",
         ]
         if prov.get("generate_command"):
-            lines += ["", f"The test data were made by `{prov['generate_command']}`."]
+            from ..data.generate import FORMAT
+
+            fmt = prov.get("data_format", FORMAT)
+            differs = (f"; this tsgrasp writes format {FORMAT}, whose scenes differ for the same seed, so regenerating "
+                       "the same bytes needs a version that writes format " + str(fmt)) if fmt != FORMAT else ""
+            lines += ["", f"The test data were made by `{prov['generate_command']}` (generator format {fmt}{differs})."]
     if (out / "clutter.md").exists():
         lines += ["", "Clutter removal in physics: [clutter.md](clutter.md)."]
     if "consistency" in results:
