@@ -19,6 +19,7 @@ import dataclasses
 import hashlib
 import json
 import logging
+import os
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -288,7 +289,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
                              "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
-                             "threads": torch.get_num_threads()}
+                             "threads": torch.get_num_threads(), "load_average": os.getloadavg()[0]}
     if cfg.consistency.enabled:
         table: dict = {}
         for done, total, table in consistency_rmse(ds, methods, min(cfg.consistency.scenes, n), cfg):  # noqa: B007

@@ -172,6 +172,9 @@ def write_report(results: dict, out: Path) -> Path:
         f"{cfg['warmup']} warm-up frames, in one process on this machine"
         + (f" with {results['provenance']['threads']} torch thread(s)" if "threads" in results.get("provenance", {})
            else "")
+        + (f" (1-minute load average {results['provenance']['load_average']:.1f} at the end of the run: with other "
+           "processes running, these times are not representative; `benchmarks/` measures speed on an idle machine)"
+           if results.get("provenance", {}).get("load_average", 0) > 1.0 else "")
         + ("." if min_timed(results) >= MIN_TIMED_FRAMES else f"; fewer than {MIN_TIMED_FRAMES} timed frames are "
            "flagged as too few to trust."),
     ]
