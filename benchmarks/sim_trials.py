@@ -19,8 +19,7 @@ from tsgrasp.data.generate import GenerateConfig, generate
 from tsgrasp.data.grasps import GraspSamplerConfig
 from tsgrasp.data.library import LibraryConfig
 from tsgrasp.data.render import RenderConfig
-from tsgrasp.eval.physics import SceneObjects
-from tsgrasp.sim import GraspSimulator, SimConfig, SimObject, TrialJob, decompose, run_jobs
+from tsgrasp.sim import GraspSimulator, SceneObjects, SimConfig, SimObject, TrialJob, decompose, run_jobs
 from tsgrasp.sim.audit import stored_scenes
 
 

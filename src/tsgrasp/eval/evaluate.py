@@ -32,6 +32,7 @@ from ..data.dataset import DatasetConfig, GraspDataset
 from ..data.library import LibraryConfig
 from ..data.shards import read_trajectory
 from ..precision import Precision, check_precision, resolve_precision
+from ..sim import SceneObjects
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
@@ -45,7 +46,7 @@ from .metrics import (
     pr_counts,
     thresholds,
 )
-from .physics import PhysicsEvalConfig, SceneObjects, frame_job, success_at_k
+from .physics import PhysicsEvalConfig, frame_job, success_at_k
 
 log = logging.getLogger(__name__)
 

@@ -10,14 +10,11 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Literal
 
 import numpy as np
 
-from ..data.library import load_library_object
-from ..data.scenes import LibraryObject
-from ..sim import DecompositionConfig, SimConfig, SimObject, TrialJob, TrialResult, object_parts
+from ..sim import DecompositionConfig, SimConfig, SimObject, TrialJob, TrialResult
 from .methods import Prediction
 
 
@@ -44,29 +41,6 @@ class PhysicsEvalConfig:
             raise ValueError(f"top_k must hold positive integers, got {self.top_k}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
-
-
-class SceneObjects:
-    """Simulator objects of stored scenes, loading each library object and its convex parts once."""
-
-    def __init__(self, root: Path, parts: DecompositionConfig = DecompositionConfig()) -> None:
-        self.root, self.parts_cfg = Path(root), parts
-        self.objects: dict[str, LibraryObject] = {}
-        self.parts: dict[str, list[np.ndarray]] = {}
-
-    def library_object(self, object_id: str) -> LibraryObject:
-        if object_id not in self.objects:
-            self.objects[object_id] = load_library_object(self.root / "objects" / f"{object_id}.h5")
-        return self.objects[object_id]
-
-    def __call__(self, object_ids: list[str], T_world_objs: np.ndarray) -> list[SimObject]:
-        out = []
-        for i, (oid, T) in enumerate(zip(object_ids, T_world_objs, strict=True)):
-            if oid not in self.parts:
-                h5 = self.root / "objects" / f"{oid}.h5"
-                self.parts[oid] = object_parts(h5, self.library_object(oid).mesh, self.parts_cfg)
-            out.append(SimObject(f"{oid}#{i}", self.parts[oid], np.asarray(T, dtype=np.float64)))
-        return out
 
 
 def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig,

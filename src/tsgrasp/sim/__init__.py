@@ -6,13 +6,14 @@
 - ``audit``: physics success of a library's positive and negative labels (``tsgrasp audit``).
 """
 
-from .parts import DecompositionConfig, decompose, object_parts
+from .parts import DecompositionConfig, SceneObjects, decompose, object_parts
 from .trial import GraspSimulator, TrialJob, TrialResult, iter_jobs, run_jobs
 from .world import SimConfig, SimObject, scene_xml
 
 __all__ = [
     "DecompositionConfig",
     "GraspSimulator",
+    "SceneObjects",
     "SimConfig",
     "SimObject",
     "TrialJob",

@@ -21,9 +21,9 @@ import numpy as np
 from ..data.library import load_library_object
 from ..data.objects import family_from_id
 from ..data.scenes import LibraryObject, SceneConfig, hits_table
-from .parts import DecompositionConfig, object_parts
+from .parts import DecompositionConfig, SceneObjects
 from .trial import TrialJob, TrialResult, run_jobs
-from .world import SimConfig, SimObject
+from .world import SimConfig
 
 log = logging.getLogger(__name__)
 
@@ -62,16 +62,11 @@ def family_of(object_id: str, library: dict[str, LibraryObject] | None = None) -
     return family_from_id(object_id)
 
 
-def sim_object(root: Path, obj: LibraryObject, T_world_obj: np.ndarray, cfg: AuditConfig, i: int) -> SimObject:
-    parts = object_parts(root / "objects" / f"{obj.object_id}.h5", obj.mesh, cfg.parts)
-    return SimObject(f"{obj.object_id}#{i}", parts, T_world_obj)
-
-
 def pick(idx: np.ndarray, n: int, rng: np.random.Generator) -> np.ndarray:
     return np.sort(rng.choice(idx, size=min(n, len(idx)), replace=False)) if len(idx) else idx
 
 
-def alone_job(root: Path, obj: LibraryObject, cfg: AuditConfig, rng: np.random.Generator,
+def alone_job(sim_objects: SceneObjects, obj: LibraryObject, cfg: AuditConfig, rng: np.random.Generator,
               index: int) -> tuple[TrialJob, np.ndarray] | None:
     """Object ``obj`` alone at its most likely resting pose; sampled positives then negatives."""
     T = obj.stable_poses[int(np.argmax(obj.stable_probs))]
@@ -82,7 +77,7 @@ def alone_job(root: Path, obj: LibraryObject, cfg: AuditConfig, rng: np.random.G
     if len(pos) + len(neg) == 0:
         return None
     labels = np.r_[np.ones(len(pos), bool), np.zeros(len(neg), bool)]
-    job = TrialJob([sim_object(root, obj, T, cfg, 0)], Tg[np.r_[pos, neg]], None, cfg.seed, index * 10_000)
+    job = TrialJob(sim_objects([obj.object_id], T[None]), Tg[np.r_[pos, neg]], None, cfg.seed, index * 10_000)
     return job, labels
 
 
@@ -104,12 +99,11 @@ def stored_scenes(root: Path, n: int) -> list[dict]:
     return out
 
 
-def scene_job(root: Path, scene: dict, library: dict[str, LibraryObject], cfg: AuditConfig,
+def scene_job(sim_objects: SceneObjects, scene: dict, cfg: AuditConfig,
               rng: np.random.Generator, index: int) -> tuple[TrialJob, np.ndarray, list[str]] | None:
     """A stored scene: its positive scene grasps and object negatives moved into the scene."""
-    objs = [library[o] for o in scene["object_ids"]]
-    poses = scene["T_world_objs"]
-    sim_objs = [sim_object(root, o, T, cfg, i) for i, (o, T) in enumerate(zip(objs, poses, strict=True))]
+    objs = [sim_objects.library_object(o) for o in scene["object_ids"]]
+    sim_objs = sim_objects(scene["object_ids"], scene["T_world_objs"])
     grasps, labels, owners = [], [], []
     for i, (obj, T) in enumerate(zip(objs, scene["T_world_objs"], strict=True)):
         pos = pick(np.flatnonzero(scene["grasp_object"] == i), cfg.grasps, rng)
@@ -151,17 +145,15 @@ def run_audit(cfg: AuditConfig, progress: Callable[[str, int, int], None] | None
     rng = np.random.default_rng([cfg.seed, 31])
     chosen = [paths[i] for i in pick(np.arange(len(paths)), cfg.objects, rng)]
     library = {p.stem: load_library_object(p) for p in chosen}
+    sim_objects = SceneObjects(root, cfg.parts, library)  # scene objects join the shared dict as they load
     jobs, meta = [], []
     for k, (oid, obj) in enumerate(library.items()):
-        made = alone_job(root, obj, cfg, rng, k)
+        made = alone_job(sim_objects, obj, cfg, rng, k)
         if made is not None:
             jobs.append(made[0])
             meta.append(("alone", made[1], [oid] * len(made[1])))
     for k, scene in enumerate(stored_scenes(root, cfg.scenes)):
-        for oid in scene["object_ids"]:
-            if oid not in library:
-                library[oid] = load_library_object(root / "objects" / f"{oid}.h5")
-        made = scene_job(root, scene, library, cfg, rng, 1000 + k)
+        made = scene_job(sim_objects, scene, cfg, rng, 1000 + k)
         if made is not None:
             jobs.append(made[0])
             meta.append(("scenes", made[1], made[2]))

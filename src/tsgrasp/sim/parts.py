@@ -19,6 +19,9 @@ import numpy as np
 import trimesh
 
 from ..atomic import atomic_path
+from ..data.library import load_library_object
+from ..data.scenes import LibraryObject
+from .world import SimObject
 
 log = logging.getLogger(__name__)
 
@@ -121,3 +124,28 @@ def object_parts(h5_path: Path, mesh: trimesh.Trimesh,
     save_parts(path, parts)
     log.debug("%s: %d convex part(s)", Path(h5_path).stem, len(parts))
     return parts
+
+
+class SceneObjects:
+    """Simulator objects of a data set's scenes, loading each library object (unless given in ``objects``)
+    and its convex parts once."""
+
+    def __init__(self, root: Path, parts: DecompositionConfig = DecompositionConfig(),
+                 objects: dict[str, LibraryObject] | None = None) -> None:
+        self.root, self.parts_cfg = Path(root), parts
+        self.objects: dict[str, LibraryObject] = {} if objects is None else objects
+        self.parts: dict[str, list[np.ndarray]] = {}
+
+    def library_object(self, object_id: str) -> LibraryObject:
+        if object_id not in self.objects:
+            self.objects[object_id] = load_library_object(self.root / "objects" / f"{object_id}.h5")
+        return self.objects[object_id]
+
+    def __call__(self, object_ids: list[str], T_world_objs: np.ndarray) -> list[SimObject]:
+        out = []
+        for i, (oid, T) in enumerate(zip(object_ids, T_world_objs, strict=True)):
+            if oid not in self.parts:
+                h5 = self.root / "objects" / f"{oid}.h5"
+                self.parts[oid] = object_parts(h5, self.library_object(oid).mesh, self.parts_cfg)
+            out.append(SimObject(f"{oid}#{i}", self.parts[oid], np.asarray(T, dtype=np.float64)))
+        return out
