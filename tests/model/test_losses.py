@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import torch
 
 from tsgrasp.geometry import grasp_from_contact
@@ -63,3 +64,27 @@ def test_grasp_losses_are_minimal_for_a_perfect_prediction():
     out["approach"] = -out["approach"]
     worse = grasp_losses(p.view(1, 1, 6, 3), out, _batch_for(T_gt, p, labels))
     assert float(worse["adds"]) > 0.05
+
+
+def test_upper_edge_decoding_never_opens_narrower_than_a_width_of_its_bin():
+    w = torch.linspace(0.0, 0.0799, 2000)
+    upper = width_bin_values("upper")
+    assert (upper[width_to_bin(w)] >= w).all()
+    # the centre read-out is what issue 13 measured: a 7.8 mm object in bin 0 opened to 4 mm
+    assert float(width_bin_values("centre")[int(width_to_bin(torch.tensor([0.0078])))]) < 0.0078
+    assert np.isclose(float(upper[-1]), 0.08)
+
+
+def test_heads_read_widths_with_their_configured_decoding():
+    from tsgrasp.model.heads import GraspHeads, HeadConfig
+
+    torch.manual_seed(0)
+    feats = torch.randn(50, 8)
+    heads = {d: GraspHeads(HeadConfig(in_dim=8, hidden=8, width_decode=d)).eval() for d in ("upper", "centre")}
+    heads["centre"].load_state_dict(heads["upper"].state_dict())
+    out = {d: h(feats) for d, h in heads.items()}
+    k = out["upper"]["width_logits"].argmax(-1)
+    assert torch.equal(out["upper"]["width"], width_bin_values("upper")[k])
+    assert torch.equal(out["centre"]["width"], width_bin_values("centre")[k])
+    with pytest.raises(ValueError, match="width_decode"):
+        HeadConfig(width_decode="mean")

@@ -85,3 +85,17 @@ def test_truncated_weights_name_the_file(tmp_path):
         tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
     with pytest.raises(ValueError, match="resolves outside"):
         tsgrasp.load_pretrained("../tsgrasp-1", weights_dir=tmp_path / "sub")
+
+
+def test_a_shipped_temperature_divides_the_confidence_logits(tmp_path):
+    path = copy_shipped(tmp_path)
+    edit_record(path, lambda m: m.pop("calibration", None))
+    plain = tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+    edit_record(path, lambda m: m.update(calibration={"temperature": 2.0}))
+    scaled = tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+    assert plain.heads.temperature == 1.0 and scaled.heads.temperature == 2.0
+    feats = torch.randn(64, plain.heads.cfg.in_dim)
+    torch.testing.assert_close(scaled.heads(feats)["logit"], plain.heads(feats)["logit"] / 2)
+    edit_record(path, lambda m: m.update(calibration={"temperature": -1}))
+    with pytest.raises(ValueError, match=r"tsgrasp-1.json: calibration.temperature must be a number in"):
+        tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)

@@ -27,6 +27,7 @@ from typing import Literal
 
 import numpy as np
 import torch
+from scipy.spatial import cKDTree
 
 from ..data.dataset import DatasetConfig, GraspDataset
 from ..data.library import LibraryConfig
@@ -36,7 +37,7 @@ from ..sim import SceneObjects
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
-from .methods import Method
+from .methods import Method, Prediction
 from .metrics import (
     calibration_counts,
     coverage_counts,
@@ -109,6 +110,8 @@ class MethodStats:
     times: list[float] = field(default_factory=list)
     calib: np.ndarray = field(default_factory=lambda: np.zeros((10, 3)))
     physics: list = field(default_factory=list)
+    widths: list = field(default_factory=list)
+    """Per frame ``(2, n)``: predicted and ground-truth width of the selected grasps at positive points."""
 
     def add(self, conf: np.ndarray, labels: np.ndarray, points: np.ndarray, contacts: np.ndarray,
             ths: np.ndarray, seconds: float) -> None:
@@ -116,6 +119,26 @@ class MethodStats:
         self.cov += coverage_counts(points, conf, contacts, ths)
         self.calib += calibration_counts(conf, labels, len(self.calib))
         self.times.append(seconds)
+
+
+def selected_widths(pred: Prediction, labels: np.ndarray, gt_width: np.ndarray, tree: cKDTree | None) -> np.ndarray:
+    """``(2, n)`` predicted and ground-truth widths of a prediction's selected grasps whose point is a positive
+    newest-frame point (a sparse method's points are matched to their nearest newest-frame point by ``tree``)."""
+    sel = pred.selected.numpy()
+    idx = sel if tree is None else tree.query(pred.positions[sel].numpy())[1]
+    keep = labels[idx].astype(bool)
+    return np.stack([pred.widths[sel].double().numpy()[keep], gt_width[idx][keep].astype(np.float64)])
+
+
+def width_summary(pairs: list[np.ndarray]) -> dict:
+    """Width error of selected positive grasps and the share opened narrower than the object at its contacts."""
+    w = np.concatenate(pairs, axis=1) if pairs else np.zeros((2, 0))
+    if w.shape[1] == 0:
+        return {"n": 0}
+    err = np.abs(w[0] - w[1])
+    return {"n": int(w.shape[1]), "median_abs_error_mm": float(np.median(err) * 1000),
+            "mean_abs_error_mm": float(err.mean() * 1000), "narrower_share": float((w[0] < w[1]).mean()),
+            "median_pred_mm": float(np.median(w[0]) * 1000), "median_gt_mm": float(np.median(w[1]) * 1000)}
 
 
 def spread_name(name: str) -> str:
@@ -264,6 +287,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         window = window_of(ex)
         labels = ex["labels"][-1][ex["point_valid"][-1]].numpy()
         newest = window[-1].numpy()
+        gt_width = ex["width"][-1][ex["point_valid"][-1]].numpy()
+        tree = cKDTree(newest)
         contacts = ex["contacts"].numpy()
         bound += coverage_upper_bound(newest, contacts)
         n_points += len(labels)
@@ -274,6 +299,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)
+            stats[m.name].widths.append(selected_widths(pred, labels, gt_width, None if m.dense else tree))
             if not m.dense:
                 spread, seconds = pred.spread_to(window[-1])
                 stats[spread_name(m.name)].add(spread.numpy(), labels, newest, contacts, ths, pred.seconds + seconds)
@@ -343,6 +369,8 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
             "time_mean_s": float(t.mean()), "time_std_s": float(t.std()), "time_n": len(t),
             "ece": expected_calibration_error(s.calib), "reliability": s.calib.tolist(),
         }
+        if s.widths:
+            out["methods"][name]["width"] = width_summary(s.widths)
         if s.physics:
             out["methods"][name]["physics"] = success_at_k(s.physics, cfg.physics.top_k)
     return out

@@ -180,6 +180,7 @@ def write_report(results: dict, out: Path) -> Path:
     ]
     lines += physics_section(results)
     lines += calibration_section(results)
+    lines += width_section(results)
     prov = results.get("provenance")
     if prov:
         lines += [
@@ -311,6 +312,22 @@ def plot_reliability(results: dict, path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, path)
+
+
+def width_section(results: dict) -> list[str]:
+    rows = [(n, m["width"]) for n, m in results["methods"].items() if m.get("width", {}).get("n")]
+    if not rows:
+        return []
+    lines = ["", "## Opening widths", "",
+             "At each method's selected grasps whose point is a positive: the predicted opening against the "
+             "ground-truth width at its contacts (the object's thickness there). A grasp predicted narrower "
+             "than the object puts the far finger inside it when the gripper opens to the prediction.", "",
+             "| method | grasps | median predicted (mm) | median ground truth (mm) | median abs. error (mm) | "
+             "mean abs. error (mm) | narrower than the object |", "|---|---|---|---|---|---|---|"]
+    for name, w in rows:
+        lines.append(f"| {name} | {w['n']} | {w['median_pred_mm']:.1f} | {w['median_gt_mm']:.1f} | "
+                     f"{w['median_abs_error_mm']:.1f} | {w['mean_abs_error_mm']:.1f} | {w['narrower_share']:.3f} |")
+    return lines
 
 
 def calibration_section(results: dict) -> list[str]:

@@ -28,6 +28,10 @@ class HeadConfig:
     """Hidden width of every head."""
     width_mode: Literal["binned", "regression"] = "binned"
     """Width as 10 CGN bins (the paper's wording) or one regressed value with MSE (the original code)."""
+    width_decode: Literal["upper", "centre"] = "upper"
+    """Binned width read as the predicted bin's upper edge (the narrowest opening that clears every object
+    width in the bin) or its centre (Contact-GraspNet's; it opens ~4 mm too narrow for objects at the top
+    of the first bin, which most thin-object grasps are)."""
     conf_dropout: float = 0.5
     """Dropout before the confidence output."""
     dir_dropout: float = 0.3
@@ -36,6 +40,8 @@ class HeadConfig:
     def __post_init__(self) -> None:
         if self.width_mode not in ("binned", "regression"):
             raise ValueError(f"width_mode must be 'binned' or 'regression', got {self.width_mode!r}")
+        if self.width_decode not in ("upper", "centre"):
+            raise ValueError(f"width_decode must be 'upper' or 'centre', got {self.width_decode!r}")
         for name in ("conf_dropout", "dir_dropout"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
@@ -51,9 +57,14 @@ def head(c_in: int, hidden: int, c_out: int, dropout: float) -> nn.Sequential:
                          nn.Linear(hidden, c_out))
 
 
-def width_bin_values() -> Tensor:
-    """Width decoded from each bin: its centre, the last bin mapped to 0.075 m (CGN's clipped maximum)."""
+def width_bin_values(decode: str = "centre") -> Tensor:
+    """Width decoded from each bin: its upper edge (the last bin: the gripper's full opening) or its centre
+    (the last bin mapped to 0.075 m, CGN's clipped maximum)."""
     edges = torch.tensor(WIDTH_BIN_EDGES)
+    if decode == "upper":
+        upper = edges[1:].clone()
+        upper[-1] = PANDA_MAX_WIDTH
+        return upper
     centres = (edges[1:] + edges[:-1]) / 2
     centres[-1] = PANDA_MAX_WIDTH - 0.005
     return centres
@@ -83,13 +94,16 @@ class GraspHeads(nn.Module):
         self.baseline = head(cfg.in_dim, cfg.hidden, 3, cfg.dir_dropout)
         self.approach = head(cfg.in_dim, cfg.hidden, 3, cfg.dir_dropout)
         self.width = head(cfg.in_dim, cfg.hidden, cfg.width_outputs, cfg.dir_dropout)
-        self.register_buffer("bin_values", width_bin_values(), persistent=False)
+        self.register_buffer("bin_values", width_bin_values(cfg.width_decode), persistent=False)
+        self.temperature = 1.0
+        """Confidence logits are divided by this (fitted on validation data and shipped with the weights,
+        ``eval.calibration``); 1 while training."""
 
     def forward(self, feats: Tensor) -> dict[str, Tensor]:
         b = nn.functional.normalize(full_precision(self.baseline(feats)), dim=-1)
         a_raw = full_precision(self.approach(feats))
         a = nn.functional.normalize(a_raw - (a_raw * b).sum(-1, keepdim=True) * b, dim=-1)
-        out = {"logit": full_precision(self.conf(feats)[:, 0]), "baseline": b, "approach": a}
+        out = {"logit": full_precision(self.conf(feats)[:, 0]) / self.temperature, "baseline": b, "approach": a}
         w = full_precision(self.width(feats))
         if self.cfg.width_mode == "binned":
             out["width_logits"] = w

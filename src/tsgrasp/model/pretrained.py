@@ -89,8 +89,18 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     except RuntimeError as err:  # missing / unexpected / mis-shaped tensors
         raise ValueError(f"{weights}: does not match the model described by {meta_path.name} ({err})") from err
     model.pretrained_name = name
+    model.heads.temperature = read_temperature(meta, meta_path)
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     return model.to(device).eval()
+
+
+def read_temperature(meta: dict, path: Path) -> float:
+    """The confidence temperature of a model record (1 when it has none)."""
+    cal = meta.get("calibration", {})
+    t = cal.get("temperature", 1.0) if isinstance(cal, dict) else cal
+    if not isinstance(t, int | float) or not 0.05 <= t <= 20:
+        raise ValueError(f"{path}: calibration.temperature must be a number in [0.05, 20], got {t!r}")
+    return float(t)
 
 
 def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights_dir: Path | None = None) -> Path:

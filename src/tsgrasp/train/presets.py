@@ -71,6 +71,7 @@ def cgn_paper() -> Preset:
 
 PRESETS: dict[str, Callable[[], Preset]] = {
     "tsgrasp-4-cpu": lambda: tsgrasp_cpu(4),
+    "tsgrasp-2-cpu": lambda: tsgrasp_cpu(2),
     "tsgrasp-1-cpu": lambda: tsgrasp_cpu(1),
     "tsgrasp-4-paper": lambda: tsgrasp_paper(4),
     "tsgrasp-1-paper": lambda: tsgrasp_paper(1),
@@ -79,7 +80,8 @@ PRESETS: dict[str, Callable[[], Preset]] = {
 }
 
 
-PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu", "cgn-paper"]
+PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-2-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu",
+                     "cgn-paper"]
 """The names of ``PRESETS`` as a type, so ``tsgrasp train --help`` lists the choices (a test keeps them equal)."""
 
 

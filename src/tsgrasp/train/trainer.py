@@ -18,6 +18,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -54,6 +55,9 @@ class TrainConfig:
     """Override the preset's batch size (per process)."""
     lr: float | None = None
     """Override the preset's learning rate."""
+    sensor: Literal["none", "structured-light", "underwater-stereo", "random"] | None = None
+    """Override the preset's sensor augmentation (``data.sensors``): ``random`` trains on clean,
+    structured-light and underwater-stereo depth in equal shares (the noisy-sensor ablation)."""
     checkpoint_every: int = 200
     """Steps between checkpoints (one is always written at the end)."""
     log_every: int = 10
@@ -114,6 +118,8 @@ class StepEvent:
 def resolve_preset(cfg: TrainConfig) -> Preset:
     p = get_preset(cfg.preset)
     changes = {k: getattr(cfg, k) for k in ("epochs", "batch_size", "lr") if getattr(cfg, k) is not None}
+    if cfg.sensor is not None:
+        changes["data"] = dataclasses.replace(p.data, sensor=cfg.sensor)
     return dataclasses.replace(p, **changes)
 
 
