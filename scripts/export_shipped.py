@@ -1,6 +1,10 @@
-"""Export the three CPU training runs to src/tsgrasp/weights with a model card each.
+"""Export training runs to src/tsgrasp/weights with a model card each, a confidence temperature fitted on
+the validation split and, when given, the held-out test numbers of a `tsgrasp evaluate` report.
 
-    python scripts/export_shipped.py [--runs runs] [--data data/train]
+    python scripts/export_shipped.py --data DIR [--run tsgrasp-4=runs/t4-inflated ...] [--report reports/cpu-models]
+
+A run started from a shipped model (`tsgrasp train --init-from`) records that model's lineage in
+`init_record.json`; the card lists every stage and the total training budget.
 """
 
 from __future__ import annotations
@@ -10,11 +14,13 @@ import json
 import platform
 from pathlib import Path
 
-from tsgrasp.data.dataset import GraspDataset
-from tsgrasp.model.pretrained import export_pretrained
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset
+from tsgrasp.eval.calibration import calibrate
+from tsgrasp.eval.methods import Method
+from tsgrasp.model.pretrained import WEIGHTS_DIR, config_from_dict, export_pretrained, load_pretrained
 from tsgrasp.train.checkpoint import latest_checkpoint
 
-RUNS = {"tsgrasp-4": "tsgrasp-4-cpu", "tsgrasp-1": "tsgrasp-1-cpu", "contact-graspnet": "cgn-cpu"}
+RUNS = {"tsgrasp-4": "runs/tsgrasp-4-cpu", "tsgrasp-1": "runs/tsgrasp-1-cpu", "contact-graspnet": "runs/cgn-cpu"}
 
 
 def cpu_name() -> str:
@@ -27,60 +33,113 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
-def card(name: str, preset: str, run_cfg: dict, extra: dict, data_meta: dict, n_train: int, n_val: int) -> str:
+def stage_rows(lineage: list[dict], preset: str, run_cfg: dict, extra: dict) -> tuple[list[str], float]:
+    """One table row per training stage and the total wall time in minutes."""
+    stages = [*lineage, {"name": "this run", "preset": preset, "training": extra,
+                         "lr": run_cfg["preset"]["lr"], "init_from": lineage[-1]["name"] if lineage else None}]
+    rows, total = [], 0.0
+    for i, s in enumerate(stages, 1):
+        t = s.get("training", {})
+        total += t.get("wall_s", 0) / 60
+        start = f"from `{stages[i - 2]['name']}`" if i > 1 else "from scratch"
+        rows.append(f"| stage {i} | `{s.get('preset')}` {start}: {t.get('steps')} steps, "
+                    f"{t.get('wall_s', 0) / 60:.1f} min |")
+    return rows, total
+
+
+def test_rows(report: Path | None, name: str) -> list[str]:
+    if report is None or not (report / "metrics.json").exists():
+        return []
+    m = json.loads((report / "metrics.json").read_text())["methods"].get(name)
+    if m is None:
+        return []
+    ph = m.get("physics", {})
+    w = m.get("width", {})
+    rows = [f"| test AP (`tsgrasp evaluate`, {report}) | {m['ap']:.3f} |",
+            f"| test ECE | {m['ece']:.4f} |"]
+    if ph:
+        rows.append(f"| physics success@1 / @5 / @10 | {ph['success@1']:.2f} / {ph['success@5']:.3f} / "
+                    f"{ph['success@10']:.3f} |")
+    if w.get("n"):
+        rows.append(f"| width: median abs. error, share narrower than the object | {w['median_abs_error_mm']:.1f} mm, "
+                    f"{w['narrower_share']:.3f} |")
+    return rows
+
+
+def card(name: str, preset: str, run_cfg: dict, extra: dict, data_meta: dict, n_train: int, n_val: int,
+         lineage: list[dict], calibration: dict, report: Path | None) -> str:
     p = run_cfg["preset"]
     d = data_meta["config"]
+    stages, total = stage_rows(lineage, preset, run_cfg, extra)
+    lib = d["library"]
     return f"""# {name}
 
-Preset `{preset}`, trained with `tsgrasp train --preset {preset}` (see `scripts/train_shipped.sh`).
+Preset `{preset}` (`tsgrasp train --preset {preset}`{' --init-from ' + lineage[-1]['name'] if lineage else ''},
+see `scripts/train_shipped.sh`).
 
 | | |
 |---|---|
 | data | `tsgrasp generate` seed {d['seed']}: {d['scenes']} scenes x {d['trajectories_per_scene']} trajectories x \
 {d['frames']} frames, {d['render']['width']}x{d['render']['height']} px, {d['render']['fov_y_deg']} deg fov, \
-{d['library']['n_objects']} procedural objects |
+{lib['n_objects']} procedural objects |
 | training examples | {n_train} ({p['data']['frames']}-frame windows, {p['data']['points_per_frame']} points/frame, \
-workspace crop {p['data']['workspace']}) |
+workspace crop {p['data']['workspace']}, sensor augmentation {p['data'].get('sensor', 'none')}) |
 | validation examples | {min(n_val, run_cfg['train']['val_examples'])} of {n_val} (held-out objects) |
-| steps / epochs | {extra.get('steps')} / {extra.get('epochs')} (batch {p['batch_size']}, Adam lr {p['lr']}, decay \
-{p['lr_decay']} per epoch) |
-| wall time | {extra.get('wall_s', 0) / 60:.1f} min |
-| hardware | {cpu_name()}, 1 thread per run, three runs side by side on a 2-core machine |
+{chr(10).join(stages)}
+| total training budget | {total:.1f} min wall time |
+| this stage | {extra.get('steps')} steps / {extra.get('epochs')} epochs, batch {p['batch_size']}, Adam lr {p['lr']}, \
+decay {p['lr_decay']} per epoch |
+| hardware | {cpu_name()}, 1 thread per run, runs side by side on a 2-core machine |
 | validation loss | {extra.get('val_total', float('nan')):.4f} (BCE {extra.get('val_bce', float('nan')):.4f}, \
 ADD-S {extra.get('val_adds', float('nan')):.4f}, width {extra.get('val_width', float('nan')):.4f}) |
 | validation AP (point level) | {extra.get('val_ap', float('nan')):.4f} |
+| confidence temperature | {calibration['temperature']:.3f} (fitted on {calibration['fitted_on']}; validation ECE \
+{calibration['ece_before']:.4f} → {calibration['ece_after']:.4f}) |
+{chr(10).join(test_rows(report, name))}
 
-Numbers are measured by the run itself (final validation at its last step). Validation AP is over the
-points the model predicts at: every point for TSGrasp, the FPS prediction points for Contact-GraspNet, so
-it does not compare methods; `tsgrasp evaluate` scores all of them on the same points. Other jobs (tests,
-a benchmark) shared the machine for part of the run. Weights are stored in fp16 and loaded as fp32 by
-`tsgrasp.load_pretrained("{name}")`.
+Numbers above the temperature are measured by the run itself (final validation at its last step);
+validation AP is over the points the model predicts at (every point for TSGrasp, the FPS prediction
+points for Contact-GraspNet), so it does not compare methods: `tsgrasp evaluate` scores them all on the
+same points. Other jobs shared the machine for part of each run. Weights are stored in fp16 and loaded
+as fp32 by `tsgrasp.load_pretrained("{name}")`, which divides the confidence logits by the temperature.
 """
+
+
+def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path | None, val_examples: int) -> Path:
+    run_cfg = json.loads((run / "config.json").read_text())
+    ckpt = latest_checkpoint(run)
+    extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
+    init = run / "init_record.json"
+    lineage = json.loads(init.read_text())["lineage"] if init.exists() else []
+    dcfg = config_from_dict(DatasetConfig, run_cfg["preset"]["data"])
+    n_train = len(GraspDataset(data, "train", dcfg))
+    val = GraspDataset(data, "val", DatasetConfig(frames=4, points_per_frame=dcfg.points_per_frame,
+                                                  workspace=dcfg.workspace, seed=1))
+    record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
+              "lineage": lineage, "calibration": {"temperature": 1.0}}
+    export_pretrained(run, name, "", record)  # weights first: the temperature is fitted on them
+    record["calibration"] = calibrate(Method(name, load_pretrained(name)), val, val_examples)
+    text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, len(val), lineage,
+                record["calibration"], report)
+    return export_pretrained(run, name, text, record)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--runs", type=Path, default=Path("runs"))
     ap.add_argument("--data", type=Path, default=Path("data/train"))
+    ap.add_argument("--run", action="append", default=[], metavar="NAME=RUN_DIR",
+                    help="a shipped name and the run that makes it (default: the runs of train_shipped.sh)")
+    ap.add_argument("--report", type=Path, default=None, help="an evaluate report whose test numbers go in the cards")
+    ap.add_argument("--val-examples", type=int, default=48)
     args = ap.parse_args()
+    runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
     data_meta = json.loads((args.data / "meta.json").read_text())
-    for name, preset in RUNS.items():
-        run = args.runs / preset
-        if latest_checkpoint(run) is None:
+    for name, run in runs.items():
+        if latest_checkpoint(Path(run)) is None:
             print(f"skip {name}: no checkpoint in {run}")
             continue
-        run_cfg = json.loads((run / "config.json").read_text())
-        ckpt = latest_checkpoint(run)
-        extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
-        from tsgrasp.data.dataset import DatasetConfig
-        from tsgrasp.model.pretrained import config_from_dict
-
-        dcfg = config_from_dict(DatasetConfig, run_cfg["preset"]["data"])
-        n_train = len(GraspDataset(args.data, "train", dcfg))
-        n_val = len(GraspDataset(args.data, "val", dcfg))
-        text = card(name, preset, run_cfg, extra, data_meta, n_train, n_val)
-        record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"]}
-        print("exported", export_pretrained(run, name, text, record))
+        print("exported", export_one(name, Path(run), args.data, data_meta, args.report, args.val_examples),
+              "to", WEIGHTS_DIR)
 
 
 if __name__ == "__main__":

@@ -89,3 +89,24 @@ def test_training_can_start_from_an_inflated_shipped_model(monkeypatch):
     wider = dataclasses.replace(cfg4, unet=dataclasses.replace(cfg4.unet, init_dim=12))
     with pytest.raises(ValueError, match="differs from preset"):
         initialise_from(build_task(wider, LossConfig()), "tsgrasp-1", Preset("wider", wider))
+
+
+def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp_path):
+    import json
+
+    import tsgrasp.model.pretrained as pretrained
+    from tsgrasp.model.losses import LossConfig
+    from tsgrasp.train.presets import Preset
+    from tsgrasp.train.tasks import build_task
+    from tsgrasp.train.trainer import initialise_from
+
+    net1 = single_frame_net()
+    monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: net1)
+    earlier = {"name": "base", "preset": "p0", "training": {"wall_s": 60.0}}
+    (tmp_path / "tsgrasp-1.json").write_text(json.dumps(
+        {"preset": "p1", "training": {"wall_s": 120.0, "steps": 7}, "lineage": [earlier]}))
+    initialise_from(build_task(net1.cfg, LossConfig()), "tsgrasp-1", Preset("tiny-1", net1.cfg),
+                    weights_dir=tmp_path, run_dir=tmp_path / "run")
+    rec = json.loads((tmp_path / "run" / "init_record.json").read_text())
+    assert rec["init_from"] == "tsgrasp-1"
+    assert rec["lineage"] == [earlier, {"name": "tsgrasp-1", "preset": "p1", "training": {"wall_s": 120.0, "steps": 7}}]

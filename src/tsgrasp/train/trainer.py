@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from ..atomic import atomic_path
 from ..data.dataset import GraspDataset, collate
 from ..eval.metrics import average_precision
 from ..precision import Precision, check_precision, resolve_precision
@@ -225,12 +226,20 @@ class RunLogger:
             self.tb.close()
 
 
-def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None) -> None:
+def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None,
+                    run_dir: Path | None = None) -> None:
     """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames."""
     from ..model.inflate import inflate
-    from ..model.pretrained import load_pretrained
+    from ..model.pretrained import WEIGHTS_DIR, load_pretrained
 
     net = load_pretrained(name, weights_dir=weights_dir)
+    if run_dir is not None:  # the run's lineage: a model card adds the budget of the stages before it
+        record = json.loads((Path(weights_dir or WEIGHTS_DIR) / f"{name}.json").read_text())
+        lineage = [*record.get("lineage", []), {"name": name, "preset": record.get("preset"),
+                                                 "training": record.get("training", {})}]
+        Path(run_dir).mkdir(parents=True, exist_ok=True)
+        with atomic_path(Path(run_dir) / "init_record.json") as tmp:
+            tmp.write_text(json.dumps({"init_from": name, "lineage": lineage}, indent=2))
     frames = getattr(preset.model, "frames", 1)
     if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
         net = inflate(net, frames)
@@ -263,7 +272,7 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
     step, epoch = 0, 0
     if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
-        initialise_from(task, cfg.init_from, preset)
+        initialise_from(task, cfg.init_from, preset, run_dir=cfg.run_dir if rank == 0 else None)
     if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
         meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
         step, epoch = meta["step"], meta["epoch"]
