@@ -11,6 +11,7 @@ line plus a hint and exits with status 2; ``--debug`` anywhere on the command li
 from __future__ import annotations
 
 import dataclasses
+import functools
 import importlib
 import logging
 import platform
@@ -236,9 +237,11 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.eval.evaluate import load_methods, objects_generate_config, run_evaluation
     from tsgrasp.eval.report import number, summary_rows, timing, why_undefined, write_clutter_report, write_report
+    from tsgrasp.model.pretrained import load_pretrained
 
     prepare_output(cfg.out, directory=True)
-    methods = load_methods(cfg.methods, precision=cfg.precision)
+    loader = None if cfg.weights_dir is None else functools.partial(load_pretrained, weights_dir=cfg.weights_dir)
+    methods = load_methods(cfg.methods, loader, precision=cfg.precision)
     if cfg.objects is not None:  # import the meshes and build the scenes with progress bars; evaluation reuses them
         console.print(f"building {cfg.scenes} scenes from the meshes in {cfg.objects}")
         generate_with_progress(objects_generate_config(cfg))

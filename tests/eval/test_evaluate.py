@@ -5,6 +5,8 @@ from scipy.spatial import cKDTree
 from tsgrasp.eval.evaluate import selected_widths, width_summary
 from tsgrasp.eval.methods import Prediction
 
+from .test_report import test_set  # noqa: F401  (the two-scene test set fixture)
+
 
 def _prediction(positions, widths, selected):
     n = len(positions)
@@ -31,3 +33,17 @@ def test_width_summary_counts_openings_narrower_than_the_object():
     assert s["n"] == 3 and np.isclose(s["narrower_share"], 1 / 3)
     assert np.isclose(s["median_abs_error_mm"], 3.8) and np.isclose(s["median_gt_mm"], 7.8)
     assert width_summary([]) == {"n": 0}
+
+
+def test_a_sensor_model_changes_the_test_frames_and_not_the_labels(test_set):  # noqa: F811
+    import pytest
+
+    from tsgrasp.eval.evaluate import EvaluateConfig, dataset_for
+
+    clean = dataset_for(EvaluateConfig(data=test_set, points_per_frame=1500, workspace=None))[0]
+    noisy = dataset_for(EvaluateConfig(data=test_set, points_per_frame=1500, workspace=None,
+                                       sensor="underwater-stereo"))[0]
+    assert not torch.allclose(clean["points"], noisy["points"])
+    np.testing.assert_array_equal(clean["contacts"].numpy(), noisy["contacts"].numpy())
+    with pytest.raises(ValueError, match="scenes protocol"):
+        EvaluateConfig(protocol="clutter", sensor="underwater-stereo")

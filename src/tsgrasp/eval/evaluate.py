@@ -63,6 +63,12 @@ class EvaluateConfig:
     """Report directory: report.md, PNG figures, CSV/JSON numbers."""
     methods: tuple[str, ...] = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
     """Shipped models to compare."""
+    weights_dir: Path | None = None
+    """Load the methods from this directory of model records (``<name>.json`` + ``.safetensors``, as
+    ``export_pretrained`` writes them) instead of the shipped weights."""
+    sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
+    """Sensor model applied to the stored depth of every test frame before the methods see it
+    (``data.sensors``, seeded by --seed): ``underwater-stereo`` tests robustness to a noisy sensor."""
     objects: Path | None = None
     """Evaluate on scenes generated on the fly from this directory of meshes instead of --data."""
     library: LibraryConfig = field(default_factory=LibraryConfig)
@@ -101,6 +107,9 @@ class EvaluateConfig:
             raise ValueError("methods: expected at least one model name")
         if self.scenes < 1:
             raise ValueError(f"scenes must be >= 1, got {self.scenes}")
+        if self.protocol == "clutter" and self.sensor != "none":
+            raise ValueError(f"sensor applies to the scenes protocol (stored test frames); the clutter protocol "
+                             f"renders its own frames, got sensor={self.sensor!r} with protocol='clutter'")
 
 
 @dataclass
@@ -161,7 +170,8 @@ def dataset_for(cfg: EvaluateConfig) -> GraspDataset:
         root = generate_from_objects(cfg)
     elif root is None:
         root = generate_test_set(cfg)
-    dcfg = DatasetConfig(frames=4, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace, seed=cfg.seed)
+    dcfg = DatasetConfig(frames=4, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace, seed=cfg.seed,
+                         sensor=cfg.sensor)
     ds = GraspDataset(root, cfg.split if cfg.objects is None else None, dcfg)
     if len(ds) == 0:
         raise ValueError(f"{root} has no {cfg.split} examples")
