@@ -74,8 +74,8 @@ def card(name: str, preset: str, run_cfg: dict, extra: dict, data_meta: dict, n_
     lib = d["library"]
     return f"""# {name}
 
-Preset `{preset}` (`tsgrasp train --preset {preset}`{' --init-from ' + lineage[-1]['name'] if lineage else ''},
-see `scripts/train_shipped.sh`).
+Preset `{preset}` (`tsgrasp train --preset {preset}{' --init-from ' + lineage[-1]['name'] if lineage else ''}`;
+`scripts/train_shipped.sh` makes all three).
 
 | | |
 |---|---|
@@ -105,7 +105,8 @@ as fp32 by `tsgrasp.load_pretrained("{name}")`, which divides the confidence log
 """
 
 
-def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path | None, val_examples: int) -> Path:
+def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path | None, val_examples: int,
+               weights_dir: Path) -> Path:
     run_cfg = json.loads((run / "config.json").read_text())
     ckpt = latest_checkpoint(run)
     extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
@@ -117,11 +118,11 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path |
                                                   workspace=dcfg.workspace, seed=1))
     record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
               "lineage": lineage, "calibration": {"temperature": 1.0}}
-    export_pretrained(run, name, "", record)  # weights first: the temperature is fitted on them
-    record["calibration"] = calibrate(Method(name, load_pretrained(name)), val, val_examples)
+    export_pretrained(run, name, "", record, weights_dir)  # weights first: the temperature is fitted on them
+    record["calibration"] = calibrate(Method(name, load_pretrained(name, weights_dir=weights_dir)), val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, len(val), lineage,
                 record["calibration"], report)
-    return export_pretrained(run, name, text, record)
+    return export_pretrained(run, name, text, record, weights_dir)
 
 
 def main() -> None:
@@ -131,6 +132,7 @@ def main() -> None:
                     help="a shipped name and the run that makes it (default: the runs of train_shipped.sh)")
     ap.add_argument("--report", type=Path, default=None, help="an evaluate report whose test numbers go in the cards")
     ap.add_argument("--val-examples", type=int, default=48)
+    ap.add_argument("--weights-dir", type=Path, default=WEIGHTS_DIR)
     args = ap.parse_args()
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
     data_meta = json.loads((args.data / "meta.json").read_text())
@@ -138,8 +140,8 @@ def main() -> None:
         if latest_checkpoint(Path(run)) is None:
             print(f"skip {name}: no checkpoint in {run}")
             continue
-        print("exported", export_one(name, Path(run), args.data, data_meta, args.report, args.val_examples),
-              "to", WEIGHTS_DIR)
+        print("exported", export_one(name, Path(run), args.data, data_meta, args.report, args.val_examples,
+                                     args.weights_dir))
 
 
 if __name__ == "__main__":
