@@ -323,6 +323,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         stats[owner].physics.append(res)
         yield "physics trials", k + 1, len(jobs), None
     results = summarize(stats, ths, bound, cfg, n, n_points, n_pos)
+    for m in methods:  # a shipped temperature changes the confidences (ECE), not the rankings
+        results["methods"][m.name]["temperature"] = float(getattr(m.model.heads, "temperature", 1.0))
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
                              "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),

@@ -337,12 +337,16 @@ def calibration_section(results: dict) -> list[str]:
     lines = ["", "## Calibration", "",
              "Expected calibration error over 10 confidence bins at each method's scored points (0 = a confidence "
              "of c means a share c of positives); `threshold=0.5` in the streaming API means what it says only "
-             "for a calibrated model.", "", "| method | ECE | points with confidence ≥ 0.5 | their positive share |",
-             "|---|---|---|---|"]
+             "for a calibrated model. Temperature: the shipped one the confidence logits are divided by (fitted on "
+             "the validation split, `eval.calibration`).", "",
+             "| method | temperature | ECE | points with confidence ≥ 0.5 | their positive share |",
+             "|---|---|---|---|---|"]
     for name, m in rows:
         c = np.asarray(m["reliability"], dtype=float)
         hi = c[len(c) // 2 :]
         share = number(hi[:, 2].sum() / hi[:, 0].sum() if hi[:, 0].sum() else float("nan"), 3,
                        "no point reached 0.5")
-        lines.append(f"| {name} | {number(m['ece'], 3, 'no scored points')} | {int(hi[:, 0].sum())} | {share} |")
+        temp = number(m["temperature"], 3, "") if "temperature" in m else "–"
+        ece = number(m["ece"], 3, "no scored points")
+        lines.append(f"| {name} | {temp} | {ece} | {int(hi[:, 0].sum())} | {share} |")
     return lines + ["", "![reliability](reliability.png)"]
