@@ -141,7 +141,9 @@ def write_report(results: dict, out: Path) -> Path:
         "",
         f"{results['frames']} held-out test frames (each the newest frame of a 4-frame window), "
         f"{results['scored_points']:,} scored points, positive rate {results['positive_rate']:.4f}; "
-        f"{cfg['points_per_frame']} points per frame, workspace crop {cfg['workspace']}, seed {cfg['seed']}.",
+        f"{cfg['points_per_frame']} points per frame, workspace crop {cfg['workspace']}, seed {cfg['seed']}"
+        + (f"; depth through the **{cfg['sensor']}** sensor model" if cfg.get("sensor", "none") != "none" else "")
+        + ".",
         "TSGrasp-4 sees the 4-frame window, TSGrasp-1 and Contact-GraspNet the newest frame; all are scored on the "
         "newest frame's points (labels: within 5 mm of a contact of a positive scene grasp). Curves sum counts over "
         "frames (micro average).",
