@@ -114,13 +114,14 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path |
     lineage = json.loads(init.read_text())["lineage"] if init.exists() else []
     dcfg = config_from_dict(DatasetConfig, run_cfg["preset"]["data"])
     n_train = len(GraspDataset(data, "train", dcfg))
+    n_val = len(GraspDataset(data, "val", dcfg))  # the run validated on its own windows
     val = GraspDataset(data, "val", DatasetConfig(frames=4, points_per_frame=dcfg.points_per_frame,
                                                   workspace=dcfg.workspace, seed=1))
     record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
               "lineage": lineage, "calibration": {"temperature": 1.0}}
     export_pretrained(run, name, "", record, weights_dir)  # weights first: the temperature is fitted on them
     record["calibration"] = calibrate(Method(name, load_pretrained(name, weights_dir=weights_dir)), val, val_examples)
-    text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, len(val), lineage,
+    text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
                 record["calibration"], report)
     return export_pretrained(run, name, text, record, weights_dir)
 
