@@ -99,3 +99,13 @@ def test_a_shipped_temperature_divides_the_confidence_logits(tmp_path):
     edit_record(path, lambda m: m.update(calibration={"temperature": -1}))
     with pytest.raises(ValueError, match=r"tsgrasp-1.json: calibration.temperature must be a number in"):
         tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+
+
+def test_export_names_a_missing_checkpoint(tmp_path):
+    from tsgrasp.model.pretrained import export_pretrained
+
+    (tmp_path / "run" / "checkpoints").mkdir(parents=True)
+    with pytest.raises(ValueError, match=r"no checkpoint step-0000600 in .*run"):
+        export_pretrained(tmp_path / "run", "x", "", {}, tmp_path / "w", checkpoint="step-0000600")
+    with pytest.raises(ValueError, match=r"no checkpoint in .*run"):
+        export_pretrained(tmp_path / "run", "x", "", {}, tmp_path / "w")

@@ -103,15 +103,17 @@ def read_temperature(meta: dict, path: Path) -> float:
     return float(t)
 
 
-def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights_dir: Path | None = None) -> Path:
-    """Copy a run's latest weights (the network inside the task wrapper) to ``weights/<name>.*`` in fp16."""
+def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights_dir: Path | None = None,
+                      checkpoint: str | None = None) -> Path:
+    """Copy a run's latest weights (or those of ``checkpoint``, e.g. ``"step-0000600"``: the network inside the
+    task wrapper) to ``weights/<name>.*`` in fp16."""
     from ..train.checkpoint import latest_checkpoint
 
     root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
     root.mkdir(parents=True, exist_ok=True)
-    ckpt = latest_checkpoint(run_dir)
-    if ckpt is None:
-        raise ValueError(f"no checkpoint in {run_dir}")
+    ckpt = checkpoint or latest_checkpoint(run_dir)
+    if ckpt is None or not (Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors").exists():
+        raise ValueError(f"no checkpoint {ckpt} in {run_dir}" if ckpt else f"no checkpoint in {run_dir}")
     tensors = load_tensors(Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors")
     prefix = "model.net."
     state = {k[len(prefix):]: (v.half() if v.is_floating_point() else v).contiguous()
