@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Issue 13's ablation (reports/ablation): stage-2 arms from the stage-1 weights of scripts/train_shipped.sh,
+# compared at an equal stage-2 step on the same test scenes, clean and through the underwater-stereo model.
+#   bash scripts/ablation.sh TRAIN_DIR TEST_DIR [STEP]
+# Run it while the stage-1 weights are the shipped ones (before train_shipped.sh's stage 2 is exported):
+# --init-from reads src/tsgrasp/weights. runs/t4-inflated and runs/t1-continued come from train_shipped.sh.
+set -euo pipefail
+data=$1
+test=$2
+step=${3:-600}
+export OMP_NUM_THREADS=1
+common=(--data "$data" --checkpoint-every 50 --val-examples 32 --lr 0.0003 --max-steps "$step")
+tsgrasp train "${common[@]}" --preset tsgrasp-4-cpu --init-from tsgrasp-4 --out runs/a-t4-scratch > runs/a-t4-scratch.log 2>&1 &
+tsgrasp train "${common[@]}" --preset tsgrasp-2-cpu --init-from tsgrasp-1 --out runs/a-t2-inflated > runs/a-t2-inflated.log 2>&1 &
+tsgrasp train "${common[@]}" --preset tsgrasp-4-cpu --init-from tsgrasp-1 --sensor random --out runs/a-t4-noisy > runs/a-t4-noisy.log 2>&1 &
+wait
+weights=runs/ablation-weights
+mkdir -p "$weights"
+python - "$step" "$weights" <<'PY'
+import sys
+from pathlib import Path
+from tsgrasp.model.pretrained import export_pretrained
+ck, out = f"step-{int(sys.argv[1]):07d}", Path(sys.argv[2])
+for run, name in [("runs/a-t4-scratch", "t4-scratch"), ("runs/a-t2-inflated", "t2-inflated"),
+                  ("runs/a-t4-noisy", "t4-inflated-noisy-trained"), ("runs/t4-inflated", "t4-inflated"),
+                  ("runs/t1-continued", "t1-continued")]:
+    print(export_pretrained(Path(run), name, f"# {name}\n\nissue-13 ablation arm: {run}, {ck}\n", {"checkpoint": ck},
+                            out, checkpoint=ck))
+PY
+m=t1-continued,t2-inflated,t4-inflated,t4-scratch,t4-inflated-noisy-trained
+flags=(--data "$test" --weights-dir "$weights" --methods "$m" --scenes 100 --consistency.no-enabled --physics.top-k 1)
+tsgrasp evaluate "${flags[@]}" --out reports/ablation/clean
+tsgrasp evaluate "${flags[@]}" --out reports/ablation/underwater --sensor underwater-stereo
+A=reports/ablation/clean,reports/ablation/underwater
+S=reports/cpu-models,reports/cpu-models-underwater
+python scripts/ablation_table.py --out reports/ablation \
+    --arm "frames 1, continued=t1-continued@$A" --arm "frames 2, inflated=t2-inflated@$A" \
+    --arm "frames 4, inflated=t4-inflated@$A" --arm "frames 4, scratch=t4-scratch@$A" \
+    --arm "frames 4, inflated, noisy training=t4-inflated-noisy-trained@$A" \
+    --arm "shipped tsgrasp-4=tsgrasp-4@$S" --arm "shipped tsgrasp-1=tsgrasp-1@$S" --arm "shipped CGN=contact-graspnet@$S"
