@@ -106,7 +106,7 @@ as fp32 by `tsgrasp.load_pretrained("{name}")`, which divides the confidence log
 
 
 def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path | None, val_examples: int,
-               weights_dir: Path) -> Path:
+               weights_dir: Path, reuse_calibration: bool = False) -> Path:
     run_cfg = json.loads((run / "config.json").read_text())
     ckpt = latest_checkpoint(run)
     extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
@@ -119,8 +119,13 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path |
                                                   workspace=dcfg.workspace, seed=1))
     record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
               "lineage": lineage, "calibration": {"temperature": 1.0}}
-    export_pretrained(run, name, "", record, weights_dir)  # weights first: the temperature is fitted on them
-    record["calibration"] = calibrate(Method(name, load_pretrained(name, weights_dir=weights_dir)), val, val_examples)
+    previous = weights_dir / f"{name}.json"
+    if reuse_calibration and previous.exists() and "calibration" in json.loads(previous.read_text()):
+        record["calibration"] = json.loads(previous.read_text())["calibration"]  # same run, same weights
+    else:
+        export_pretrained(run, name, "", record, weights_dir)  # weights first: the temperature is fitted on them
+        method = Method(name, load_pretrained(name, weights_dir=weights_dir))
+        record["calibration"] = calibrate(method, val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
                 record["calibration"], report)
     return export_pretrained(run, name, text, record, weights_dir)
@@ -134,6 +139,8 @@ def main() -> None:
     ap.add_argument("--report", type=Path, default=None, help="an evaluate report whose test numbers go in the cards")
     ap.add_argument("--val-examples", type=int, default=48)
     ap.add_argument("--weights-dir", type=Path, default=WEIGHTS_DIR)
+    ap.add_argument("--reuse-calibration", action="store_true",
+                    help="keep the temperature already in the exported record (re-exporting a card only)")
     args = ap.parse_args()
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
     data_meta = json.loads((args.data / "meta.json").read_text())
@@ -142,7 +149,7 @@ def main() -> None:
             print(f"skip {name}: no checkpoint in {run}")
             continue
         print("exported", export_one(name, Path(run), args.data, data_meta, args.report, args.val_examples,
-                                     args.weights_dir))
+                                     args.weights_dir, args.reuse_calibration))
 
 
 if __name__ == "__main__":
