@@ -23,6 +23,7 @@ import torch
 import trimesh
 
 from ..data.dataset import DatasetConfig, make_example
+from ..data.layouts import check_counts
 from ..data.render import RenderConfig, render_trajectory
 from ..data.scenes import LibraryObject, SceneConfig, place_objects, table_mesh
 from ..geometry import OrbitConfig, sample_orbit
@@ -52,9 +53,7 @@ class ClutterConfig:
     """Seed of the scenes and orbits."""
 
     def __post_init__(self) -> None:
-        lo, hi = self.objects_range
-        if not 1 <= lo <= hi:
-            raise ValueError(f"objects_range must be 1 <= min <= max, got {self.objects_range}")
+        check_counts(self.objects_range)
         if self.scenes < 1 or self.max_attempts < 1 or self.max_failures < 1 or self.frames < 1:
             raise ValueError("scenes, max_attempts, max_failures and frames must be >= 1")
 
