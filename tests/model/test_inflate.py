@@ -103,8 +103,7 @@ def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp
     net1 = single_frame_net()
     monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: net1)
     earlier = {"name": "base", "preset": "p0", "training": {"wall_s": 60.0}}
-    (tmp_path / "tsgrasp-1.json").write_text(json.dumps(
-        {"preset": "p1", "training": {"wall_s": 120.0, "steps": 7}, "lineage": [earlier]}))
+    net1.pretrained_record = {"preset": "p1", "training": {"wall_s": 120.0, "steps": 7}, "lineage": [earlier]}
     initialise_from(build_task(net1.cfg, LossConfig()), "tsgrasp-1", Preset("tiny-1", net1.cfg),
                     weights_dir=tmp_path, run_dir=tmp_path / "run")
     rec = json.loads((tmp_path / "run" / "init_record.json").read_text())

@@ -17,6 +17,7 @@ import torch
 from torch import Tensor
 
 from ..data.dataset import GraspDataset
+from .evaluate import window_of
 from .methods import Method
 from .metrics import calibration_counts, expected_calibration_error, labels_at
 
@@ -32,8 +33,7 @@ def collect_logits(method: Method, ds: GraspDataset, n: int, seed: int = 0) -> t
     try:
         for i in np.linspace(0, len(ds) - 1, min(n, len(ds))).round().astype(int):
             ex = ds[int(i)]
-            window = [ex["points"][t][ex["point_valid"][t]] for t in range(len(ex["points"]))]
-            pred = method.predict(window, torch.Generator().manual_seed(seed + int(i)))
+            pred = method.predict(window_of(ex), torch.Generator().manual_seed(seed + int(i)))
             conf = pred.grasp_conf.double().clamp(1e-12, 1 - 1e-12)
             logits.append(torch.log(conf) - torch.log1p(-conf))
             newest_labels = ex["labels"][-1][ex["point_valid"][-1]].numpy()

@@ -298,7 +298,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         labels = ex["labels"][-1][ex["point_valid"][-1]].numpy()
         newest = window[-1].numpy()
         gt_width = ex["width"][-1][ex["point_valid"][-1]].numpy()
-        tree = cKDTree(newest)
+        tree = cKDTree(newest) if not all(m.dense for m in methods) else None  # sparse methods' point matching
         contacts = ex["contacts"].numpy()
         bound += coverage_upper_bound(newest, contacts)
         n_points += len(labels)

@@ -89,6 +89,7 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     except RuntimeError as err:  # missing / unexpected / mis-shaped tensors
         raise ValueError(f"{weights}: does not match the model described by {meta_path.name} ({err})") from err
     model.pretrained_name = name
+    model.pretrained_record = meta  # its training record and lineage, for a run that starts from it
     model.heads.temperature = read_temperature(meta, meta_path)
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     return model.to(device).eval()

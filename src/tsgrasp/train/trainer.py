@@ -230,11 +230,11 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
                     run_dir: Path | None = None) -> None:
     """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames."""
     from ..model.inflate import inflate
-    from ..model.pretrained import WEIGHTS_DIR, load_pretrained
+    from ..model.pretrained import load_pretrained
 
     net = load_pretrained(name, weights_dir=weights_dir)
     if run_dir is not None:  # the run's lineage: a model card adds the budget of the stages before it
-        record = json.loads((Path(weights_dir or WEIGHTS_DIR) / f"{name}.json").read_text())
+        record = getattr(net, "pretrained_record", {})
         lineage = [*record.get("lineage", []), {"name": name, "preset": record.get("preset"),
                                                  "training": record.get("training", {})}]
         Path(run_dir).mkdir(parents=True, exist_ok=True)
