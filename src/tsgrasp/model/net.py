@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import torch
 from torch import Tensor, nn
@@ -24,14 +25,32 @@ class TSGraspConfig:
     """Voxel edge, metres (paper Eq. 6)."""
     unet: UNetConfig = field(default_factory=UNetConfig)
     heads: HeadConfig = field(default_factory=HeadConfig)
+    fusion: Literal["4d", "coarse"] = "4d"
+    """How frames are fused: 4d, the paper's 4-D U-Net over the window voxelized in the newest camera frame;
+    coarse, a 3-D U-Net per frame (in its own camera frame, so a stream reuses it) with one 4-D block fusing
+    the frames at encoder level fusion_level (tsgrasp.model.fusion)."""
+    fusion_level: int = 2
+    """Encoder level (1-3, stride 2**level) where coarse fusion mixes the frames."""
 
     def __post_init__(self) -> None:
         if self.frames < 1:
             raise ValueError(f"frames must be >= 1, got {self.frames}")
         if self.heads.in_dim != self.unet.out_dim:
             raise ValueError(f"heads.in_dim ({self.heads.in_dim}) must equal unet.out_dim ({self.unet.out_dim})")
-        if self.frames > 1 and self.unet.D != 4:
+        if self.fusion not in ("4d", "coarse"):
+            raise ValueError(f"fusion must be 4d or coarse, got {self.fusion!r}")
+        if self.fusion == "coarse":
+            if self.unet.D != 3:
+                raise ValueError(f"coarse fusion runs a 3-D U-Net per frame: needs unet.D = 3, got {self.unet.D}")
+            if not 1 <= self.fusion_level <= 3:
+                raise ValueError(f"fusion_level must be 1, 2 or 3, got {self.fusion_level}")
+        elif self.frames > 1 and self.unet.D != 4:
             raise ValueError(f"a {self.frames}-frame network needs unet.D = 4, got {self.unet.D}")
+
+    @property
+    def coarse(self) -> bool:
+        """Whether this is a coarse-fusion network (per-frame 3-D encoders, see fusion)."""
+        return self.fusion == "coarse"
 
 
 class TSGraspNet(nn.Module):
@@ -46,6 +65,10 @@ class TSGraspNet(nn.Module):
         self.cfg = cfg
         self.backbone = SparseUNet(cfg.unet)
         self.heads = GraspHeads(cfg.heads)
+        if cfg.coarse:
+            from .fusion import TemporalFusion, level_channels
+
+            self.fusion = TemporalFusion(level_channels(self, cfg.fusion_level), cfg.unet.block_kernel)
 
     def voxelize(self, points: Tensor, batch: Tensor, frame: Tensor | None) -> sp.SparseTensor:
         """The input sparse tensor: coordinates ``[b, x, y, z, t]`` (``t`` dropped for 3-D nets), count features."""
@@ -57,6 +80,9 @@ class TSGraspNet(nn.Module):
         Frames may hold different numbers of points (the streaming API's case); ``frame`` is the time
         coordinate, the newest frame of a window being ``frames - 1``.
         """
+        if self.cfg.coarse:
+            raise ValueError("a coarse-fusion network needs each frame's pose: use fusion.forward_window or "
+                             "predict_newest(..., poses=...)")
         if self.cfg.unet.D == 3 and len(frame) and int(frame.max()) != int(frame.min()):
             raise ValueError("this network is 3-D (single frame) but got points from several frames")
         x = self.voxelize(points, batch, frame)
@@ -82,7 +108,8 @@ def stamp_window(frames: list[Tensor], window: int) -> tuple[Tensor, Tensor]:
 
 @torch.no_grad()
 def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, float] | None = None,
-                   restrict: bool = True, dtype: torch.dtype = torch.float32) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+                   restrict: bool = True, dtype: torch.dtype = torch.float32,
+                   poses: list | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Grasps at the newest frame's points of a window (clouds in the newest camera frame, oldest first).
 
     Returns ``points (P, 3)``, ``poses (P, 4, 4)``, ``conf (P,)``, ``width (P,)``; fills ``timings`` (seconds)
@@ -90,11 +117,14 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, f
     :meth:`~tsgrasp.model.unet.SparseUNet.forward_rows` on the newest frame's voxels: the same outputs as the
     full forward without computing older frames' outputs in the last decoder stage (``restrict=False``: the
     full forward, for comparison). ``dtype`` bf16 runs the backbone and heads in a bf16 autocast region
-    (:mod:`tsgrasp.precision`); voxelization and grasp geometry stay fp32.
+    (:mod:`tsgrasp.precision`); voxelization and grasp geometry stay fp32. ``poses``: each frame's
+    ``T_latest_i (4, 4)``, needed by coarse-fusion networks (ignored by the others).
     """
     import time
 
     clock = {} if timings is None else timings
+    if model.cfg.coarse:
+        return predict_coarse(model, frames[-model.cfg.frames :], poses, clock, dtype)
     t0 = time.perf_counter()
     points, t = stamp_window(frames[-model.cfg.frames :], model.cfg.frames)
     x = model.voxelize(points, torch.zeros_like(t), t)
@@ -120,3 +150,29 @@ def decode_grasps(points: Tensor, out: dict[str, Tensor]) -> tuple[Tensor, Tenso
     """Grasp poses ``(..., 4, 4)`` (t = p + (w/2)·b − d·a), confidences ``(...)`` and widths from outputs."""
     T = grasp_from_contact(points, out["baseline"], out["approach"], out["width"])
     return T, torch.sigmoid(out["logit"]), out["width"]
+
+
+def predict_coarse(model: TSGraspNet, frames: list[Tensor], poses: list | None, clock: dict[str, float],
+                   dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """:func:`predict_newest` of a coarse-fusion network: every frame encoded on its own (what a stream caches)."""
+    import time
+
+    from .fusion import encode_frame, own_frames, predict_cached
+
+    if poses is None or len(poses) < len(frames):
+        raise ValueError(f"a coarse-fusion network needs T_latest_i for each of the {len(frames)} frames, got "
+                         f"{None if poses is None else len(poses)}")
+    poses = list(poses)[-len(frames):]
+    t0 = time.perf_counter()
+    codes = []
+    with autocast(dtype, frames[-1].device):
+        for f in own_frames(frames, poses):
+            levels, code = encode_frame(model, f)
+            codes.append(code)
+        t1 = time.perf_counter()
+        T = torch.stack([torch.as_tensor(p, dtype=torch.float64) for p in poses])
+        out = predict_cached(model, levels, codes, T)
+    pts = frames[-1]
+    poses_out = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+    clock.update(voxelize=0.0, backbone=t1 - t0, heads=time.perf_counter() - t1)
+    return pts, poses_out, torch.sigmoid(out["logit"]), out["width"]

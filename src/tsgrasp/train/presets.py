@@ -10,6 +10,7 @@ an hour on a CPU is a few epochs.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Literal
@@ -48,6 +49,15 @@ def tsgrasp_cpu(frames: int) -> Preset:
     return Preset(f"tsgrasp-{frames}-cpu", model, data, batch_size=2 if frames > 1 else 8, lr=1e-3, epochs=1000)
 
 
+def tsgrasp_coarse_cpu(frames: int) -> Preset:
+    """Coarse temporal fusion (model.fusion): the 1-frame CPU network per frame plus a fusion block. Batches of
+    4 windows: the encoder sees 16 frames per step, the decoder and the loss the 4 newest."""
+    base = tsgrasp_cpu(1)
+    model = dataclasses.replace(base.model, frames=frames, fusion="coarse")
+    data = dataclasses.replace(base.data, frames=frames)
+    return Preset(f"tsgrasp-{frames}-coarse-cpu", model, data, batch_size=4, lr=1e-3, epochs=1000)
+
+
 def tsgrasp_paper(frames: int) -> Preset:
     model = TSGraspConfig(frames=frames, unet=UNetConfig(D=4))
     return Preset(f"tsgrasp-{frames}-paper", model, DatasetConfig(frames=frames), batch_size=10 if frames > 1 else 48)
@@ -72,6 +82,7 @@ def cgn_paper() -> Preset:
 PRESETS: dict[str, Callable[[], Preset]] = {
     "tsgrasp-4-cpu": lambda: tsgrasp_cpu(4),
     "tsgrasp-2-cpu": lambda: tsgrasp_cpu(2),
+    "tsgrasp-4-coarse-cpu": lambda: tsgrasp_coarse_cpu(4),
     "tsgrasp-1-cpu": lambda: tsgrasp_cpu(1),
     "tsgrasp-4-paper": lambda: tsgrasp_paper(4),
     "tsgrasp-1-paper": lambda: tsgrasp_paper(1),
@@ -80,8 +91,8 @@ PRESETS: dict[str, Callable[[], Preset]] = {
 }
 
 
-PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-2-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu",
-                     "cgn-paper"]
+PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-2-cpu", "tsgrasp-4-coarse-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper",
+                     "tsgrasp-1-paper", "cgn-cpu", "cgn-paper"]
 """The names of ``PRESETS`` as a type, so ``tsgrasp train --help`` lists the choices (a test keeps them equal)."""
 
 

@@ -78,8 +78,10 @@ class TrainConfig:
     """Continue from the run directory's latest checkpoint."""
     init_from: str | None = None
     """Start from a shipped model's weights (e.g. tsgrasp-1); a single-frame net is inflated to the preset's
-    frames (``model.inflate``), so a 4-frame fine-tune starts where the 1-frame model ends. Ignored when
-    resuming from a checkpoint."""
+    frames (``model.inflate``; for a coarse-fusion preset ``model.fusion.from_single_frame``), so a 4-frame
+    fine-tune starts where the 1-frame model ends. Ignored when resuming from a checkpoint."""
+    init_weights_dir: Path | None = None
+    """Where init_from's weights are read (a directory of name.json + name.safetensors); None: the shipped ones."""
     device: str = "auto"
     """auto, cpu or cuda."""
     precision: Precision = "fp32"
@@ -229,6 +231,7 @@ class RunLogger:
 def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None,
                     run_dir: Path | None = None) -> None:
     """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames."""
+    from ..model.fusion import from_single_frame
     from ..model.inflate import inflate
     from ..model.pretrained import load_pretrained
 
@@ -241,7 +244,9 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
         with atomic_path(Path(run_dir) / "init_record.json") as tmp:
             tmp.write_text(json.dumps({"init_from": name, "lineage": lineage}, indent=2))
     frames = getattr(preset.model, "frames", 1)
-    if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
+    if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and getattr(preset.model, "coarse", False):
+        net = from_single_frame(net, frames, preset.model.fusion_level)
+    elif getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
         net = inflate(net, frames)
     if net.cfg != preset.model:
         raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
@@ -272,7 +277,7 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
     step, epoch = 0, 0
     if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
-        initialise_from(task, cfg.init_from, preset, run_dir=cfg.run_dir if rank == 0 else None)
+        initialise_from(task, cfg.init_from, preset, cfg.init_weights_dir, run_dir=cfg.run_dir if rank == 0 else None)
     if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
         meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
         step, epoch = meta["step"], meta["epoch"]
