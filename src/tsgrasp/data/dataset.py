@@ -186,6 +186,12 @@ def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dic
     }
 
 
+def poses_of(example: dict) -> list[np.ndarray]:
+    """``T_latest_i = inv(T_world_latest) @ T_world_i (4, 4)`` of every frame of an example, float64."""
+    T_world = example["T_world_cams"].double().numpy()
+    return list(np.linalg.inv(T_world[-1]) @ T_world)
+
+
 def crop_to_box(points_cam: np.ndarray, T_world_cam: np.ndarray, box: tuple[float, ...]) -> np.ndarray:
     """Camera-frame points whose world position lies inside ``box`` (x/y/z minima, then maxima)."""
     world = transform_points(T_world_cam, points_cam)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..data.dataset import GraspDataset
+from ..data.dataset import GraspDataset, poses_of
 from .evaluate import window_of
 from .methods import Method
 from .metrics import calibration_counts, expected_calibration_error, labels_at
@@ -33,7 +33,7 @@ def collect_logits(method: Method, ds: GraspDataset, n: int, seed: int = 0) -> t
     try:
         for i in np.linspace(0, len(ds) - 1, min(n, len(ds))).round().astype(int):
             ex = ds[int(i)]
-            pred = method.predict(window_of(ex), torch.Generator().manual_seed(seed + int(i)))
+            pred = method.predict(window_of(ex), torch.Generator().manual_seed(seed + int(i)), poses_of(ex))
             conf = pred.grasp_conf.double().clamp(1e-12, 1 - 1e-12)
             logits.append(torch.log(conf) - torch.log1p(-conf))
             newest_labels = ex["labels"][-1][ex["point_valid"][-1]].numpy()

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 import trimesh
 
-from ..data.dataset import DatasetConfig, make_example
+from ..data.dataset import DatasetConfig, make_example, poses_of
 from ..data.layouts import check_counts
 from ..data.render import RenderConfig, render_trajectory
 from ..data.scenes import LibraryObject, SceneConfig, place_objects, table_mesh
@@ -112,7 +112,8 @@ def make_pile(library: list[LibraryObject], parts_of, cfg: ClutterConfig, sim_cf
 
 def observe(pile: Pile, method_frames: int, cfg: ClutterConfig, dcfg: DatasetConfig, scene: int,
             attempt: int) -> tuple[list[torch.Tensor], np.ndarray]:
-    """Render the pile along a fresh orbit; the method's window (newest camera frame) and T_world_latest."""
+    """Render the pile along a fresh orbit; the method's window (newest camera frame), T_world_latest and the
+    window's T_latest_i."""
     rng = np.random.default_rng([cfg.seed, 73, scene, attempt])
     T_world_cams = sample_orbit(cfg.frames, rng, OrbitConfig())
     depth = render_trajectory(pile.mesh(), T_world_cams, rng, RenderConfig())
@@ -120,7 +121,7 @@ def observe(pile: Pile, method_frames: int, cfg: ClutterConfig, dcfg: DatasetCon
            "grasps": np.zeros((0, 4, 4)), "contacts": np.zeros((0, 2, 3))}
     ex = make_example(rec, dcfg, rng)
     window = [ex["points"][t][ex["point_valid"][t]] for t in range(len(ex["points"]))]
-    return window[-method_frames:], T_world_cams[-1]
+    return window[-method_frames:], T_world_cams[-1], poses_of(ex)[-method_frames:]
 
 
 def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetConfig, sim_cfg: SimConfig,
@@ -128,8 +129,8 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
     """Run one method on one scene until clear; returns attempts, successes and objects cleared."""
     total, attempts, successes, cleared, failures = len(pile.objects), 0, 0, 0, 0
     while pile.objects and attempts < cfg.max_attempts and failures < cfg.max_failures:
-        window, T_world_latest = observe(pile, method.frames, cfg, dcfg, scene, attempts)
-        pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts))
+        window, T_world_latest, poses = observe(pile, method.frames, cfg, dcfg, scene, attempts)
+        pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts), poses)
         attempts += 1
         if len(pred.selected) == 0:
             failures += 1

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..data.dataset import GraspDataset, make_example
+from ..data.dataset import GraspDataset, make_example, poses_of
 from ..data.render import RenderConfig, render_depth
 from ..data.sensors import StructuredLightSensor, UnderwaterStereoSensor
 from ..data.shards import read_trajectory
@@ -81,7 +81,7 @@ def consistency_rmse(ds: GraspDataset, methods: list, n: int, cfg) -> Iterator[t
             cells = {}
             for sensor, ex in exs.items():
                 window = [ex["points"][t][ex["point_valid"][t]] for t in range(len(ex["points"]))]
-                pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i))
+                pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses_of(ex))
                 world = transform_points(ex["T_world_latest"].double().numpy(), pred.positions.double().numpy())
                 cells[sensor] = cell_means(world, pred.grasp_conf.double().numpy(), cfg.consistency.cell)
             per_method[m.name].append(cells)

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from ..data.dataset import DatasetConfig, GraspDataset
+from ..data.dataset import DatasetConfig, GraspDataset, poses_of
 from ..data.library import LibraryConfig
 from ..data.shards import read_trajectory
 from ..precision import Precision, check_precision, resolve_precision
@@ -305,7 +305,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         n_pos += int(labels.sum())
         scene = scene_of(ds, i) if scene_objects is not None else None
         for m in methods:
-            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i))
+            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses_of(ex))
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)

@@ -60,11 +60,14 @@ class Method:
         return not isinstance(self.model, ContactGraspNet)
 
     @torch.no_grad()
-    def predict(self, window: list[torch.Tensor], generator: torch.Generator | None = None) -> Prediction:
-        """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last)."""
+    def predict(self, window: list[torch.Tensor], generator: torch.Generator | None = None,
+                poses: list | None = None) -> Prediction:
+        """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last);
+        ``poses``: their ``T_latest_i (4, 4)``, which coarse-fusion models need."""
         t0 = time.perf_counter()
         if self.dense:
-            pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype)
+            pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
+                                                     poses=poses)
         else:
             out = self.model.predict(window[-1], generator, select=False, dtype=self.dtype)
             pts, poses, conf, width = out["points"], out["poses"], out["conf"], out["width"]

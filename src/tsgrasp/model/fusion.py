@@ -9,13 +9,18 @@ frame's back-projected points (what ``GraspDetector`` keeps).
 **This formulation.** Each frame is voxelized in *its own* camera frame and run through the 3-D encoder up
 to level ``L = fusion_level`` (stem, then ``L`` down-convolutions and blocks): that depends on the frame
 alone, so a stream computes it once, when the frame is newest, and keeps the level-``L`` sites and features
-(:class:`FrameCode`). At level ``L`` every frame's sites are carried into the newest camera's level-``L`` grid
-(site centre moved by ``T_latest_i``, features mean-pooled per new site, time coordinate = the frame's slot
-``0 .. N-1``), one 4-D residual block (:class:`TemporalFusion`) mixes them, and its newest slice replaces the
-newest frame's level-``L`` features. Everything after (levels ``L+1 ..``, the decoder, the heads) runs in 3-D
+(:class:`FrameCode`). At level ``L`` every older frame's sites are carried into the newest camera's level-``L`` grid
+(site centre moved by ``T_latest_i``, features mean-pooled per cell), each newest site gathers what every
+window slot holds at its cell, and a residual MLP (:class:`TemporalFusion`) mixes them into the newest frame's
+level-``L`` features. Everything after (levels ``L+1 ..``, the decoder, the heads) runs in 3-D
 on the newest frame alone. Per push that is one frame's U-Net plus a block on a coarse 4-D grid.
 
-The fusion block's last batch-norm scale starts at zero, so the block is the identity and a network made by
+A 4-D residual block over the slots (a 3^4 submanifold kernel at level 2, 24k sites for the benchmark
+window) was tried first: on one thread it cost about as much as the newest frame's whole U-Net, so the
+per-cell gather (a few ms) replaced it; the encoder's receptive field already gives each cell its spatial
+context.
+
+The fusion MLP's last layer starts at zero, so the module is the identity and a network made by
 :func:`from_single_frame` returns a trained TSGrasp-1's outputs exactly, whatever the older frames hold.
 """
 
@@ -29,7 +34,7 @@ import torch
 from torch import Tensor, nn
 
 from .. import sparse as sp
-from ..sparse.index import unique_rows
+from ..sparse.index import KeyLayout, unique_rows
 from ..sparse.kmap import downsample
 
 
@@ -42,18 +47,25 @@ class FrameCode:
 
 
 class TemporalFusion(nn.Module):
-    """A 4-D residual block over the frames' level-``L`` features in the newest camera's grid."""
+    """Residual mix of each newest level-``L`` site with the same cell of every window slot.
 
-    def __init__(self, channels: int, kernel: int) -> None:
+    Input per newest site: the slots' features at its cell ``(frames, C)`` (the newest slot holds the site's own
+    features; zeros where a frame saw nothing there) and their occupancy ``(frames,)``; output
+    ``feats + MLP(all of it)``. The MLP's last layer starts at zero, so the module starts as the identity.
+    """
+
+    def __init__(self, channels: int, frames: int) -> None:
         super().__init__()
-        from .unet import BasicBlock
+        self.frames = frames
+        self.mix = nn.Sequential(nn.Linear(frames * (channels + 1), channels), nn.ReLU(), nn.Linear(channels, channels))
+        with torch.no_grad():
+            self.mix[2].weight.zero_()
+            self.mix[2].bias.zero_()
 
-        self.block = BasicBlock(channels, channels, kernel, D=4)
-        with torch.no_grad():  # identity at initialisation: relu(0 + x) = x for the post-ReLU input
-            self.block.bn2.weight.zero_()
-
-    def forward(self, fused: sp.SparseTensor) -> sp.SparseTensor:
-        return self.block(fused)
+    def forward(self, feats: Tensor, slots: Tensor, occupied: Tensor) -> Tensor:
+        """``feats (n, C)``, ``slots (n, frames, C)``, ``occupied (n, frames)`` → ``(n, C)``."""
+        z = torch.cat([slots.flatten(1), occupied.to(slots.dtype)], 1)
+        return feats + self.mix(z).to(feats.dtype)
 
 
 def level_channels(net, level: int) -> int:
@@ -69,46 +81,56 @@ def encode_to(backbone, x: sp.SparseTensor, level: int) -> list[sp.SparseTensor]
     return levels
 
 
-def transport(codes: list[FrameCode], T_latest: Tensor, slots: list[int], cell: float,
-              max_range: float | None = None) -> tuple[sp.SparseTensor, Tensor]:
-    """Frames' level-``L`` sites moved into the newest camera's grid, as one 4-D tensor ``[b, x, y, z, slot]``.
-
-    ``codes`` oldest first, the newest last; ``T_latest (F, 4, 4)``: each frame's ``T_latest_i`` (the newest's
-    is not read: its sites already are the newest grid's, kept as integers rather than round-tripped through
-    metres). ``cell``: the level's voxel edge in metres. Returns the tensor (features mean-pooled per site) and,
-    for every input site (frames concatenated), its row; older sites farther than ``max_range`` from the newest
-    camera are dropped (row -1: their keys could overflow, and no grasp is that far).
-    """
-    rows, feats, keep_all = [], [], []
-    for j, (code, T, slot) in enumerate(zip(codes, T_latest, slots, strict=True)):
-        c = code.coords
-        if j == len(codes) - 1:
-            moved = c[:, 1:]
-            keep = torch.ones(len(c), dtype=torch.bool, device=c.device)
-        else:
-            centres = (c[:, 1:].to(T.dtype) + 0.5) * cell
-            p = centres @ T[:3, :3].T + T[:3, 3]
-            keep = p.norm(dim=1) <= max_range if max_range is not None else torch.isfinite(p).all(1)
-            moved = torch.floor(p / cell).long()
-        rows.append(torch.cat([c[:, :1], moved, torch.full_like(c[:, :1], slot)], 1))
-        feats.append(code.feats)
-        keep_all.append(keep)
-    coords, f, keep = torch.cat(rows), torch.cat(feats), torch.cat(keep_all)
-    unique, inverse = unique_rows(coords[keep])
+def moved_sites(code: FrameCode, T: Tensor, cell: float, max_range: float | None) -> tuple[Tensor, Tensor]:
+    """An older frame's level-``L`` sites in the newest camera's grid: unique cells ``(m, 4)`` and their mean
+    features. Site centres are moved by ``T = T_latest_i``; centres farther than ``max_range`` from the newest
+    camera are dropped (their keys could overflow, and no grasp is that far)."""
+    centres = (code.coords[:, 1:].to(T.dtype) + 0.5) * cell
+    p = centres @ T[:3, :3].T + T[:3, 3]
+    keep = torch.isfinite(p).all(1) if max_range is None else p.norm(dim=1) <= max_range
+    cells = torch.cat([code.coords[keep, :1], torch.floor(p[keep] / cell).long()], 1)
+    unique, inverse = unique_rows(cells)
+    f = code.feats[keep]
     counts = torch.bincount(inverse, minlength=len(unique)).clamp_min(1)
-    pooled = f.new_zeros((len(unique), f.shape[1])).index_add_(0, inverse, f[keep])
-    pooled = pooled / counts[:, None].to(f.dtype)
-    row = torch.full((len(coords),), -1, dtype=torch.long, device=coords.device)
-    row[keep] = inverse
-    return sp.SparseTensor(unique, pooled), row
+    pooled = f.new_zeros((len(unique), f.shape[1])).index_add_(0, inverse, f) / counts[:, None].to(f.dtype)
+    return unique, pooled
+
+
+def lookup(cells: Tensor, queries: Tensor) -> tuple[Tensor, Tensor]:
+    """For each query row, whether ``cells`` holds it and at which row (rows of a miss are arbitrary)."""
+    if len(cells) == 0:
+        return torch.zeros(len(queries), dtype=torch.bool, device=queries.device), queries.new_zeros(len(queries))
+    layout = KeyLayout.fit(torch.cat([cells, queries]))
+    keys, order = torch.sort(layout.pack(cells))
+    q = layout.pack(queries)
+    pos = torch.searchsorted(keys, q).clamp_max(len(keys) - 1)
+    return keys[pos] == q, order[pos]
+
+
+def gather_slots(codes: list[FrameCode], T_latest: Tensor, slots: list[int], frames: int, cell: float,
+                 max_range: float | None = None) -> tuple[Tensor, Tensor]:
+    """Per newest site (``codes[-1]``, in its order), every slot's features at its cell ``(n, frames, C)`` and
+    their occupancy ``(n, frames)``. ``codes`` oldest first with their ``T_latest (F, 4, 4)`` (the newest's is
+    not read: its sites already are the newest grid's) and time ``slots``."""
+    newest = codes[-1]
+    n, C = newest.feats.shape
+    out = newest.feats.new_zeros((n, frames, C))
+    occupied = torch.zeros((n, frames), dtype=torch.bool, device=newest.feats.device)
+    out[:, slots[-1]] = newest.feats
+    occupied[:, slots[-1]] = True
+    for code, T, slot in zip(codes[:-1], T_latest[:-1], slots[:-1], strict=True):
+        cells, pooled = moved_sites(code, T, cell, max_range)
+        hit, row = lookup(cells, newest.coords)
+        out[hit, slot] = pooled[row[hit]].to(out.dtype)
+        occupied[hit, slot] = True
+    return out, occupied
 
 
 def fuse(net, codes: list[FrameCode], T_latest: Tensor, slots: list[int], max_range: float | None = None) -> Tensor:
     """Fused level-``L`` features ``(n_newest, C)`` of the newest frame (``codes[-1]``), in its site order."""
     cell = net.cfg.voxel_size * 2**net.cfg.fusion_level
-    fused, row = transport(codes, T_latest, slots, cell, max_range)
-    out = net.fusion(fused).feats
-    return out[row[-len(codes[-1].coords):]]
+    gathered, occupied = gather_slots(codes, T_latest, slots, net.cfg.frames, cell, max_range)
+    return net.fusion(codes[-1].feats, gathered, occupied)
 
 
 def decode_newest(net, levels: list[sp.SparseTensor]) -> sp.SparseTensor:
@@ -191,11 +213,13 @@ def encode_frame(net, points_own: Tensor) -> tuple[list[sp.SparseTensor], FrameC
 
 
 def predict_cached(net, levels: list[sp.SparseTensor], codes: list[FrameCode], T_latest: Tensor,
-                   max_range: float | None = None) -> dict[str, Tensor]:
+                   slots: list[int] | None = None, max_range: float | None = None) -> dict[str, Tensor]:
     """Outputs at the newest frame's points from its ``levels`` (:func:`encode_frame`) and the window's codes
-    (oldest first, the newest's last) with their ``T_latest (F, 4, 4)``; slots end at ``frames - 1``."""
-    first = net.cfg.frames - len(codes)
-    fused = fuse(net, codes, T_latest.to(torch.float64), list(range(first, net.cfg.frames)), max_range)
+    (oldest first, the newest's last) with their ``T_latest (F, 4, 4)``. ``slots``: each code's time
+    coordinate, by default the last ``len(codes)`` of ``0 .. frames - 1`` (a window still filling)."""
+    if slots is None:
+        slots = list(range(net.cfg.frames - len(codes), net.cfg.frames))
+    fused = fuse(net, codes, T_latest.to(torch.float64), slots, max_range)
     levels = [*levels[:-1], levels[-1].replace(fused.to(levels[-1].feats.dtype))]
     feats = decode_newest(net, levels).feats
     return net.heads(feats[levels[0].cache.point_index])

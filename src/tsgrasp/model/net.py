@@ -27,8 +27,8 @@ class TSGraspConfig:
     heads: HeadConfig = field(default_factory=HeadConfig)
     fusion: Literal["4d", "coarse"] = "4d"
     """How frames are fused: 4d, the paper's 4-D U-Net over the window voxelized in the newest camera frame;
-    coarse, a 3-D U-Net per frame (in its own camera frame, so a stream reuses it) with one 4-D block fusing
-    the frames at encoder level fusion_level (tsgrasp.model.fusion)."""
+    coarse, a 3-D U-Net per frame (in its own camera frame, so a stream reuses it) whose encoder level
+    fusion_level mixes in what the older frames hold at the same cells (tsgrasp.model.fusion)."""
     fusion_level: int = 2
     """Encoder level (1-3, stride 2**level) where coarse fusion mixes the frames."""
 
@@ -68,7 +68,7 @@ class TSGraspNet(nn.Module):
         if cfg.coarse:
             from .fusion import TemporalFusion, level_channels
 
-            self.fusion = TemporalFusion(level_channels(self, cfg.fusion_level), cfg.unet.block_kernel)
+            self.fusion = TemporalFusion(level_channels(self, cfg.fusion_level), cfg.frames)
 
     def voxelize(self, points: Tensor, batch: Tensor, frame: Tensor | None) -> sp.SparseTensor:
         """The input sparse tensor: coordinates ``[b, x, y, z, t]`` (``t`` dropped for 3-D nets), count features."""
@@ -174,5 +174,5 @@ def predict_coarse(model: TSGraspNet, frames: list[Tensor], poses: list | None, 
         out = predict_cached(model, levels, codes, T)
     pts = frames[-1]
     poses_out = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
-    clock.update(voxelize=0.0, backbone=t1 - t0, heads=time.perf_counter() - t1)
+    clock.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
     return pts, poses_out, torch.sigmoid(out["logit"]), out["width"]

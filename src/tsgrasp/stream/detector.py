@@ -25,10 +25,11 @@ from typing import Literal
 import numpy as np
 import torch
 
-from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
+from ..geometry import PinholeCamera, check_rigid, compose, grasp_from_contact, invert, transform_points
 from ..model.cgn import ContactGraspNet
+from ..model.fusion import FrameCode, encode_frame, predict_cached
 from ..model.net import TSGraspNet, predict_newest
-from ..precision import Precision, check_precision, resolve_precision
+from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
 from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres
 from .selection import SelectionConfig, select_grasps
@@ -99,6 +100,9 @@ class _Frame:
     points_cam: torch.Tensor
     T_world_cam: np.ndarray
     stamp: float
+    code: FrameCode | None = None
+    """A coarse-fusion model's encoding of this frame (model.fusion), made when it was the newest and reused
+    by the pushes after; None for other models and for frames that had no points."""
 
 
 class GraspDetector:
@@ -259,9 +263,30 @@ class GraspDetector:
         return res
 
     def run_tsgrasp(self, timings: dict[str, float]):
+        if self.model.cfg.coarse:
+            return self.run_coarse(timings)
         window, self._dropped_window = self.window_within_range()
         frames = [f.to(self.device) for f in window]
         return predict_newest(self.model, frames, timings, dtype=self.dtype)
+
+    def run_coarse(self, timings: dict[str, float]):
+        """A coarse-fusion push: encode the newest frame once, keep its code on the frame, fuse it with the
+        codes the older frames left (moved by ``T_latest_i``), decode the newest frame only."""
+        t0 = time.perf_counter()
+        newest = self.window[-1]
+        T_latest_world = invert(newest.T_world_cam)
+        first = self.frames - len(self.window)
+        with autocast(self.dtype, self.device):
+            levels, newest.code = encode_frame(self.model, newest.points_cam.to(self.device))
+            t1 = time.perf_counter()
+            kept = [(first + j, f) for j, f in enumerate(self.window) if f.code is not None]
+            T = torch.stack([torch.from_numpy(compose(T_latest_world, f.T_world_cam)) for _, f in kept])
+            out = predict_cached(self.model, levels, [f.code for _, f in kept], T, [s for s, _ in kept],
+                                 self.cfg.max_range)
+        pts = newest.points_cam.to(self.device)
+        poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+        timings.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
+        return pts, poses, torch.sigmoid(out["logit"]), out["width"]
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
         z4, z = np.zeros((0, 4, 4)), np.zeros(0)
