@@ -43,9 +43,11 @@ from tsgrasp.threads import machine_cpu_seconds
 from tsgrasp.train.presets import get_preset
 from tsgrasp.train.tasks import build_task
 
-MODELS = {"tsgrasp-1": "tsgrasp-1-cpu", "tsgrasp-4": "tsgrasp-4-cpu", "contact-graspnet": "cgn-cpu"}
+MODELS = {"tsgrasp-1": "tsgrasp-1-cpu", "tsgrasp-4": "tsgrasp-4-cpu", "tsgrasp-4-coarse": "tsgrasp-4-coarse-cpu",
+          "contact-graspnet": "cgn-cpu"}
 WARMUP = 3
 TARGETS = [("tsgrasp-4", "tsgrasp-1", 1.5), ("tsgrasp-4", "contact-graspnet", 0.5),
+           ("tsgrasp-4-coarse", "tsgrasp-1", 1.5), ("tsgrasp-4-coarse", "contact-graspnet", 0.5),
            ("tsgrasp-1", "contact-graspnet", 0.25)]
 """The issue's per-frame ratios (numerator, denominator, at most)."""
 
@@ -175,7 +177,7 @@ def train_batch(rec, scene, preset):
     ex = make_example(raw, data, np.random.default_rng(0))
     T = p.data.frames
     batch = {k: ex[k][-T:][None].repeat(p.batch_size, *([1] * ex[k][-T:].ndim))
-             for k in ("points", "point_valid", "labels", "grasp_index", "width")}
+             for k in ("points", "point_valid", "labels", "grasp_index", "width", "T_world_cams")}
     batch["grasps"] = [ex["grasps"]] * p.batch_size
     return p, batch
 

@@ -9,16 +9,18 @@ frame's back-projected points (what ``GraspDetector`` keeps).
 **This formulation.** Each frame is voxelized in *its own* camera frame and run through the 3-D encoder up
 to level ``L = fusion_level`` (stem, then ``L`` down-convolutions and blocks): that depends on the frame
 alone, so a stream computes it once, when the frame is newest, and keeps the level-``L`` sites and features
-(:class:`FrameCode`). At level ``L`` every older frame's sites are carried into the newest camera's level-``L`` grid
-(site centre moved by ``T_latest_i``, features mean-pooled per cell), each newest site gathers what every
-window slot holds at its cell, and a residual MLP (:class:`TemporalFusion`) mixes them into the newest frame's
-level-``L`` features. Everything after (levels ``L+1 ..``, the decoder, the heads) runs in 3-D
-on the newest frame alone. Per push that is one frame's U-Net plus a block on a coarse 4-D grid.
+(:class:`FrameCode`). At level ``L`` every older frame's sites are carried into the newest camera's
+level-``L`` grid (site centre moved by ``T_latest_i``, features mean-pooled per cell), each newest site
+gathers what every window slot holds at its cell, and a residual MLP (:class:`TemporalFusion`) mixes that
+into the newest frame's level-``L`` features. Everything after (levels ``L+1 ..``, the decoder, the heads)
+runs in 3-D on the newest frame alone. Per push that is one frame's U-Net plus a few milliseconds.
 
-A 4-D residual block over the slots (a 3^4 submanifold kernel at level 2, 24k sites for the benchmark
-window) was tried first: on one thread it cost about as much as the newest frame's whole U-Net, so the
-per-cell gather (a few ms) replaced it; the encoder's receptive field already gives each cell its spatial
-context.
+A 4-D residual block over the slots (3^4 submanifold kernels at level 2: 24k sites for the benchmark window)
+was tried first: on one thread it cost about as much as the newest frame's whole U-Net, so the per-cell
+gather replaced it; the per-frame encoder's receptive field already gives each cell its spatial context.
+What the older frames contribute is what they saw at the newest frame's occupied 2 cm cells: geometry in
+cells the newest frame does not see at all does not reach it (the 4-D U-Net can carry it through its coarse
+levels).
 
 The fusion MLP's last layer starts at zero, so the module is the identity and a network made by
 :func:`from_single_frame` returns a trained TSGrasp-1's outputs exactly, whatever the older frames hold.
@@ -129,6 +131,7 @@ def gather_slots(codes: list[FrameCode], T_latest: Tensor, slots: list[int], fra
 def fuse(net, codes: list[FrameCode], T_latest: Tensor, slots: list[int], max_range: float | None = None) -> Tensor:
     """Fused level-``L`` features ``(n_newest, C)`` of the newest frame (``codes[-1]``), in its site order."""
     cell = net.cfg.voxel_size * 2**net.cfg.fusion_level
+    T_latest = T_latest.to(codes[-1].feats.device, torch.float64)  # poses come from numpy, on the CPU
     gathered, occupied = gather_slots(codes, T_latest, slots, net.cfg.frames, cell, max_range)
     return net.fusion(codes[-1].feats, gathered, occupied)
 
@@ -219,7 +222,7 @@ def predict_cached(net, levels: list[sp.SparseTensor], codes: list[FrameCode], T
     coordinate, by default the last ``len(codes)`` of ``0 .. frames - 1`` (a window still filling)."""
     if slots is None:
         slots = list(range(net.cfg.frames - len(codes), net.cfg.frames))
-    fused = fuse(net, codes, T_latest.to(torch.float64), slots, max_range)
+    fused = fuse(net, codes, T_latest, slots, max_range)
     levels = [*levels[:-1], levels[-1].replace(fused.to(levels[-1].feats.dtype))]
     feats = decode_newest(net, levels).feats
     return net.heads(feats[levels[0].cache.point_index])
