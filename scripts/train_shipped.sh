@@ -3,6 +3,7 @@
 # the same machine (each run limited to one thread), every model with the same total wall-time budget.
 #   stage 1: TSGrasp-1 and Contact-GraspNet from scratch (55 min each), exported to src/tsgrasp/weights;
 #   stage 2: TSGrasp-4 inflated from the stage-1 TSGrasp-1 (model.inflate) and fine-tuned on 4-frame windows,
+#            TSGrasp-4-coarse (coarse fusion, model.fusion) started from it with an identity fusion,
 #            TSGrasp-1 and Contact-GraspNet continued from their stage-1 weights (45 min each, lr 3e-4);
 #   then exported again, with a confidence temperature fitted on the validation split.
 #   bash scripts/train_shipped.sh [DATA_DIR] [STAGE1_MINUTES] [STAGE2_MINUTES]
@@ -21,8 +22,12 @@ tsgrasp train "${common[@]}" --preset tsgrasp-4-cpu --init-from tsgrasp-1 --lr 0
     --max-minutes "$m2" > runs/t4-inflated.log 2>&1 &
 tsgrasp train "${common[@]}" --preset tsgrasp-1-cpu --init-from tsgrasp-1 --lr 0.0003 --out runs/t1-continued \
     --max-minutes "$m2" > runs/t1-continued.log 2>&1 &
+# coarse fusion (model.fusion) from the same stage-1 TSGrasp-1; it was trained after the other three, beside
+# lighter jobs, with the stage-1 weights in a directory of their own (--init-weights-dir)
+tsgrasp train "${common[@]}" --preset tsgrasp-4-coarse-cpu --init-from tsgrasp-1 --lr 0.0003 --out runs/t4-coarse \
+    --max-minutes "$m2" > runs/t4-coarse.log 2>&1 &
 tsgrasp train "${common[@]}" --preset cgn-cpu --init-from contact-graspnet --lr 0.0003 --out runs/cgn-continued \
     --max-minutes "$m2" > runs/cgn-continued.log 2>&1 &
 wait
 python scripts/export_shipped.py --data "$data" --run tsgrasp-4=runs/t4-inflated --run tsgrasp-1=runs/t1-continued \
-    --run contact-graspnet=runs/cgn-continued
+    --run contact-graspnet=runs/cgn-continued --run tsgrasp-4-coarse=runs/t4-coarse

@@ -2,15 +2,15 @@ import pytest
 import torch
 
 import tsgrasp
-from tsgrasp.data.dataset import DatasetConfig, GraspDataset
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset, poses_of
 from tsgrasp.eval.methods import Method
 from tsgrasp.geometry import check_rigid
 from tsgrasp.model.pretrained import available
 
-SHIPPED = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
+SHIPPED = ("tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet")
 
 
-def test_all_three_models_are_shipped():
+def test_all_shipped_models_are_there():
     assert set(SHIPPED) <= set(available())
 
 
@@ -21,7 +21,7 @@ def test_load_pretrained_runs_on_a_generated_example(name, tiny_dataset):
     ds = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=3000))
     ex = ds[0]
     window = [ex["points"][t][ex["point_valid"][t]] for t in range(2)]
-    pred = Method(name, model).predict(window, torch.Generator().manual_seed(0))
+    pred = Method(name, model).predict(window, torch.Generator().manual_seed(0), poses_of(ex)[-2:])
     conf = pred.grasp_conf  # one per prediction point: every newest-frame point, or CGN's sampled ones
     assert conf.shape == (len(pred.positions),) and 0 < len(conf) <= len(window[-1])
     assert torch.isfinite(conf).all() and ((conf >= 0) & (conf <= 1)).all()

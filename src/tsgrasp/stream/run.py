@@ -123,7 +123,7 @@ def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
     return GraspDetector(model, cfg, keep_dense=keep_dense)
 
 
-ModelName = Literal["tsgrasp-4", "tsgrasp-1", "contact-graspnet"]
+ModelName = Literal["tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet"]
 
 
 @dataclass(frozen=True)
