@@ -49,13 +49,14 @@ def tsgrasp_cpu(frames: int) -> Preset:
     return Preset(f"tsgrasp-{frames}-cpu", model, data, batch_size=2 if frames > 1 else 8, lr=1e-3, epochs=1000)
 
 
-def tsgrasp_coarse_cpu(frames: int) -> Preset:
-    """Coarse temporal fusion (model.fusion): the 1-frame CPU network per frame plus a fusion block. Batches of
-    4 windows: the encoder sees 16 frames per step, the decoder and the loss the 4 newest."""
+def tsgrasp_coarse_cpu(frames: int, level: int = 2) -> Preset:
+    """Coarse temporal fusion (model.fusion) at encoder ``level``: the 1-frame CPU network per frame plus the
+    fusion. Batches of 4 windows: the encoder sees 16 frames per step, the decoder and the loss the 4 newest."""
     base = tsgrasp_cpu(1)
-    model = dataclasses.replace(base.model, frames=frames, fusion="coarse")
+    model = dataclasses.replace(base.model, frames=frames, fusion="coarse", fusion_level=level)
     data = dataclasses.replace(base.data, frames=frames)
-    return Preset(f"tsgrasp-{frames}-coarse-cpu", model, data, batch_size=4, lr=1e-3, epochs=1000)
+    name = f"tsgrasp-{frames}-coarse-cpu" if level == 2 else f"tsgrasp-{frames}-coarse-l{level}-cpu"
+    return Preset(name, model, data, batch_size=4, lr=1e-3, epochs=1000)
 
 
 def tsgrasp_paper(frames: int) -> Preset:
@@ -83,6 +84,7 @@ PRESETS: dict[str, Callable[[], Preset]] = {
     "tsgrasp-4-cpu": lambda: tsgrasp_cpu(4),
     "tsgrasp-2-cpu": lambda: tsgrasp_cpu(2),
     "tsgrasp-4-coarse-cpu": lambda: tsgrasp_coarse_cpu(4),
+    "tsgrasp-4-coarse-l1-cpu": lambda: tsgrasp_coarse_cpu(4, level=1),
     "tsgrasp-1-cpu": lambda: tsgrasp_cpu(1),
     "tsgrasp-4-paper": lambda: tsgrasp_paper(4),
     "tsgrasp-1-paper": lambda: tsgrasp_paper(1),
@@ -91,8 +93,8 @@ PRESETS: dict[str, Callable[[], Preset]] = {
 }
 
 
-PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-2-cpu", "tsgrasp-4-coarse-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper",
-                     "tsgrasp-1-paper", "cgn-cpu", "cgn-paper"]
+PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-2-cpu", "tsgrasp-4-coarse-cpu", "tsgrasp-4-coarse-l1-cpu",
+                     "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu", "cgn-paper"]
 """The names of ``PRESETS`` as a type, so ``tsgrasp train --help`` lists the choices (a test keeps them equal)."""
 
 
