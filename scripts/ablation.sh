@@ -23,18 +23,26 @@ from tsgrasp.model.pretrained import export_pretrained
 ck, out = f"step-{int(sys.argv[1]):07d}", Path(sys.argv[2])
 for run, name in [("runs/a-t4-scratch", "t4-scratch"), ("runs/a-t2-inflated", "t2-inflated"),
                   ("runs/a-t4-noisy", "t4-inflated-noisy-trained"), ("runs/t4-inflated", "t4-inflated"),
-                  ("runs/t1-continued", "t1-continued")]:
+                  ("runs/t1-continued", "t1-continued"), ("runs/t4-coarse", "t4-coarse")]:
     print(export_pretrained(Path(run), name, f"# {name}\n\nissue-13 ablation arm: {run}, {ck}\n", {"checkpoint": ck},
                             out, checkpoint=ck))
 PY
+# t4-coarse (train_shipped.sh's coarse-fusion run) was added later and evaluated alone, into clean-coarse/ and
+# underwater-coarse/ (the numbers of a method do not depend on the others evaluated beside it)
 m=t1-continued,t2-inflated,t4-inflated,t4-scratch,t4-inflated-noisy-trained
 flags=(--data "$test" --weights-dir "$weights" --methods "$m" --scenes 100 --consistency.no-enabled --physics.top-k 1)
 tsgrasp evaluate "${flags[@]}" --out reports/ablation/clean
 tsgrasp evaluate "${flags[@]}" --out reports/ablation/underwater --sensor underwater-stereo
+flags=(--data "$test" --weights-dir "$weights" --methods t4-coarse --scenes 100 --consistency.no-enabled --physics.top-k 1)
+tsgrasp evaluate "${flags[@]}" --out reports/ablation/clean-coarse
+tsgrasp evaluate "${flags[@]}" --out reports/ablation/underwater-coarse --sensor underwater-stereo
 A=reports/ablation/clean,reports/ablation/underwater
+C=reports/ablation/clean-coarse,reports/ablation/underwater-coarse
 S=reports/cpu-models,reports/cpu-models-underwater
+F=reports/coarse-fusion/clean,reports/coarse-fusion/underwater
 python scripts/ablation_table.py --out reports/ablation \
     --arm "frames 1, continued=t1-continued@$A" --arm "frames 2, inflated=t2-inflated@$A" \
     --arm "frames 4, inflated=t4-inflated@$A" --arm "frames 4, scratch=t4-scratch@$A" \
-    --arm "frames 4, inflated, noisy training=t4-inflated-noisy-trained@$A" \
-    --arm "shipped tsgrasp-4=tsgrasp-4@$S" --arm "shipped tsgrasp-1=tsgrasp-1@$S" --arm "shipped CGN=contact-graspnet@$S"
+    --arm "frames 4, inflated, noisy training=t4-inflated-noisy-trained@$A" --arm "frames 4, coarse fusion=t4-coarse@$C" \
+    --arm "shipped tsgrasp-4=tsgrasp-4@$S" --arm "shipped tsgrasp-4-coarse=tsgrasp-4-coarse@$F" \
+    --arm "shipped tsgrasp-1=tsgrasp-1@$S" --arm "shipped CGN=contact-graspnet@$S" --notes reports/ablation/notes.md
