@@ -48,12 +48,21 @@ def test_help_lists_commands_without_importing_torch():
 
 def test_preset_and_model_choices_are_listed(capsys):
     for argv, choices in ((["train", "--help"], ("{tsgrasp-4-cpu,", "cgn-paper}")),
-                          (["stream", "--help"], ("{tsgrasp-4,tsgrasp-1,contact-graspnet}",))):
+                          (["stream", "--help"], ("{tsgrasp-4,tsgrasp-4-coarse,tsgrasp-1,contact-graspnet}",))):
         with pytest.raises(SystemExit) as exit_info:
             main(argv)
         assert exit_info.value.code == 0
         out = capsys.readouterr().out
         assert all(c in out for c in choices), out
+
+
+def test_stream_model_names_are_the_shipped_models():
+    import typing
+
+    from tsgrasp.model.pretrained import available
+    from tsgrasp.stream.run import ModelName
+
+    assert set(typing.get_args(ModelName)) == set(available())
 
 
 def test_preset_names_match_the_presets():
