@@ -14,6 +14,11 @@ tsgrasp train "${common[@]}" --preset tsgrasp-4-cpu --init-from tsgrasp-4 --out 
 tsgrasp train "${common[@]}" --preset tsgrasp-2-cpu --init-from tsgrasp-1 --out runs/a-t2-inflated > runs/a-t2-inflated.log 2>&1 &
 tsgrasp train "${common[@]}" --preset tsgrasp-4-cpu --init-from tsgrasp-1 --sensor random --out runs/a-t4-noisy > runs/a-t4-noisy.log 2>&1 &
 wait
+# added later (same stage-1 weights): the 1-frame and coarse-fusion nets on noisy depth, so that the noise
+# column compares frame counts under one recipe
+tsgrasp train "${common[@]}" --preset tsgrasp-1-cpu --init-from tsgrasp-1 --sensor random --out runs/a-t1-noisy > runs/a-t1-noisy.log 2>&1 &
+tsgrasp train "${common[@]}" --preset tsgrasp-4-coarse-cpu --init-from tsgrasp-1 --sensor random --out runs/a-coarse-noisy > runs/a-coarse-noisy.log 2>&1 &
+wait
 weights=runs/ablation-weights
 mkdir -p "$weights"
 python - "$step" "$weights" <<'PY'
@@ -23,7 +28,8 @@ from tsgrasp.model.pretrained import export_pretrained
 ck, out = f"step-{int(sys.argv[1]):07d}", Path(sys.argv[2])
 for run, name in [("runs/a-t4-scratch", "t4-scratch"), ("runs/a-t2-inflated", "t2-inflated"),
                   ("runs/a-t4-noisy", "t4-inflated-noisy-trained"), ("runs/t4-inflated", "t4-inflated"),
-                  ("runs/t1-continued", "t1-continued"), ("runs/t4-coarse", "t4-coarse")]:
+                  ("runs/t1-continued", "t1-continued"), ("runs/t4-coarse", "t4-coarse"),
+                  ("runs/a-t1-noisy", "t1-noisy-trained"), ("runs/a-coarse-noisy", "t4-coarse-noisy-trained")]:
     print(export_pretrained(Path(run), name, f"# {name}\n\nissue-13 ablation arm: {run}, {ck}\n", {"checkpoint": ck},
                             out, checkpoint=ck))
 PY
@@ -36,6 +42,11 @@ tsgrasp evaluate "${flags[@]}" --out reports/ablation/underwater --sensor underw
 flags=(--data "$test" --weights-dir "$weights" --methods t4-coarse --scenes 100 --consistency.no-enabled --physics.top-k 1)
 tsgrasp evaluate "${flags[@]}" --out reports/ablation/clean-coarse
 tsgrasp evaluate "${flags[@]}" --out reports/ablation/underwater-coarse --sensor underwater-stereo
+flags=(--data "$test" --weights-dir "$weights" --methods t1-noisy-trained,t4-coarse-noisy-trained --scenes 100
+       --consistency.no-enabled --physics.top-k 1)
+tsgrasp evaluate "${flags[@]}" --out reports/ablation/clean-noisy-trained
+tsgrasp evaluate "${flags[@]}" --out reports/ablation/underwater-noisy-trained --sensor underwater-stereo
+N=reports/ablation/clean-noisy-trained,reports/ablation/underwater-noisy-trained
 A=reports/ablation/clean,reports/ablation/underwater
 C=reports/ablation/clean-coarse,reports/ablation/underwater-coarse
 S=reports/cpu-models,reports/cpu-models-underwater
@@ -43,6 +54,8 @@ F=reports/coarse-fusion/clean,reports/coarse-fusion/underwater
 python scripts/ablation_table.py --out reports/ablation \
     --arm "frames 1, continued=t1-continued@$A" --arm "frames 2, inflated=t2-inflated@$A" \
     --arm "frames 4, inflated=t4-inflated@$A" --arm "frames 4, scratch=t4-scratch@$A" \
-    --arm "frames 4, inflated, noisy training=t4-inflated-noisy-trained@$A" --arm "frames 4, coarse fusion=t4-coarse@$C" \
+    --arm "frames 4, inflated, noisy training=t4-inflated-noisy-trained@$A" \
+    --arm "frames 1, noisy training=t1-noisy-trained@$N" \
+    --arm "frames 4, coarse fusion=t4-coarse@$C" --arm "frames 4, coarse fusion, noisy training=t4-coarse-noisy-trained@$N" \
     --arm "shipped tsgrasp-4=tsgrasp-4@$S" --arm "shipped tsgrasp-4-coarse=tsgrasp-4-coarse@$F" \
     --arm "shipped tsgrasp-1=tsgrasp-1@$S" --arm "shipped CGN=contact-graspnet@$S" --notes reports/ablation/notes.md
