@@ -85,6 +85,7 @@ PRESETS: dict[str, Callable[[], Preset]] = {
     "tsgrasp-2-cpu": lambda: tsgrasp_cpu(2),
     "tsgrasp-4-coarse-cpu": lambda: tsgrasp_coarse_cpu(4),
     "tsgrasp-4-coarse-l1-cpu": lambda: tsgrasp_coarse_cpu(4, level=1),
+    "tsgrasp-4-coarse-l3-cpu": lambda: tsgrasp_coarse_cpu(4, level=3),
     "tsgrasp-1-cpu": lambda: tsgrasp_cpu(1),
     "tsgrasp-4-paper": lambda: tsgrasp_paper(4),
     "tsgrasp-1-paper": lambda: tsgrasp_paper(1),
@@ -94,7 +95,8 @@ PRESETS: dict[str, Callable[[], Preset]] = {
 
 
 PresetName = Literal["tsgrasp-4-cpu", "tsgrasp-2-cpu", "tsgrasp-4-coarse-cpu", "tsgrasp-4-coarse-l1-cpu",
-                     "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu", "cgn-paper"]
+                     "tsgrasp-4-coarse-l3-cpu", "tsgrasp-1-cpu", "tsgrasp-4-paper", "tsgrasp-1-paper", "cgn-cpu",
+                     "cgn-paper"]
 """The names of ``PRESETS`` as a type, so ``tsgrasp train --help`` lists the choices (a test keeps them equal)."""
 
 
