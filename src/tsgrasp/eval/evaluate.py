@@ -304,8 +304,9 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         n_points += len(labels)
         n_pos += int(labels.sum())
         scene = scene_of(ds, i) if scene_objects is not None else None
+        poses = poses_of(ex)
         for m in methods:
-            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses_of(ex))
+            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses)
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)

@@ -58,7 +58,6 @@ class TemporalFusion(nn.Module):
 
     def __init__(self, channels: int, frames: int) -> None:
         super().__init__()
-        self.frames = frames
         self.mix = nn.Sequential(nn.Linear(frames * (channels + 1), channels), nn.ReLU(), nn.Linear(channels, channels))
         with torch.no_grad():
             self.mix[2].weight.zero_()
@@ -228,15 +227,18 @@ def predict_cached(net, levels: list[sp.SparseTensor], codes: list[FrameCode], T
     return net.heads(feats[levels[0].cache.point_index])
 
 
+def to_own_frame(points: Tensor, T_latest: Tensor) -> Tensor:
+    """``inv(T_latest_i) · p``: points ``(..., P, 3)`` given in the newest camera frame back in frame ``i``'s own,
+    for ``T_latest (..., 4, 4)`` (batched alike), in float64 then ``points``' dtype."""
+    T = T_latest.to(torch.float64)
+    return ((points.double() - T[..., None, :3, 3]) @ T[..., :3, :3]).to(points.dtype)
+
+
 def own_frames(frames: list[Tensor], T_latest: list[np.ndarray] | Tensor) -> list[Tensor]:
-    """Clouds given in the newest camera frame back in their own camera frames (``inv(T_latest_i) · p``); the
+    """Clouds given in the newest camera frame back in their own camera frames (:func:`to_own_frame`); the
     newest (last) is its own frame already and is returned as it is, not round-tripped through its ≈ I pose."""
-    out = []
-    for f, T in zip(frames[:-1], list(T_latest)[: len(frames) - 1], strict=True):
-        T = torch.as_tensor(np.asarray(T, dtype=np.float64))
-        R, t = T[:3, :3], T[:3, 3]
-        out.append(((f.double() - t) @ R).to(f.dtype))
-    return [*out, frames[-1]]
+    older = zip(frames[:-1], list(T_latest)[: len(frames) - 1], strict=True)
+    return [*(to_own_frame(f, torch.as_tensor(np.asarray(T, dtype=np.float64))) for f, T in older), frames[-1]]
 
 
 def from_single_frame(net1, frames: int, fusion_level: int = 2):

@@ -173,6 +173,6 @@ def predict_coarse(model: TSGraspNet, frames: list[Tensor], poses: list | None, 
         T = torch.stack([torch.as_tensor(p, dtype=torch.float64) for p in poses])
         out = predict_cached(model, levels, codes, T)
     pts = frames[-1]
-    poses_out = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+    poses_out, conf, width = decode_grasps(pts, out)
     clock.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
-    return pts, poses_out, torch.sigmoid(out["logit"]), out["width"]
+    return pts, poses_out, conf, width

@@ -25,10 +25,10 @@ from typing import Literal
 import numpy as np
 import torch
 
-from ..geometry import PinholeCamera, check_rigid, compose, grasp_from_contact, invert, transform_points
+from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
-from ..model.net import TSGraspNet, predict_newest
+from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
 from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres
@@ -284,9 +284,9 @@ class GraspDetector:
             out = predict_cached(self.model, levels, [f.code for _, f in kept], T, [s for s, _ in kept],
                                  self.cfg.max_range)
         pts = newest.points_cam.to(self.device)
-        poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+        poses, conf, width = decode_grasps(pts, out)
         timings.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
-        return pts, poses, torch.sigmoid(out["logit"]), out["width"]
+        return pts, poses, conf, width
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
         z4, z = np.zeros((0, 4, 4)), np.zeros(0)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-from ..model.fusion import forward_window
+from ..model.fusion import forward_window, to_own_frame
 from ..model.losses import LossConfig, grasp_losses
 from ..model.net import TSGraspConfig, TSGraspNet
 from ..precision import autocast
@@ -58,8 +58,7 @@ def window_in_own_frames(points: Tensor, T_world_cams: Tensor) -> tuple[Tensor, 
     ``T_latest (B, T, 4, 4)`` (``inv(T_world_latest) @ T_world_i``, float64)."""
     T_world = T_world_cams.double()
     T_latest = torch.linalg.inv(T_world[:, -1:]) @ T_world
-    R, t = T_latest[..., :3, :3], T_latest[..., None, :3, 3]
-    own = ((points.double() - t) @ R).to(points.dtype)
+    own = to_own_frame(points, T_latest)
     own[:, -1] = points[:, -1]  # the newest is its own frame: not round-tripped through its ≈ I pose
     return own, T_latest
 
