@@ -1,0 +1,84 @@
+"""Issue 13's viewpoint experiment table (scripts/viewpoint.sh): each arm on held-out scenes seen along the
+paper's orbits (1-deg azimuth steps) and along wide orbits (10-deg steps), from `tsgrasp evaluate` reports.
+
+    python scripts/viewpoint_table.py --reports reports/viewpoint --coverage coverage.md
+
+Writes ``README.md`` (the table, the 4-frame / 1-frame ratios, the window-coverage table if given) and
+``viewpoint.png`` (AP per arm on each test set) into ``--reports``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from ablation_table import fmt, method_numbers  # noqa: E402  (scripts/ is on sys.path when run as a script)
+
+from tsgrasp.atomic import write_text_atomic  # noqa: E402
+from tsgrasp.viz import save_figure  # noqa: E402
+
+KINDS = ("paper", "wide")
+MODELS = (("t1", "TSGrasp-1"), ("t4", "TSGrasp-4 (4-D, inflated)"), ("t4c", "TSGrasp-4 (coarse fusion)"))
+
+
+def table(reports: Path) -> tuple[list[str], dict]:
+    numbers = {(kind, m, test): method_numbers(reports / f"{test}-test", f"{m}-{kind}")
+               for kind in KINDS for m, _ in MODELS for test in KINDS}
+    lines = ["| trained on | model | AP paper test | AP wide test | coverage@0.5 own test | physics@1 own test |",
+             "|---|---|---|---|---|---|"]
+    for kind in KINDS:
+        for m, label in MODELS:
+            own = numbers[kind, m, kind]
+            lines.append(f"| {kind} orbits | {label} | {fmt(numbers[kind, m, 'paper']['ap'])} | "
+                         f"{fmt(numbers[kind, m, 'wide']['ap'])} | {fmt(own['coverage'])} | {fmt(own['physics'], 2)} |")
+    lines += ["", "AP of each 4-frame model over TSGrasp-1 trained on the same data, on that data's own test set:", "",
+              "| trained and tested on | 4-D inflated / TSGrasp-1 | coarse fusion / TSGrasp-1 |", "|---|---|---|"]
+    for kind in KINDS:
+        t1 = numbers[kind, "t1", kind]["ap"]
+        lines.append(f"| {kind} orbits | {numbers[kind, 't4', kind]['ap'] / t1:.3f} | "
+                     f"{numbers[kind, 't4c', kind]['ap'] / t1:.3f} |")
+    return lines, numbers
+
+
+def plot(numbers: dict, path: Path) -> None:
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
+    for ax, test in zip(axes, KINDS, strict=True):
+        for j, (m, label) in enumerate(MODELS):
+            ax.bar([i + 0.27 * (j - 1) for i in range(len(KINDS))],
+                   [numbers[kind, m, test]["ap"] for kind in KINDS], 0.27, label=label)
+        ax.set_xticks(range(len(KINDS)), [f"trained on {k} orbits" for k in KINDS])
+        ax.set(title=f"{test}-orbit test scenes", ylabel="AP" if test == KINDS[0] else None)
+    axes[0].legend(fontsize=8)
+    save_figure(fig, path)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reports", type=Path, required=True, help="directory with paper-test/ and wide-test/")
+    ap.add_argument("--coverage", type=Path, default=None, help="output of scripts/window_coverage.py")
+    ap.add_argument("--notes", type=Path, default=None, help="markdown appended under the tables")
+    args = ap.parse_args()
+    lines, numbers = table(args.reports)
+    scenes = numbers[KINDS[0], "t1", KINDS[0]]["scenes"]
+    head = ["# Issue 13: does the 4-frame model gain when its frames show more?", "",
+            f"{scenes} held-out scenes per test set (unseen objects); every arm fine-tuned from the shipped "
+            "TSGrasp-1 for the same number of steps (`scripts/viewpoint.sh`). Physics: success of the top-1 "
+            "grasp in MuJoCo.", ""]
+    lines = head + lines
+    if args.coverage is not None:
+        lines += ["", "What the window adds (`scripts/window_coverage.py`, 5 mm = the label radius):", "",
+                  args.coverage.read_text().strip()]
+    if args.notes is not None:
+        lines += ["", args.notes.read_text().strip()]
+    plot(numbers, args.reports / "viewpoint.png")
+    lines += ["", "![viewpoint](viewpoint.png)"]
+    write_text_atomic(args.reports / "README.md", "\n".join(lines) + "\n")
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
