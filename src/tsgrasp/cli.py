@@ -34,6 +34,7 @@ from rich.progress import (
 from rich.table import Table
 
 import tsgrasp
+from tsgrasp.heap import retain_freed_memory
 
 if TYPE_CHECKING:  # annotations only: importing these at run time would pull torch into `tsgrasp --help`
     from tsgrasp.data.generate import GenerateConfig
@@ -365,6 +366,7 @@ def main(argv: list[str] | None = None) -> None:
     name, runner = argv[0], COMMANDS[argv[0]][1]
     try:
         cfg = tyro.cli(config_class(name), args=argv[1:], prog=f"tsgrasp {name}", description=COMMANDS[name][2])
+        retain_freed_memory()  # every command repeats the same large allocations (tsgrasp.heap)
         runner(cfg)
     except BrokenPipeError:
         raise  # the reader went away (`| head`): nothing to explain

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
+from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
@@ -62,6 +63,9 @@ class DetectorConfig:
     threads: int | Literal["auto"] = "auto"
     """Torch threads per push: a count, or auto: the cores other processes leave free (tsgrasp.threads),
     re-checked every 0.5 s, at most torch's own setting. Oversubscribed OpenMP threads cost seconds per frame."""
+    retain_memory: bool = True
+    """Keep freed large blocks in the process heap (tsgrasp.heap) so that each push reuses the memory of the
+    last instead of page-faulting it in again; per process, and the heap stays at its peak size."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "DetectorConfig.precision")
@@ -119,6 +123,8 @@ class GraspDetector:
         self.rng = np.random.default_rng(cfg.seed)
         self.device = next(model.parameters()).device
         self.threads = ThreadPolicy(cfg.threads)
+        if cfg.retain_memory:
+            retain_freed_memory()
         with self.threads.applied():  # the precision probe runs with the threads pushes will get
             self.dtype = resolve_precision(cfg.precision, self.device)
         # one push at a time: the window, the RNG and the result must all belong to the same frame
