@@ -2,17 +2,17 @@
 # Issue 13, reports/viewpoint: does the 4-frame model gain when its frames show the scene from different
 # directions? The paper's orbits (Eqs. 7-9) step the azimuth by N(0, 1 deg) per frame, so a 4-frame window
 # spans ~3 deg and adds little a single frame does not show. Here the same scenes are rendered along those
-# orbits and along orbits with a 10-deg step, and TSGrasp-1, inflated TSGrasp-4 and coarse-fusion TSGrasp-4
-# are fine-tuned from the shipped TSGrasp-1 on each, Contact-GraspNet from the shipped Contact-GraspNet, all
-# for the same number of steps (one thread each, all eight side by side), then evaluated on held-out scenes of
-# both kinds.
-# Contact-GraspNet's step costs ~1.4x a TSGrasp-4 step on this machine (benchmarks/stream.py: 2.00 vs 1.47 s),
-# so it gets 0.7x the steps: about the same training wall time.
+# orbits and along orbits with a 10-deg step; inflated TSGrasp-4, coarse-fusion TSGrasp-4 and TSGrasp-1 are
+# fine-tuned from the shipped TSGrasp-1 on each for the same number of steps (one thread each, all side by
+# side). A single frame is distributed alike in both sets (only the orbit's step differs), so the two
+# TSGrasp-1 arms measure run-to-run variation, and Contact-GraspNet (from the shipped one) is fine-tuned once,
+# on the wide set, for 0.75x the steps: its step costs ~1.4x a TSGrasp-4 step here (benchmarks/stream.py:
+# 2.00 vs 1.47 s), so about the same wall time. All are evaluated on held-out scenes of both kinds.
 #   bash scripts/viewpoint.sh [DATA_ROOT] [STEPS] [CGN_STEPS]
 set -euo pipefail
 root=${1:-data/viewpoint}
-steps=${2:-500}
-cgn_steps=${3:-350}
+steps=${2:-400}
+cgn_steps=${3:-300}
 export OMP_NUM_THREADS=1
 gen=(--frames 4 --workers 2)
 test_gen=(--scenes 100 --trajectories-per-scene 1 --split-fractions 0 0 1 --seed 11)
@@ -22,16 +22,16 @@ test_gen=(--scenes 100 --trajectories-per-scene 1 --split-fractions 0 0 1 --seed
 [ -d "$root/paper-test/shards" ] || tsgrasp generate "${gen[@]}" "${test_gen[@]}" --out "$root/paper-test"
 mkdir -p runs
 common=(--checkpoint-every 50 --val-examples 32 --lr 0.0003 --num-workers 0)
-for kind in paper wide; do
-    for preset in tsgrasp-1-cpu tsgrasp-4-cpu tsgrasp-4-coarse-cpu cgn-cpu; do
-        run=runs/v-$kind-$preset
-        init=tsgrasp-1 n=$steps
-        [ "$preset" = cgn-cpu ] && init=contact-graspnet n=$cgn_steps
-        flags=("${common[@]}" --data "$root/$kind-train" --preset "$preset" --init-from "$init" --max-steps "$n" \
-               --out "$run")
-        [ -d "$run" ] && flags+=(--resume)
-        tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
-    done
+for arm in paper/tsgrasp-1-cpu paper/tsgrasp-4-cpu paper/tsgrasp-4-coarse-cpu \
+       wide/tsgrasp-1-cpu wide/tsgrasp-4-cpu wide/tsgrasp-4-coarse-cpu wide/cgn-cpu; do
+    kind=${arm%/*} preset=${arm#*/}
+    run=runs/v-$kind-$preset
+    init=tsgrasp-1 n=$steps
+    [ "$preset" = cgn-cpu ] && init=contact-graspnet n=$cgn_steps
+    flags=("${common[@]}" --data "$root/$kind-train" --preset "$preset" --init-from "$init" --max-steps "$n" \
+           --out "$run")
+    [ -d "$run" ] && flags+=(--resume)
+    tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
 done
 wait
 weights=runs/viewpoint-weights
@@ -41,15 +41,17 @@ import sys
 from pathlib import Path
 from tsgrasp.model.pretrained import export_pretrained
 out = Path(sys.argv[3])
+names = {"tsgrasp-1-cpu": "t1", "tsgrasp-4-cpu": "t4", "tsgrasp-4-coarse-cpu": "t4c", "cgn-cpu": "cgn"}
 for kind in ("paper", "wide"):
-    for preset, name in (("tsgrasp-1-cpu", "t1"), ("tsgrasp-4-cpu", "t4"), ("tsgrasp-4-coarse-cpu", "t4c"),
-                         ("cgn-cpu", "cgn")):
+    for preset, name in names.items():
         run = Path(f"runs/v-{kind}-{preset}")
+        if not run.exists():
+            continue
         ck = f"step-{int(sys.argv[2] if preset == 'cgn-cpu' else sys.argv[1]):07d}"
         print(export_pretrained(run, f"{name}-{kind}", f"# {name}-{kind}\n\nviewpoint arm: {run}, {ck}\n",
                                 {"checkpoint": ck}, out, checkpoint=ck))
 PY
-m=t1-paper,t4-paper,t4c-paper,cgn-paper,t1-wide,t4-wide,t4c-wide,cgn-wide
+m=t1-paper,t4-paper,t4c-paper,t1-wide,t4-wide,t4c-wide,cgn-wide
 for kind in paper wide; do
     tsgrasp evaluate --data "$root/$kind-test" --weights-dir "$weights" --methods "$m" --scenes 100 \
         --consistency.no-enabled --physics.top-k 1 --out "reports/viewpoint/$kind-test"
