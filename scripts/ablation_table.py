@@ -67,8 +67,6 @@ def main() -> None:
         lines.append(f"| {label} | `{method}` | {fmt(c['ap'])} | {fmt(n['ap'])} | "
                      f"{fmt(None if lost is None else 100 * lost, 1)} % | {fmt(c['coverage'])} | {fmt(c['success'])} | "
                      f"{fmt(c['physics'], 2)} | {fmt(n['physics'], 2)} |")
-    if args.notes is not None:
-        lines += ["", args.notes.read_text().strip()]
     args.out.mkdir(parents=True, exist_ok=True)
     fig, ax = plt.subplots(figsize=(7, 3.8))
     x = range(len(rows))
@@ -78,8 +76,15 @@ def main() -> None:
     ax.set(ylabel="AP (held-out scenes)", title="Ablation: AP clean vs noisy sensor")
     ax.legend()
     save_figure(fig, args.out / "ablation.png")
-    lines += ["", "![ablation](ablation.png)"]
-    write_text_atomic(args.out / "README.md", "\n".join(lines) + "\n")
+    write_readme(args.out, lines, args.notes, "ablation.png")
+
+
+def write_readme(out: Path, lines: list[str], notes: Path | None, figure: str) -> None:
+    """``out/README.md``: the table lines, then the notes file's text, then the figure; also printed."""
+    if notes is not None:
+        lines = [*lines, "", notes.read_text().strip()]
+    lines = [*lines, "", f"![{Path(figure).stem}]({figure})"]
+    write_text_atomic(out / "README.md", "\n".join(lines) + "\n")
     print("\n".join(lines))
 
 

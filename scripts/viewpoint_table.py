@@ -16,31 +16,33 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from ablation_table import fmt, method_numbers  # noqa: E402  (scripts/ is on sys.path when run as a script)
+from ablation_table import fmt, method_numbers, write_readme  # noqa: E402  (scripts/ is on sys.path when run as a script)
 
-from tsgrasp.atomic import write_text_atomic  # noqa: E402
 from tsgrasp.viz import save_figure  # noqa: E402
 
 KINDS = ("paper", "wide")
 MODELS = (("t1", "TSGrasp-1"), ("t4", "TSGrasp-4 (4-D, inflated)"), ("t4c", "TSGrasp-4 (coarse fusion)"))
+CGN = ("cgn", "wide", "Contact-GraspNet")
+"""The one CGN arm: a single frame is distributed alike in both training sets (scripts/viewpoint.sh)."""
 
 
 def table(reports: Path) -> tuple[list[str], dict]:
+    arms = [(kind, m, label) for kind in KINDS for m, label in MODELS] + [(CGN[1], CGN[0], CGN[2])]
     numbers = {(kind, m, test): method_numbers(reports / f"{test}-test", f"{m}-{kind}")
-               for kind in KINDS for m, _ in MODELS for test in KINDS}
+               for kind, m, _ in arms for test in KINDS}
     lines = ["| trained on | model | AP paper test | AP wide test | coverage@0.5 own test | physics@1 own test |",
              "|---|---|---|---|---|---|"]
+    for kind, m, label in arms:
+        own = numbers[kind, m, kind]
+        lines.append(f"| {kind} orbits | {label} | {fmt(numbers[kind, m, 'paper']['ap'])} | "
+                     f"{fmt(numbers[kind, m, 'wide']['ap'])} | {fmt(own['coverage'])} | {fmt(own['physics'], 2)} |")
+    lines += ["", "AP ratios on each test set, every TSGrasp model trained on that set's kind of orbit:", "",
+              "| test set | 4-D inflated / TSGrasp-1 | coarse fusion / TSGrasp-1 | 4-D inflated / CGN | "
+              "TSGrasp-1 / CGN |", "|---|---|---|---|---|"]
     for kind in KINDS:
-        for m, label in MODELS:
-            own = numbers[kind, m, kind]
-            lines.append(f"| {kind} orbits | {label} | {fmt(numbers[kind, m, 'paper']['ap'])} | "
-                         f"{fmt(numbers[kind, m, 'wide']['ap'])} | {fmt(own['coverage'])} | {fmt(own['physics'], 2)} |")
-    lines += ["", "AP of each 4-frame model over TSGrasp-1 trained on the same data, on that data's own test set:", "",
-              "| trained and tested on | 4-D inflated / TSGrasp-1 | coarse fusion / TSGrasp-1 |", "|---|---|---|"]
-    for kind in KINDS:
-        t1 = numbers[kind, "t1", kind]["ap"]
-        lines.append(f"| {kind} orbits | {numbers[kind, 't4', kind]['ap'] / t1:.3f} | "
-                     f"{numbers[kind, 't4c', kind]['ap'] / t1:.3f} |")
+        t1, t4, t4c = (numbers[kind, m, kind]["ap"] for m in ("t1", "t4", "t4c"))
+        cgn = numbers[CGN[1], CGN[0], kind]["ap"]
+        lines.append(f"| {kind} orbits | {t4 / t1:.3f} | {t4c / t1:.3f} | {t4 / cgn:.3f} | {t1 / cgn:.3f} |")
     return lines, numbers
 
 
@@ -50,9 +52,10 @@ def plot(numbers: dict, path: Path) -> None:
         for j, (m, label) in enumerate(MODELS):
             ax.bar([i + 0.27 * (j - 1) for i in range(len(KINDS))],
                    [numbers[kind, m, test]["ap"] for kind in KINDS], 0.27, label=label)
+        ax.axhline(numbers[CGN[1], CGN[0], test]["ap"], color="k", ls="--", lw=1, label=CGN[2])
         ax.set_xticks(range(len(KINDS)), [f"trained on {k} orbits" for k in KINDS])
         ax.set(title=f"{test}-orbit test scenes", ylabel="AP" if test == KINDS[0] else None)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=7)
     save_figure(fig, path)
 
 
@@ -65,19 +68,17 @@ def main() -> None:
     lines, numbers = table(args.reports)
     scenes = numbers[KINDS[0], "t1", KINDS[0]]["scenes"]
     head = ["# Issue 13: does the 4-frame model gain when its frames show more?", "",
-            f"{scenes} held-out scenes per test set (unseen objects); every arm fine-tuned from the shipped "
-            "TSGrasp-1 for the same number of steps (`scripts/viewpoint.sh`). Physics: success of the top-1 "
-            "grasp in MuJoCo.", ""]
+            f"{scenes} held-out scenes per test set (unseen objects), the same scenes seen along the paper's orbits "
+            "(azimuth step N(0, 1 deg) per frame) and along wide ones (N(0, 10 deg)). Every TSGrasp arm is "
+            "fine-tuned from the shipped TSGrasp-1 for the same number of steps, Contact-GraspNet from the shipped "
+            "one for about the same wall time (`scripts/viewpoint.sh`). Physics: success of the top-1 grasp in "
+            "MuJoCo.", ""]
     lines = head + lines
     if args.coverage is not None:
         lines += ["", "What the window adds (`scripts/window_coverage.py`, 5 mm = the label radius):", "",
                   args.coverage.read_text().strip()]
-    if args.notes is not None:
-        lines += ["", args.notes.read_text().strip()]
     plot(numbers, args.reports / "viewpoint.png")
-    lines += ["", "![viewpoint](viewpoint.png)"]
-    write_text_atomic(args.reports / "README.md", "\n".join(lines) + "\n")
-    print("\n".join(lines))
+    write_readme(args.reports, lines, args.notes, "viewpoint.png")
 
 
 if __name__ == "__main__":
