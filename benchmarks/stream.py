@@ -14,7 +14,10 @@ filling) are warm-up. Sections:
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train]
+                                [--sections precision,busy,train] [--bf16 | --no-bf16]
+
+bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
+elsewhere torch emulates it, ~20x slower than fp32, which measures nothing a user would run.
 
 ``--quick``: 7 frames, fewer repetitions, no paper-width decoder comparison. ``--decoder`` adds the full
 vs newest-frame-restricted decoder comparison (``SparseUNet.forward_rows``).
@@ -37,6 +40,7 @@ from tsgrasp.eval.metrics import average_precision, labels_at
 from tsgrasp.geometry import transform_points
 from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
+from tsgrasp.precision import native_bf16
 from tsgrasp.stream import DetectorConfig, GraspDetector
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording
 from tsgrasp.threads import machine_cpu_seconds
@@ -50,6 +54,8 @@ TARGETS = [("tsgrasp-4", "tsgrasp-1", 1.5), ("tsgrasp-4", "contact-graspnet", 0.
            ("tsgrasp-4-coarse", "tsgrasp-1", 1.5), ("tsgrasp-4-coarse", "contact-graspnet", 0.5),
            ("tsgrasp-1", "contact-graspnet", 0.25)]
 """The issue's per-frame ratios (numerator, denominator, at most)."""
+NO_BF16 = ("this CPU has no native bf16 (no amx_bf16 / avx512_bf16 flag), so torch emulates it ~20x slower than "
+           "fp32 and precision='auto' picks fp32; --bf16 times it anyway")
 
 
 def load(name: str) -> torch.nn.Module:
@@ -102,23 +108,31 @@ def scene_ap(results, rec, scene) -> float:
 
 
 def precision_section(models, rec, scene, args) -> dict:
+    precisions = ("fp32", "bf16") if args.bf16 else ("fp32",)
     print(f"\n## 1. fp32 vs bf16, {args.threads} threads (median / p95 ms per frame, {len(rec) - WARMUP} frames)\n")
+    if not args.bf16:
+        print(f"bf16 skipped: {NO_BF16}\n")
     print("| model | fp32 median | fp32 p95 | bf16 median | bf16 p95 | bf16 / fp32 | max abs Δconf | AP fp32 "
           "| AP bf16 |\n|---|---|---|---|---|---|---|---|---|")
-    med: dict[str, dict[str, float]] = {"fp32": {}, "bf16": {}}
+    med: dict[str, dict[str, float]] = {p: {} for p in precisions}
     for name, model in models.items():
         runs = {}
-        for p in ("fp32", "bf16"):
+        for p in precisions:
             cfg = DetectorConfig(max_points_per_frame=args.points, precision=p, threads=args.threads)
             runs[p] = stream(model, rec, cfg)
             med[p][name] = stats(runs[p][0])[0]
-        (m32, p32), (m16, p16) = stats(runs["fp32"][0]), stats(runs["bf16"][0])
-        dconf = max(float(np.abs(a.all_confidences - b.all_confidences).max())
-                    for a, b in zip(runs["fp32"][1], runs["bf16"][1], strict=True) if len(a.all_confidences))
-        ap32, ap16 = scene_ap(runs["fp32"][1], rec, scene), scene_ap(runs["bf16"][1], rec, scene)
-        print(f"| {name} | {1e3 * m32:.0f} | {1e3 * p32:.0f} | {1e3 * m16:.0f} | {1e3 * p16:.0f} | {m16 / m32:.2f} "
-              f"| {dconf:.4f} | {ap32:.4f} | {ap16:.4f} |")
-    print("\n| ratio (median) | target | fp32 | bf16 |\n|---|---|---|---|")
+        m32, p32 = stats(runs["fp32"][0])
+        ap32 = scene_ap(runs["fp32"][1], rec, scene)
+        cells = ["–"] * 6
+        if "bf16" in runs:
+            m16, p16 = stats(runs["bf16"][0])
+            dconf = max(float(np.abs(a.all_confidences - b.all_confidences).max())
+                        for a, b in zip(runs["fp32"][1], runs["bf16"][1], strict=True) if len(a.all_confidences))
+            ap16 = scene_ap(runs["bf16"][1], rec, scene)
+            cells = [f"{1e3 * m16:.0f}", f"{1e3 * p16:.0f}", f"{m16 / m32:.2f}", f"{dconf:.4f}", "", f"{ap16:.4f}"]
+        cells[4] = f"{ap32:.4f}"
+        print(f"| {name} | {1e3 * m32:.0f} | {1e3 * p32:.0f} | " + " | ".join(cells) + " |")
+    print("\n| ratio (median) | target | " + " | ".join(precisions) + " |\n|---|---|" + "---|" * len(precisions))
     for a, b, target in TARGETS:
         cells = [f"{med[p][a] / med[p][b]:.2f} {'ok' if med[p][a] / med[p][b] <= target else 'MISSED'}" for p in med]
         print(f"| {a} / {b} | <= {target} | " + " | ".join(cells) + " |")
@@ -182,13 +196,15 @@ def train_batch(rec, scene, preset):
     return p, batch
 
 
-def train_section(rec, scene, reps: int) -> None:
+def train_section(rec, scene, reps: int, bf16: bool) -> None:
     print(f"\n## 3. one training step (median of {reps}, after one warm-up step)\n")
+    if not bf16:
+        print(f"bf16 skipped: {NO_BF16}\n")
     print("| preset | batch | fp32 s | bf16 s | fp32 / bf16 |\n|---|---|---|---|---|")
     for preset in MODELS.values():
         p, batch = train_batch(rec, scene, preset)
         med = {}
-        for dtype in (torch.float32, torch.bfloat16):
+        for dtype in (torch.float32, torch.bfloat16) if bf16 else (torch.float32,):
             torch.manual_seed(0)
             task = build_task(p.model, p.loss)
             task.dtype = dtype
@@ -202,8 +218,8 @@ def train_section(rec, scene, reps: int) -> None:
                 opt.step()
                 times.append(time.perf_counter() - t0)
             med[dtype] = float(np.median(times[1:]))
-        f, b = med[torch.float32], med[torch.bfloat16]
-        print(f"| {preset} | {p.batch_size} | {f:.3f} | {b:.3f} | {f / b:.2f} |")
+        f, b = med[torch.float32], med.get(torch.bfloat16)
+        print(f"| {preset} | {p.batch_size} | {f:.3f} | " + ("– | – |" if b is None else f"{b:.3f} | {f / b:.2f} |"))
 
 
 def decoder_section(rec, points: int) -> None:
@@ -246,7 +262,11 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
     ap.add_argument("--sections", default="precision,busy,train", help="comma-separated subset to run")
+    ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
+                    help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
     args = ap.parse_args()
+    if args.bf16 is None:
+        args.bf16 = native_bf16(torch.device("cpu"))
     if args.quick:
         args.frames, args.busy_frames = min(args.frames, 7), min(args.busy_frames, 5)
     torch.set_num_threads(args.threads)
@@ -264,7 +284,7 @@ def main() -> None:
     if "busy" in sections:
         busy_section(models, rec, args)
     if "train" in sections:
-        train_section(rec, scene, 2 if args.quick else 3)
+        train_section(rec, scene, 2 if args.quick else 3, args.bf16)
     if args.decoder:
         decoder_section(rec, args.points)
 
