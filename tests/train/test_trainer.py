@@ -56,7 +56,8 @@ def test_training_reduces_the_loss_on_a_batch(data_dir, tiny):
         loss.backward()
         opt.step()
     task.eval()
-    assert float(task(batch)["total"]) < first
+    with torch.no_grad():
+        assert float(task(batch)["total"]) < first
 
 
 def test_run_writes_logs_checkpoints_and_config(tmp_path, data_dir, tiny):
