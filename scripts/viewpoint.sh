@@ -56,3 +56,8 @@ for kind in paper wide; do
     tsgrasp evaluate --data "$root/$kind-test" --weights-dir "$weights" --methods "$m" --scenes 100 \
         --consistency.no-enabled --physics.top-k 1 --out "reports/viewpoint/$kind-test"
 done
+# the shipped models as they are, on the same test sets (what the fine-tuning above changed)
+for kind in paper wide; do
+    tsgrasp evaluate --data "$root/$kind-test" --methods tsgrasp-1,tsgrasp-4,tsgrasp-4-coarse,contact-graspnet \
+        --scenes 100 --consistency.no-enabled --physics.top-k 1 --out "reports/viewpoint/shipped-$kind-test"
+done

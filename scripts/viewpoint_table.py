@@ -46,6 +46,27 @@ def table(reports: Path) -> tuple[list[str], dict]:
     return lines, numbers
 
 
+SHIPPED = (("tsgrasp-1", "TSGrasp-1"), ("tsgrasp-4", "TSGrasp-4 (4-D)"),
+           ("tsgrasp-4-coarse", "TSGrasp-4 (coarse fusion)"), ("contact-graspnet", "Contact-GraspNet"))
+
+
+def shipped_table(reports: Path) -> list[str]:
+    """The shipped models, before any fine-tuning, on the same test sets (``shipped-<kind>-test`` reports)."""
+    if not all((reports / f"shipped-{kind}-test" / "metrics.json").exists() for kind in KINDS):
+        return []
+    n = {(m, kind): method_numbers(reports / f"shipped-{kind}-test", m) for m, _ in SHIPPED for kind in KINDS}
+    lines = ["", "The shipped models as they are (issue 13's, trained on the 400-scene format-1 set), same test sets:",
+             "",
+             "| model | AP paper test | AP wide test | physics@1 paper test | physics@1 wide test |",
+             "|---|---|---|---|---|"]
+    for m, label in SHIPPED:
+        lines.append(f"| {label} | {fmt(n[m, 'paper']['ap'])} | {fmt(n[m, 'wide']['ap'])} | "
+                     f"{fmt(n[m, 'paper']['physics'], 2)} | {fmt(n[m, 'wide']['physics'], 2)} |")
+    ratios = [f"{kind} test: 4-D / TSGrasp-1 {n['tsgrasp-4', kind]['ap'] / n['tsgrasp-1', kind]['ap']:.3f}, "
+              f"4-D / CGN {n['tsgrasp-4', kind]['ap'] / n['contact-graspnet', kind]['ap']:.3f}" for kind in KINDS]
+    return [*lines, "", "AP ratios of the shipped models: " + "; ".join(ratios) + "."]
+
+
 def plot(numbers: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(9, 3.6), sharey=True)
     for ax, test in zip(axes, KINDS, strict=True):
@@ -73,7 +94,7 @@ def main() -> None:
             "fine-tuned from the shipped TSGrasp-1 for the same number of steps, Contact-GraspNet from the shipped "
             "one for about the same wall time (`scripts/viewpoint.sh`). Physics: success of the top-1 grasp in "
             "MuJoCo.", ""]
-    lines = head + lines
+    lines = head + lines + shipped_table(args.reports)
     if args.coverage is not None:
         lines += ["", "What the window adds (`scripts/window_coverage.py`, 5 mm = the label radius):", "",
                   args.coverage.read_text().strip()]
