@@ -61,3 +61,24 @@ for kind in paper wide; do
     tsgrasp evaluate --data "$root/$kind-test" --methods tsgrasp-1,tsgrasp-4,tsgrasp-4-coarse,contact-graspnet \
         --scenes 100 --consistency.no-enabled --physics.top-k 1 --out "reports/viewpoint/shipped-$kind-test"
 done
+# the fine-tuning lowered the TSGrasp models; the same arms on paper orbits at lr 1e-4 instead of 3e-4
+for preset in tsgrasp-1-cpu tsgrasp-4-cpu; do
+    run=runs/lr-paper-$preset
+    flags=(--checkpoint-every 50 --val-examples 32 --lr 0.0001 --num-workers 0 --data "$root/paper-train"
+           --preset "$preset" --init-from tsgrasp-1 --max-steps "$steps" --out "$run")
+    [ -d "$run" ] && flags+=(--resume)
+    tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+done
+wait
+python - "$steps" "$weights" <<'PY'
+import sys
+from pathlib import Path
+from tsgrasp.model.pretrained import export_pretrained
+ck = f"step-{int(sys.argv[1]):07d}"
+for preset, name in (("tsgrasp-1-cpu", "t1-paper-lr1e-4"), ("tsgrasp-4-cpu", "t4-paper-lr1e-4")):
+    run = Path(f"runs/lr-paper-{preset}")
+    print(export_pretrained(run, name, f"# {name}\n\nviewpoint arm: {run}, {ck}\n", {"checkpoint": ck},
+                            Path(sys.argv[2]), checkpoint=ck))
+PY
+tsgrasp evaluate --data "$root/paper-test" --weights-dir "$weights" --methods t1-paper-lr1e-4,t4-paper-lr1e-4 \
+    --scenes 100 --consistency.no-enabled --physics.top-k 1 --out reports/viewpoint/lr1e-4-paper-test
