@@ -200,7 +200,8 @@ def test_bf16_mixed_precision_trains_fp32_master_weights(data_dir, tiny):
                    for q in task.parameters())
         opt.step()
     task.eval()
-    assert float(task(batch)["total"]) < first
+    with torch.no_grad():
+        assert float(task(batch)["total"]) < first
 
 
 def test_train_config_precision(tmp_path, data_dir, tiny):
