@@ -1,3 +1,4 @@
+import csv
 import json
 import os
 import socket
@@ -211,3 +212,30 @@ def test_train_config_precision(tmp_path, data_dir, tiny):
     assert train(cfg)["steps"] == 2
     weights = load_file(str(tmp_path / "run" / "checkpoints" / "step-0000002.safetensors"))
     assert {w.dtype for w in weights.values() if w.is_floating_point()} == {torch.float32}
+
+
+def test_warmup_ramps_the_learning_rate_then_hands_back_to_the_schedule(tmp_path, data_dir, tiny):
+    cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=5, log_every=1, val_examples=0,
+                      lr=1e-3, warmup_steps=4)
+    train(cfg)
+    with open(tmp_path / "run" / "train.csv") as f:
+        lrs = [float(row["lr"]) for row in csv.DictReader(f)]
+    assert lrs[:4] == pytest.approx([2.5e-4, 5e-4, 7.5e-4, 1e-3])
+    # step 5 is the schedule's own rate: the full rate, or its first per-epoch decay where an epoch has ended
+    decay = presets.get_preset(tiny).lr_decay
+    assert lrs[4] == pytest.approx(1e-3) or lrs[4] == pytest.approx(1e-3 * decay)
+
+
+def test_warmup_is_part_of_an_identical_resume(tmp_path, data_dir, tiny):
+    base = TrainConfig(data=data_dir, preset=tiny, max_steps=3, checkpoint_every=1, val_examples=0, warmup_steps=3)
+    train(replace(base, out=tmp_path / "straight"))
+    train(replace(base, out=tmp_path / "split", max_steps=1))
+    train(replace(base, out=tmp_path / "split", resume=True))
+    a = load_file(str(tmp_path / "straight/checkpoints/step-0000003.safetensors"))
+    b = load_file(str(tmp_path / "split/checkpoints/step-0000003.safetensors"))
+    assert all(torch.equal(a[k], b[k]) for k in a if k.startswith("model."))
+
+
+def test_warmup_steps_must_not_be_negative(data_dir, tiny):
+    with pytest.raises(ValueError, match="warmup_steps"):
+        TrainConfig(data=data_dir, preset=tiny, warmup_steps=-1)

@@ -8,6 +8,7 @@ the optimizer, scheduler and torch RNG state, so a resumed run takes the same ne
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import json
@@ -15,7 +16,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -56,6 +57,10 @@ class TrainConfig:
     """Override the preset's batch size (per process)."""
     lr: float | None = None
     """Override the preset's learning rate."""
+    warmup_steps: int = 0
+    """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
+    a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
+    TSGrasp-1's test AP from 0.409 to 0.378 within 50 steps at lr 1e-4 (reports/viewpoint)."""
     sensor: Literal["none", "structured-light", "underwater-stereo", "random"] | None = None
     """Override the preset's sensor augmentation (``data.sensors``): ``random`` trains on clean,
     structured-light and underwater-stereo depth in equal shares (the noisy-sensor ablation)."""
@@ -96,6 +101,8 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and v < 1:
                 raise ValueError(f"{name} must be >= 1, got {v}")
+        if self.warmup_steps < 0:
+            raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
         if self.checkpoint_every < 1 or self.log_every < 1 or self.val_every < 1:
             raise ValueError("checkpoint_every, log_every and val_every must be >= 1")
         if self.num_workers < 0 or self.prefetch_factor < 1:
@@ -255,6 +262,30 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
     log.info("initialised from %s (%d frames)", name, frames)
 
 
+def warmup_factor(step: int, warmup_steps: int) -> float:
+    """The learning-rate factor of optimizer step ``step`` (0-based) under a linear warm-up."""
+    return 1.0 if step >= warmup_steps else (step + 1) / warmup_steps
+
+
+@contextlib.contextmanager
+def warmed_up(optimizer: torch.optim.Optimizer, step: int, warmup_steps: int) -> Iterator[None]:
+    """Scale every group's learning rate by ``(step + 1) / warmup_steps`` while ``step < warmup_steps``,
+    restoring the scheduled rate after, so the per-epoch scheduler keeps its own state (and a resumed run,
+    which restores ``step``, takes the same rate)."""
+    factor = warmup_factor(step, warmup_steps)
+    if factor == 1.0:
+        yield
+        return
+    scheduled = [g["lr"] for g in optimizer.param_groups]
+    for g, lr in zip(optimizer.param_groups, scheduled, strict=True):
+        g["lr"] = lr * factor
+    try:
+        yield
+    finally:
+        for g, lr in zip(optimizer.param_groups, scheduled, strict=True):
+            g["lr"] = lr
+
+
 def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) -> dict:
     """Run (or resume) training; returns a summary with the final validation metrics."""
     preset = resolve_preset(cfg)
@@ -300,12 +331,14 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
             losses = model(to_device(batch, device))
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
-            optimizer.step()
+            with warmed_up(optimizer, step, cfg.warmup_steps):
+                optimizer.step()
             step += 1
             clock.tick()
             values = {k: float(v.detach()) for k, v in losses.items()}
             if logger is not None and step % cfg.log_every == 0:
-                logger.log("train", step, {**values, "lr": optimizer.param_groups[0]["lr"], "epoch": epoch,
+                lr = optimizer.param_groups[0]["lr"] * warmup_factor(step - 1, cfg.warmup_steps)
+                logger.log("train", step, {**values, "lr": lr, "epoch": epoch,
                                            "data_s": clock.wait, "step_s": clock.step})
             if rank == 0 and step % cfg.checkpoint_every == 0:
                 save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler)
