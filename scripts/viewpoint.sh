@@ -82,3 +82,10 @@ for preset, name in (("tsgrasp-1-cpu", "t1-paper-lr1e-4"), ("tsgrasp-4-cpu", "t4
 PY
 tsgrasp evaluate --data "$root/paper-test" --weights-dir "$weights" --methods t1-paper-lr1e-4,t4-paper-lr1e-4 \
     --scenes 100 --consistency.no-enabled --physics.top-k 1 --out reports/viewpoint/lr1e-4-paper-test
+# is it batch norm? its statistics alone re-estimated on 50 training batches, no optimizer step
+python scripts/bn_statistics_probe.py --data "$root/paper-train" --out runs/bn-weights
+tsgrasp evaluate --data "$root/paper-test" --weights-dir runs/bn-weights --methods tsgrasp-1-bn-only --scenes 100 \
+    --consistency.no-enabled --physics.top-k 1 --out runs/bn-probe-paper-test
+# is it the fresh optimizer's first steps? the same fine-tune with a 100-step warm-up (checkpoints 50 and 200)
+tsgrasp train --checkpoint-every 50 --val-examples 0 --lr 0.0001 --warmup-steps 100 --num-workers 0 \
+    --data "$root/paper-train" --preset tsgrasp-1-cpu --init-from tsgrasp-1 --max-steps 200 --out runs/warm-paper-tsgrasp-1-cpu
