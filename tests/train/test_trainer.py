@@ -74,16 +74,20 @@ def test_run_writes_logs_checkpoints_and_config(tmp_path, data_dir, tiny):
         train(cfg)
 
 
-def test_resume_takes_the_identical_next_step(tmp_path, data_dir, tiny):
-    base = TrainConfig(data=data_dir, preset=tiny, max_steps=3, checkpoint_every=2, val_examples=0, log_every=1)
+def assert_identical_resume(tmp_path, base: TrainConfig, stop: int) -> None:
+    """A run of ``base.max_steps`` steps equals one interrupted after ``stop`` steps and resumed."""
     train(replace(base, out=tmp_path / "straight"))
-    # interrupted run: stop at 2, then resume to 3
-    train(replace(base, out=tmp_path / "split", max_steps=2))
+    train(replace(base, out=tmp_path / "split", max_steps=stop))
     train(replace(base, out=tmp_path / "split", resume=True))
-    a = load_file(str(tmp_path / "straight/checkpoints/step-0000003.safetensors"))
-    b = load_file(str(tmp_path / "split/checkpoints/step-0000003.safetensors"))
+    last = f"checkpoints/step-{base.max_steps:07d}.safetensors"
+    a, b = load_file(str(tmp_path / "straight" / last)), load_file(str(tmp_path / "split" / last))
     params = [k for k in a if k.startswith("model.")]
     assert params and all(torch.equal(a[k], b[k]) for k in params)
+
+
+def test_resume_takes_the_identical_next_step(tmp_path, data_dir, tiny):
+    base = TrainConfig(data=data_dir, preset=tiny, max_steps=3, checkpoint_every=2, val_examples=0, log_every=1)
+    assert_identical_resume(tmp_path, base, stop=2)
 
 
 def test_two_process_gloo_run(tmp_path, data_dir):
@@ -228,12 +232,7 @@ def test_warmup_ramps_the_learning_rate_then_hands_back_to_the_schedule(tmp_path
 
 def test_warmup_is_part_of_an_identical_resume(tmp_path, data_dir, tiny):
     base = TrainConfig(data=data_dir, preset=tiny, max_steps=3, checkpoint_every=1, val_examples=0, warmup_steps=3)
-    train(replace(base, out=tmp_path / "straight"))
-    train(replace(base, out=tmp_path / "split", max_steps=1))
-    train(replace(base, out=tmp_path / "split", resume=True))
-    a = load_file(str(tmp_path / "straight/checkpoints/step-0000003.safetensors"))
-    b = load_file(str(tmp_path / "split/checkpoints/step-0000003.safetensors"))
-    assert all(torch.equal(a[k], b[k]) for k in a if k.startswith("model."))
+    assert_identical_resume(tmp_path, base, stop=1)
 
 
 def test_warmup_steps_must_not_be_negative(data_dir, tiny):
