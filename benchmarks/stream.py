@@ -123,15 +123,14 @@ def precision_section(models, rec, scene, args) -> dict:
             med[p][name] = stats(runs[p][0])[0]
         m32, p32 = stats(runs["fp32"][0])
         ap32 = scene_ap(runs["fp32"][1], rec, scene)
-        cells = ["–"] * 6
+        bf16, ap16 = "– | – | – | –", "–"
         if "bf16" in runs:
             m16, p16 = stats(runs["bf16"][0])
             dconf = max(float(np.abs(a.all_confidences - b.all_confidences).max())
                         for a, b in zip(runs["fp32"][1], runs["bf16"][1], strict=True) if len(a.all_confidences))
-            ap16 = scene_ap(runs["bf16"][1], rec, scene)
-            cells = [f"{1e3 * m16:.0f}", f"{1e3 * p16:.0f}", f"{m16 / m32:.2f}", f"{dconf:.4f}", "", f"{ap16:.4f}"]
-        cells[4] = f"{ap32:.4f}"
-        print(f"| {name} | {1e3 * m32:.0f} | {1e3 * p32:.0f} | " + " | ".join(cells) + " |")
+            bf16 = f"{1e3 * m16:.0f} | {1e3 * p16:.0f} | {m16 / m32:.2f} | {dconf:.4f}"
+            ap16 = f"{scene_ap(runs['bf16'][1], rec, scene):.4f}"
+        print(f"| {name} | {1e3 * m32:.0f} | {1e3 * p32:.0f} | {bf16} | {ap32:.4f} | {ap16} |")
     print("\n| ratio (median) | target | " + " | ".join(precisions) + " |\n|---|---|" + "---|" * len(precisions))
     for a, b, target in TARGETS:
         cells = [f"{med[p][a] / med[p][b]:.2f} {'ok' if med[p][a] / med[p][b] <= target else 'MISSED'}" for p in med]

@@ -13,10 +13,9 @@ import json
 from pathlib import Path
 
 import torch
-from safetensors.torch import save_file
 
 from tsgrasp.data.dataset import GraspDataset, collate
-from tsgrasp.model.pretrained import WEIGHTS_DIR, load_pretrained
+from tsgrasp.model.pretrained import WEIGHTS_DIR, load_pretrained, write_record
 from tsgrasp.train.presets import get_preset
 
 
@@ -37,12 +36,9 @@ def main() -> None:
         for s in range(args.batches):
             net(collate([ds[i] for i in order[s * b : (s + 1) * b]])["points"])
     name = f"{args.model}-bn-only"
-    args.out.mkdir(parents=True, exist_ok=True)
-    state = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in net.eval().state_dict().items()}
-    save_file(state, str(args.out / f"{name}.safetensors"))
     meta = {**json.loads((WEIGHTS_DIR / f"{args.model}.json").read_text()), "name": name}
-    (args.out / f"{name}.json").write_text(json.dumps(meta, indent=2))
-    print(f"wrote {args.out / name}.*")
+    card = f"# {name}\n\n{args.model}, batch-norm statistics re-estimated on {args.batches} batches of {args.data}\n"
+    print("wrote", write_record(name, net.eval().state_dict(), meta, card, args.out))
 
 
 if __name__ == "__main__":

@@ -110,18 +110,24 @@ def export_pretrained(run_dir: Path, name: str, card: str, record: dict, weights
     task wrapper) to ``weights/<name>.*`` in fp16."""
     from ..train.checkpoint import latest_checkpoint
 
-    root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
-    root.mkdir(parents=True, exist_ok=True)
     ckpt = checkpoint or latest_checkpoint(run_dir)
     if ckpt is None or not (Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors").exists():
         raise ValueError(f"no checkpoint {ckpt} in {run_dir}" if ckpt else f"no checkpoint in {run_dir}")
     tensors = load_tensors(Path(run_dir) / "checkpoints" / f"{ckpt}.safetensors")
     prefix = "model.net."
-    state = {k[len(prefix):]: (v.half() if v.is_floating_point() else v).contiguous()
-             for k, v in tensors.items() if k.startswith(prefix)}
+    state = {k[len(prefix):]: v for k, v in tensors.items() if k.startswith(prefix)}
     run_cfg = json.loads((Path(run_dir) / "config.json").read_text())
     meta = {"name": name, "model_type": run_cfg["model_type"], "model_config": run_cfg["preset"]["model"],
             "data_config": run_cfg["preset"]["data"], "preset": run_cfg["preset"]["name"], **record}
+    return write_record(name, state, meta, card, weights_dir)
+
+
+def write_record(name: str, state: dict, meta: dict, card: str, weights_dir: Path | None = None) -> Path:
+    """Write a model record ``<name>.safetensors`` (floating tensors in fp16) / ``.json`` / ``.md`` into
+    ``weights_dir`` (default: the shipped weights), each file atomically."""
+    root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
+    root.mkdir(parents=True, exist_ok=True)
+    state = {k: (v.half() if v.is_floating_point() else v).contiguous() for k, v in state.items()}
     for suffix, write in ((".safetensors", lambda p: save_file(state, str(p))),
                           (".json", lambda p: p.write_text(json.dumps(meta, indent=2))),
                           (".md", lambda p: p.write_text(card))):
