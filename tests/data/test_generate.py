@@ -322,3 +322,26 @@ def test_a_set_of_an_older_generator_is_not_extended_with_different_scenes(tmp_p
     assert json.loads((cfg.out / "meta.json").read_text())["format"] == 1  # the set keeps its own format
     with pytest.raises(ValueError, match=r"made by an older generator \(format 1, now 2\).*2 missing shards"):
         list(generate(replace(cfg, scenes=6)))
+
+
+def test_a_test_only_set_builds_only_its_split_objects(tmp_path):
+    """A large library for many unseen test shapes used to build every object, 90 % of them never used."""
+    from dataclasses import replace
+
+    from tsgrasp.data.families import procedural_family
+    from tsgrasp.data.generate import library_indices
+    from tsgrasp.data.objects import make_procedural, object_split, procedural_id
+
+    base = tiny_config(tmp_path / "d")
+    lib = replace(base.library, n_objects=200)
+    test_only = replace(base, scenes=5, split_fractions=(0.0, 0.0, 1.0), library=lib)
+    picked = library_indices(test_only)
+    splits = {object_split(procedural_id(i, test_only.library_seed), procedural_family(i)) for i in picked}
+    assert splits == {"test"} and 5 < len(picked) < 40  # ~10 % of 200
+    everything = replace(test_only, object_split=False)
+    assert library_indices(everything) == list(range(200))
+    held = replace(test_only, holdout_family=("mug",))
+    assert set(picked) < set(library_indices(held))  # every mug is a test object when its family is held out
+    assert all(procedural_family(i) == "mug" for i in set(library_indices(held)) - set(picked))
+    # the id planned before building is the id the built object gets
+    assert make_procedural(picked[0], test_only.library_seed)[0] == procedural_id(picked[0], test_only.library_seed)

@@ -49,3 +49,32 @@ def test_coverage_and_its_bound():
     np.testing.assert_array_equal(c, [[3, 4], [2, 4], [0, 4]])
     # a perfect predictor reaches the bound: every contact with an observed point nearby
     assert coverage_upper_bound(points, contacts) == (3, 4)
+
+
+def frames_of(rng, n_frames: int, quality: float, ths: np.ndarray) -> np.ndarray:
+    """Per-frame pr_counts of a detector whose confidence is ``quality * label + noise``."""
+    out = []
+    for _ in range(n_frames):
+        label = rng.random(400) < 0.05
+        conf = 1 / (1 + np.exp(-(quality * label + rng.normal(size=400))))
+        out.append(pr_counts(conf, label, ths))
+    return np.stack(out)
+
+
+def test_bootstrap_ap_intervals_are_paired_and_separate_real_differences():
+    from tsgrasp.eval.metrics import bootstrap_ap
+
+    rng = np.random.default_rng(0)
+    ths = thresholds(200)
+    good, poor = frames_of(rng, 60, 3.0, ths), frames_of(rng, 60, 0.5, ths)
+    res = bootstrap_ap({"good": good, "poor": poor, "same": good.copy()}, n_boot=300, seed=1)
+    assert res["frames"] == 60 and res["n_boot"] == 300
+    assert res["ratio_ci95"]["good/same"] == [1.0, 1.0]  # paired: identical methods never differ
+    lo, hi = res["ratio_ci95"]["good/poor"]
+    assert 1.0 < lo < hi
+    for name, counts in (("good", good), ("poor", poor)):
+        ap = average_precision_from_curve(*precision_recall(counts.sum(0)))
+        lo, hi = res["ap_ci95"][name]
+        assert lo < ap < hi
+    assert bootstrap_ap({"good": good, "poor": poor}, n_boot=300, seed=1)["ap_ci95"]["good"] == res["ap_ci95"]["good"]
+    assert bootstrap_ap({})["frames"] == 0

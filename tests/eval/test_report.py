@@ -56,6 +56,9 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
         assert (cfg.out / png).read_bytes()[:4] == b"\x89PNG"
     metrics = json.loads((cfg.out / "metrics.json").read_text())
     assert metrics["frames"] == 2 and 0 <= metrics["coverage_upper_bound"] <= 1
+    # AP intervals (paired frame bootstrap) and the number of distinct test objects they rest on
+    assert results["ap_bootstrap"]["frames"] == 2 and results["test_objects"] >= 1
+    assert "tsgrasp-4 / tsgrasp-1 |" in text and f"{results['test_objects']} distinct objects" in text
     # physics columns for every method, none for the spread entry
     for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet"):
         ph = results["methods"][name]["physics"]

@@ -32,6 +32,7 @@ from ..atomic import clean_stale_temps, write_text_atomic
 from ..files import read_json_object
 from ..geometry import ApproachConfig, OrbitConfig
 from .cache import library_dir, library_record, link_objects
+from .families import procedural_family
 from .layouts import BinConfig, PileConfig
 from .library import (
     LibraryConfig,
@@ -44,7 +45,7 @@ from .library import (
     user_mesh_tasks,
 )
 from .mix import DISTRIBUTIONS, compose_scene, draw, sample_views
-from .objects import SPLITS, object_split, split_of
+from .objects import SPLITS, object_split, procedural_id, split_of
 from .render import RayScene, RenderConfig, render_trajectory
 from .scenes import SceneConfig, scene_mesh
 from .shards import SceneRecord, TrajectoryRecord, open_h5, write_shard
@@ -349,12 +350,25 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
         for i, _ in enumerate(import_acronym(lib, objects_dir)):
             yield Progress("objects", i + 1, total)
         return
-    tasks = [(i, lib, cfg.library_seed, str(objects_dir)) for i in range(lib.n_objects + lib.n_random_urdfs)]
+    tasks = [(i, lib, cfg.library_seed, str(objects_dir)) for i in library_indices(cfg)]
     results = pool.imap_unordered(_library_task, tasks) if pool else map(_library_task, tasks)
     for i, (_, lines) in enumerate(results):
         for level, line in lines:
             log.log(level, "%s", line)
         yield Progress("objects", i + 1, len(tasks))
+
+
+def library_indices(cfg: GenerateConfig) -> list[int]:
+    """Library objects to build: with the object split, only procedural objects of a split some scene uses.
+    A test-only set needs just its ~10 % test objects, so a large library (many unseen shapes to test on)
+    costs a tenth of its size; pybullet's random_urdfs are always kept (their ids are known only once built)."""
+    lib = cfg.library
+    indices = range(lib.n_objects + lib.n_random_urdfs)
+    if not cfg.object_split:
+        return list(indices)
+    wanted = {scene_split(cfg, i) for i in range(cfg.scenes)}
+    return [i for i in indices if i >= lib.n_objects
+            or object_split(procedural_id(i, cfg.library_seed), procedural_family(i), cfg.holdout_family) in wanted]
 
 
 def _user_mesh_task(task: tuple) -> tuple[str | None, list[tuple[int, str]]]:

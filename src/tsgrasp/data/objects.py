@@ -93,6 +93,11 @@ def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig, name: str = "mesh",
     return mesh
 
 
+def procedural_id(index: int, seed: int) -> str:
+    """The id procedural object number ``index`` of library seed ``seed`` gets (known before it is built)."""
+    return f"{procedural_family(index)}_{seed}_{index:05d}"
+
+
 def make_procedural(object_id: int, seed: int, cfg: ObjectConfig = ObjectConfig()) -> tuple[str, trimesh.Trimesh]:
     """Procedural object number ``object_id``: families cycle, shape parameters come from ``(seed, id)``."""
     family = procedural_family(object_id)
@@ -100,7 +105,7 @@ def make_procedural(object_id: int, seed: int, cfg: ObjectConfig = ObjectConfig(
     for _ in range(10):
         mesh = fit_to_gripper(FAMILIES[family](rng), cfg, f"{family} {object_id}")
         if mesh is not None and check_mesh(mesh, family) is None:
-            return f"{family}_{seed}_{object_id:05d}", mesh
+            return procedural_id(object_id, seed), mesh
     raise RuntimeError(f"could not make a graspable {family} for id {object_id}")
 
 

@@ -121,10 +121,14 @@ class MethodStats:
     physics: list = field(default_factory=list)
     widths: list = field(default_factory=list)
     """Per frame ``(2, n)``: predicted and ground-truth width of the selected grasps at positive points."""
+    frame_pr: list = field(default_factory=list)
+    """Per frame its own ``pr_counts`` (the bootstrap intervals resample them)."""
 
     def add(self, conf: np.ndarray, labels: np.ndarray, points: np.ndarray, contacts: np.ndarray,
             ths: np.ndarray, seconds: float) -> None:
-        self.pr += pr_counts(conf, labels, ths)
+        counts = pr_counts(conf, labels, ths)
+        self.pr += counts
+        self.frame_pr.append(counts)
         self.cov += coverage_counts(points, conf, contacts, ths)
         self.calib += calibration_counts(conf, labels, len(self.calib))
         self.times.append(seconds)
@@ -292,6 +296,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     jobs, owners = [], []
     bound = np.zeros(2, np.int64)
     n_points = n_pos = 0
+    test_objects: set[str] = set()
     for i in range(n):
         ex = ds[i]
         window = window_of(ex)
@@ -303,7 +308,10 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         bound += coverage_upper_bound(newest, contacts)
         n_points += len(labels)
         n_pos += int(labels.sum())
-        scene = scene_of(ds, i) if scene_objects is not None else None
+        scene = scene_of(ds, i)
+        test_objects.update(str(o) for o in scene["object_ids"])
+        if scene_objects is None:
+            scene = None
         poses = poses_of(ex)
         for m in methods:
             pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses)
@@ -324,6 +332,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         stats[owner].physics.append(res)
         yield "physics trials", k + 1, len(jobs), None
     results = summarize(stats, ths, bound, cfg, n, n_points, n_pos)
+    results["test_objects"] = len(test_objects)
     for m in methods:  # a shipped temperature changes the confidences (ECE), not the rankings
         results["methods"][m.name]["temperature"] = float(getattr(m.model.heads, "temperature", 1.0))
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
@@ -367,7 +376,7 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
 
 def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray, cfg: EvaluateConfig,
               n: int, n_points: int, n_pos: int) -> dict:
-    from .metrics import average_precision_from_curve, precision_recall
+    from .metrics import average_precision_from_curve, bootstrap_ap, precision_recall
 
     out = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "frames": n,
            "scored_points": n_points, "positive_rate": n_pos / max(n_points, 1),
@@ -386,4 +395,6 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
             out["methods"][name]["width"] = width_summary(s.widths)
         if s.physics:
             out["methods"][name]["physics"] = success_at_k(s.physics, cfg.physics.top_k)
+    out["ap_bootstrap"] = bootstrap_ap({k: np.stack(s.frame_pr) for k, s in stats.items() if s.frame_pr},
+                                       seed=cfg.seed)
     return out

@@ -118,3 +118,33 @@ def expected_calibration_error(counts: np.ndarray) -> float:
     used = n > 0
     gap = np.abs(counts[used, 2] / n[used] - counts[used, 1] / n[used])
     return float((n[used] * gap).sum() / n.sum())
+
+
+def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
+    """95 % intervals of every method's AP and of every pair's AP ratio, by resampling test frames.
+
+    ``frame_counts[name]`` is ``(F, T, 3)``: one frame's ``pr_counts`` per row, the same frames for every
+    method. Each resample draws F frames with replacement once for all methods (paired), so a ratio's
+    interval reflects how the methods differ on the same scenes, not each one's own spread. Frames, not
+    objects, are resampled: a test set that repeats a few objects gets intervals that are too narrow.
+    """
+    names = list(frame_counts)
+    n_frames = len(next(iter(frame_counts.values()))) if names else 0
+    if n_frames == 0:
+        return {"n_boot": 0, "frames": 0, "ap_ci95": {}, "ratio_ci95": {}}
+    rng = np.random.default_rng(seed)
+    weights = rng.multinomial(n_frames, np.full(n_frames, 1.0 / n_frames), size=n_boot)  # (B, F) draws per frame
+    aps = {}
+    for name in names:
+        counts = frame_counts[name]
+        summed = np.einsum("bf,ftk->btk", weights, counts.astype(np.float64))
+        aps[name] = np.array([average_precision_from_curve(*precision_recall(c)) for c in summed])
+
+    def interval(x: np.ndarray) -> list[float]:
+        x = x[np.isfinite(x)]
+        return [float(v) for v in np.percentile(x, [2.5, 97.5])] if len(x) else [float("nan")] * 2
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratios = {f"{a}/{b}": interval(aps[a] / aps[b]) for a in names for b in names if a != b}
+    return {"n_boot": n_boot, "frames": n_frames, "ap_ci95": {n: interval(aps[n]) for n in names},
+            "ratio_ci95": ratios}

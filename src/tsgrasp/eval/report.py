@@ -139,7 +139,8 @@ def write_report(results: dict, out: Path) -> Path:
     lines = [
         "# tsgrasp evaluation report",
         "",
-        f"{results['frames']} held-out test frames (each the newest frame of a 4-frame window), "
+        f"{results['frames']} held-out test frames (each the newest frame of a 4-frame window"
+        + (f"; {results['test_objects']} distinct objects" if results.get("test_objects") else "") + "), "
         f"{results['scored_points']:,} scored points, positive rate {results['positive_rate']:.4f}; "
         f"{cfg['points_per_frame']} points per frame, workspace crop {cfg['workspace']}, seed {cfg['seed']}"
         + (f"; depth through the **{cfg['sensor']}** sensor model" if cfg.get("sensor", "none") != "none" else "")
@@ -148,17 +149,21 @@ def write_report(results: dict, out: Path) -> Path:
         "newest frame's points (labels: within 5 mm of a contact of a positive scene grasp). Curves sum counts over "
         "frames (micro average).",
         "",
-        "| method | AP | success @ 0.5 | coverage @ 0.5 | time per frame (s) | consistency RMSE (all cells) "
-        "| RMSE (shared cells) |",
-        "|---|---|---|---|---|---|---|",
+        "| method | AP | AP 95 % interval | success @ 0.5 | coverage @ 0.5 | time per frame (s) "
+        "| consistency RMSE (all cells) | RMSE (shared cells) |",
+        "|---|---|---|---|---|---|---|---|",
     ]
+    boot = results.get("ap_bootstrap", {})
     for r in rows:
         cons = " | ".join(number(r[k], 4, why_undefined(results, "consistency")) if k in r else "–"
                           for k in ("consistency_rmse", "consistency_rmse_shared"))
-        scores = " | ".join(number(r[k], 4, why_undefined(results, k))
-                            for k in ("ap", "success_at_0.5", "coverage_at_0.5"))
+        ci = boot.get("ap_ci95", {}).get(r["method"])
+        ci_cell = f"{ci[0]:.3f}–{ci[1]:.3f}" if ci and all(np.isfinite(ci)) else "–"
+        scores = " | ".join([number(r["ap"], 4, why_undefined(results, "ap")), ci_cell] +
+                            [number(r[k], 4, why_undefined(results, k)) for k in ("success_at_0.5", "coverage_at_0.5")])
         time_cell = timing(r["time_mean_s"], r["time_std_s"], r["time_n"])
         lines.append(f"| {r['method']} | {scores} | {time_cell} | {cons} |")
+    lines += ratio_section(results)
     lines += [
         "",
         "Coverage upper bound from the visible points: "
@@ -223,6 +228,26 @@ def write_report(results: dict, out: Path) -> Path:
     path = out / "report.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+def ratio_section(results: dict) -> list[str]:
+    """AP ratios of each method over those listed after it, with paired bootstrap intervals."""
+    boot = results.get("ap_bootstrap", {})
+    ratios = boot.get("ratio_ci95", {})
+    names = [n for n in results["methods"] if not n.endswith("(nn-spread)")]
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :] if f"{a}/{b}" in ratios]
+    if not pairs:
+        return []
+    objects = results.get("test_objects")
+    lines = ["", f"AP ratios with 95 % intervals from {boot['n_boot']} paired bootstrap resamples of the "
+             f"{boot['frames']} test frames" + (f" ({objects} distinct objects)" if objects else "") +
+             ": an interval that excludes 1 is a difference these scenes resolve.", "",
+             "| ratio | AP ratio | 95 % interval |", "|---|---|---|"]
+    for a, b in pairs:
+        ap_a, ap_b = results["methods"][a]["ap"], results["methods"][b]["ap"]
+        lo, hi = ratios[f"{a}/{b}"]
+        lines.append(f"| {a} / {b} | {ap_a / ap_b:.3f} | {lo:.3f}–{hi:.3f} |")
+    return lines
 
 
 def min_timed(results: dict) -> int:
