@@ -122,3 +122,16 @@ def test_report_prints_no_nan_and_flags_short_timings(tmp_path):
     assert "(only 2 timed frames: too few)" in text and "n/a (no timed frames after the warm-up)" in text
     metrics = json.loads((tmp_path / "r" / "metrics.json").read_text())  # strict JSON: null, never NaN
     assert metrics["methods"]["tsgrasp-1"]["ap"] is None
+
+
+def test_a_generated_test_set_draws_from_a_large_library_and_builds_only_its_test_objects(tmp_path):
+    from tsgrasp.data.objects import split_of
+    from tsgrasp.eval.evaluate import generate_test_set
+
+    cfg = EvaluateConfig(data=None, out=tmp_path / "r", scenes=2, test_library_objects=60,
+                         physics=PhysicsEvalConfig(workers=1))
+    root = generate_test_set(cfg)
+    built = sorted(p.stem for p in (root / "objects").glob("*.h5"))
+    assert built and all(split_of(oid) == "test" for oid in built) and len(built) < 20
+    with pytest.raises(ValueError, match="test_library_objects must be >= 1, got 0"):
+        EvaluateConfig(test_library_objects=0)

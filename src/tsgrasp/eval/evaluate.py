@@ -76,6 +76,9 @@ class EvaluateConfig:
     grasp sampling); its mesh_dir is --objects."""
     scenes: int = 100
     """Test scenes (trajectories) to evaluate, at most."""
+    test_library_objects: int = 1500
+    """Library size of a test set generated without --data: ~10 % of it are test objects (only those are
+    built), so 1 500 gives ~150 unseen shapes (100 gave 6-10, too few to tell methods apart)."""
     seed: int = 0
     """Seed of point sampling, generated scenes and sensor noise."""
     points_per_frame: int = 12000
@@ -107,6 +110,8 @@ class EvaluateConfig:
             raise ValueError("methods: expected at least one model name")
         if self.scenes < 1:
             raise ValueError(f"scenes must be >= 1, got {self.scenes}")
+        if self.test_library_objects < 1:
+            raise ValueError(f"test_library_objects must be >= 1, got {self.test_library_objects}")
         if self.protocol == "clutter" and self.sensor != "none":
             raise ValueError(f"sensor applies to the scenes protocol (stored test frames); the clutter protocol "
                              f"renders its own frames, got sensor={self.sensor!r} with protocol='clutter'")
@@ -207,7 +212,8 @@ def generate_test_set(cfg: EvaluateConfig) -> Path:
 
     out = cfg.out / "test-data"
     gen = GenerateConfig(out=out, scenes=cfg.scenes, trajectories_per_scene=1, seed=cfg.seed,
-                         split_fractions=(0.0, 0.0, 1.0), workers=cfg.physics.workers)
+                         split_fractions=(0.0, 0.0, 1.0), workers=cfg.physics.workers,
+                         library=dataclasses.replace(LibraryConfig(), n_objects=cfg.test_library_objects))
     log.info("no --data: generating %d test scenes from seed %d into %s", cfg.scenes, cfg.seed, out)
     for _ in generate(gen):
         pass
