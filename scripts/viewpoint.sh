@@ -89,3 +89,13 @@ tsgrasp evaluate --data "$root/paper-test" --weights-dir runs/bn-weights --metho
 # is it the fresh optimizer's first steps? the same fine-tune with a 100-step warm-up (checkpoints 50 and 200)
 tsgrasp train --checkpoint-every 50 --val-examples 0 --lr 0.0001 --warmup-steps 100 --num-workers 0 \
     --data "$root/paper-train" --preset tsgrasp-1-cpu --init-from tsgrasp-1 --max-steps 200 --out runs/warm-paper-tsgrasp-1-cpu
+# the test sets above hold 6 distinct objects; the same arms on 100 scenes of 147 unseen objects (the shipped
+# models on the same set: scripts/big_library.sh, reports/big-library/shipped)
+tsgrasp generate --out "$root/many-test" --scenes 100 --frames 4 --trajectories-per-scene 1 \
+    --split-fractions 0 0 1 --seed 21 --workers 2 --library.n-objects 1500
+tsgrasp evaluate --data "$root/many-test" --weights-dir "$weights" \
+    --methods t4-paper-lr1e-4,t1-paper-lr1e-4,t4-paper,t1-paper,cgn-wide --scenes 100 --consistency.no-enabled \
+    --physics.top-k 1 --out reports/viewpoint/many-object-test
+# why the 6-object test set showed a fine-tuning drop: point AP on the training, validation and test scenes
+python scripts/split_ap_probe.py --train "$root/paper-train" --test "$root/paper-test" --model tsgrasp-1 \
+    --model t1-paper-lr1e-4="$weights" --model t1-lr1e-4-step-0000050=runs/lr-weights
