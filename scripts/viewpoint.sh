@@ -98,4 +98,4 @@ tsgrasp evaluate --data "$root/many-test" --weights-dir "$weights" \
     --physics.top-k 1 --out reports/viewpoint/many-object-test
 # why the 6-object test set showed a fine-tuning drop: point AP on the training, validation and test scenes
 python scripts/split_ap_probe.py --train "$root/paper-train" --test "$root/paper-test" --model tsgrasp-1 \
-    --model t1-paper-lr1e-4="$weights" --model t1-lr1e-4-step-0000050=runs/lr-weights
+    --model t1-paper-lr1e-4="$weights"
