@@ -20,3 +20,27 @@ def test_methods_run_in_the_evaluation_precision():
 def test_evaluate_config_names_a_bad_precision():
     with pytest.raises(ValueError, match="EvaluateConfig.precision: expected one of"):
         EvaluateConfig(precision="fp16")
+
+
+def test_the_physics_ranking_with_the_hand_check_ranks_only_hands_free_of_the_cloud():
+
+    from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
+    from tsgrasp.stream.selection import collides
+
+    torch.manual_seed(0)
+    # a table at 1 m in front of the camera with a box on it: shipped TSGrasp-1 puts some hands into the table
+    table = torch.rand(6000, 2) * 0.4 - 0.2
+    box = torch.rand(3000, 3) * 0.06 + torch.tensor([-0.03, -0.03, 0.94])
+    window = [torch.cat([torch.cat([table, torch.full((6000, 1), 1.0)], 1), box])]
+    (method,) = load_methods(("tsgrasp-1",))
+    ranking = physics_ranking(PhysicsEvalConfig(collision_check=True))
+    assert ranking.collision_check and ranking.collision_opening == "max" and ranking.threshold == 0.0
+    plain, checked = method.predict(window), method.predict(window, selection=ranking)
+    cloud = window[-1].numpy()
+
+    def hits(pred):
+        sel = pred.selected.numpy()
+        return collides(pred.poses[sel].numpy(), pred.widths[sel].numpy(), cloud, ranking)
+
+    assert len(checked.selected) and not hits(checked).any()
+    assert hits(plain).any()  # without the check some ranked hands sweep through the table or the box

@@ -346,3 +346,31 @@ def test_pushes_run_with_the_thread_policy_and_restore_torch_threads(monkeypatch
 def test_bad_precision_or_threads_are_named(field, value, message):
     with pytest.raises(ValueError, match=message):
         DetectorConfig(**{field: value})
+
+
+def test_collision_check_matches_a_per_grasp_check_and_the_full_opening_sweeps_more():
+    from tsgrasp.data.grasps import gripper_collides
+    from tsgrasp.geometry import PandaGripper
+    from tsgrasp.stream.selection import collides
+
+    rng = np.random.default_rng(0)
+    gripper = PandaGripper()
+    # a table of points at z = 0 and grasps pointing down (approach +z of the hand = -z of the world) at heights
+    # from inside the table to well above it
+    xy = rng.uniform(-0.2, 0.2, (3000, 2))
+    cloud = np.c_[xy, np.zeros(len(xy))]
+    flip = np.diag([1.0, -1.0, -1.0])
+    poses = np.tile(np.eye(4), (60, 1, 1))
+    poses[:, :3, :3] = flip
+    poses[:, :3, 3] = np.c_[rng.uniform(-0.05, 0.05, (60, 2)), rng.uniform(0.0, 0.2, 60)]
+    widths = rng.choice([0.01, 0.03, 0.05, 0.07], 60)
+    cfg = SelectionConfig(collision_check=True)
+    got = collides(poses, widths, cloud, cfg, gripper)
+    openings = np.minimum(np.ceil((widths + 0.005) * 1000) / 1000, gripper.max_width)
+    want = [gripper_collides(p[None], cloud, gripper, 0.0, w)[0] for p, w in zip(poses, openings, strict=True)]
+    np.testing.assert_array_equal(got, want)
+    assert got.any() and not got.all()  # some hands reach into the table, some stay above it
+    full = collides(poses, widths, cloud, SelectionConfig(collision_check=True, collision_opening="max"), gripper)
+    assert (full >= got).all()
+    with pytest.raises(ValueError, match="collision_opening must be 'predicted' or 'max', got 'wide'"):
+        SelectionConfig(collision_opening="wide")

@@ -47,7 +47,7 @@ from .metrics import (
     pr_counts,
     thresholds,
 )
-from .physics import PhysicsEvalConfig, frame_job, success_at_k
+from .physics import PhysicsEvalConfig, frame_job, physics_ranking, success_at_k
 
 log = logging.getLogger(__name__)
 
@@ -303,6 +303,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     bound = np.zeros(2, np.int64)
     n_points = n_pos = 0
     test_objects: set[str] = set()
+    ranking = physics_ranking(cfg.physics) if cfg.physics.collision_check else None  # else each method's own
     for i in range(n):
         ex = ds[i]
         window = window_of(ex)
@@ -320,7 +321,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
             scene = None
         poses = poses_of(ex)
         for m in methods:
-            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses)
+            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking)
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)

@@ -61,9 +61,10 @@ class Method:
 
     @torch.no_grad()
     def predict(self, window: list[torch.Tensor], generator: torch.Generator | None = None,
-                poses: list | None = None) -> Prediction:
+                poses: list | None = None, selection: SelectionConfig | None = None) -> Prediction:
         """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last);
-        ``poses``: their ``T_latest_i (4, 4)``, which coarse-fusion models need."""
+        ``poses``: their ``T_latest_i (4, 4)``, which coarse-fusion models need; ``selection`` overrides the
+        method's own."""
         t0 = time.perf_counter()
         if self.dense:
             pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
@@ -72,6 +73,6 @@ class Method:
             out = self.model.predict(window[-1], generator, select=False, dtype=self.dtype)
             pts, poses, conf, width = out["points"], out["poses"], out["conf"], out["width"]
         pred = Prediction(pts, conf, poses, width)
-        pred.selected = select_grasps(pts, conf, poses, width, window[-1], self.selection)
+        pred.selected = select_grasps(pts, conf, poses, width, window[-1], selection or self.selection)
         pred.seconds = time.perf_counter() - t0
         return pred

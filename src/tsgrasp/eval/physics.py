@@ -8,6 +8,7 @@ frames; a frame with fewer than k grasps counts the missing ones as failures.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
@@ -15,7 +16,8 @@ from typing import Literal
 import numpy as np
 
 from ..sim import DecompositionConfig, SimConfig, SimObject, TrialJob, TrialResult
-from .methods import Prediction
+from ..stream.selection import SelectionConfig
+from .methods import RANKING, Prediction
 
 
 @dataclass(frozen=True)
@@ -31,6 +33,9 @@ class PhysicsEvalConfig:
     width plus ``extra_opening``."""
     extra_opening: float = 0.01
     """Margin added to a predicted width, metres."""
+    collision_check: bool = False
+    """Rank only grasps whose open hand (at ``opening``) holds none of the newest frame's points, the
+    streaming selection's ``collision_check``: what a robot would do before executing (no method's own)."""
     workers: int = 2
     """Worker processes for the trials."""
     sim: SimConfig = field(default_factory=SimConfig)
@@ -41,6 +46,12 @@ class PhysicsEvalConfig:
             raise ValueError(f"top_k must hold positive integers, got {self.top_k}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
+
+
+def physics_ranking(cfg: PhysicsEvalConfig) -> SelectionConfig:
+    """``methods.RANKING`` with the hand check at the opening the trials use (``collision_check``)."""
+    return dataclasses.replace(RANKING, collision_check=True, collision_opening=cfg.opening,
+                               extra_opening=cfg.extra_opening)
 
 
 def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig,

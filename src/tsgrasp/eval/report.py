@@ -268,7 +268,10 @@ def physics_section(results: dict) -> list[str]:
         "Per frame, each method's grasps are ranked by the streaming API's selection (no confidence threshold) "
         f"and the first {max(int(k.split('@')[1]) for k in ks)} are executed, each in a fresh copy of the scene: "
         "approach from 5–10 cm back, close with at most 40 N per finger, lift 0.2 m, shake. success@k = share "
-        f"of the first k that hold (missing grasps count as failures); fingers open: {cfg.get('opening', 'max')}.",
+        f"of the first k that hold (missing grasps count as failures); fingers open: {cfg.get('opening', 'max')}"
+        + ("; **hand check on**: only grasps whose open hand holds none of the newest frame's points are ranked "
+           "(`--physics.collision-check`)" if cfg.get("collision_check") else "; no hand check (a grasp whose open "
+           "hand sweeps through observed points is executed too; `--physics.collision-check` drops them)") + ".",
         "",
         "| method | " + " | ".join(ks) + " | trials | outcomes |",
         "|---|" + "---|" * len(ks) + "---|---|",

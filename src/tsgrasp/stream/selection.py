@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 import torch
@@ -28,12 +29,17 @@ class SelectionConfig:
     """Box inflation for the collision check, metres."""
     extra_opening: float = 0.005
     """Open the gripper this much wider than the predicted width in the collision check, metres."""
+    collision_opening: Literal["predicted", "max"] = "predicted"
+    """The opening the collision check poses the fingers at: the predicted width plus ``extra_opening``, or
+    fully open (what a hand that opens fully before the approach, like a Panda by default, sweeps)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.threshold <= 1:
             raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
         if self.max_grasps < 1 or (self.top_k is not None and self.top_k < 1):
             raise ValueError("max_grasps and top_k must be >= 1")
+        if self.collision_opening not in ("predicted", "max"):
+            raise ValueError(f"collision_opening must be 'predicted' or 'max', got {self.collision_opening!r}")
 
 
 def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tensor, widths: torch.Tensor,
@@ -45,13 +51,26 @@ def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tens
     if cfg.top_k is not None:
         idx = idx[: cfg.top_k]
     if cfg.collision_check and cloud is not None and len(idx) and len(cloud):
-        keep = np.zeros(len(idx), dtype=bool)
-        for i, j in enumerate(idx.tolist()):
-            w = float(min(widths[j] + cfg.extra_opening, gripper.max_width))
-            keep[i] = not gripper_collides(poses[j : j + 1].numpy(), cloud.numpy(), gripper, cfg.collision_margin, w)[0]
-        idx = idx[torch.from_numpy(keep)]
+        idx = idx[torch.from_numpy(~collides(poses[idx].numpy(), widths[idx].numpy(), cloud.numpy(), cfg, gripper))]
     if len(idx) > cfg.max_grasps:
         picks = farthest_point_sample(positions[idx][None].float(), cfg.max_grasps)[0]
         idx = idx[picks]
         idx = idx[conf[idx].argsort(descending=True)]
     return idx
+
+
+def collides(poses: np.ndarray, widths: np.ndarray, cloud: np.ndarray, cfg: SelectionConfig,
+             gripper: PandaGripper = PandaGripper()) -> np.ndarray:
+    """Whether each grasp ``poses (K, 4, 4)`` with ``widths (K,)`` has points of ``cloud (N, 3)`` inside its open
+    hand. Grasps sharing an opening are checked in one vectorized call (a binned width head predicts a
+    handful of widths); predicted openings are rounded up to whole millimetres, which only opens wider."""
+    if cfg.collision_opening == "max":
+        opening = np.full(len(poses), gripper.max_width)
+    else:
+        opening = np.minimum(np.ceil((np.asarray(widths, np.float64) + cfg.extra_opening) * 1000) / 1000,
+                             gripper.max_width)
+    out = np.zeros(len(poses), dtype=bool)
+    for w in np.unique(opening):
+        group = opening == w
+        out[group] = gripper_collides(poses[group], cloud, gripper, cfg.collision_margin, float(w))
+    return out
