@@ -88,3 +88,21 @@ def test_not_an_acronym_file(tmp_path):
 def test_object_grasps_shape_check():
     with pytest.raises(ValueError, match="expected transforms"):
         ObjectGrasps(np.zeros((2, 4, 4)), np.zeros(3, bool), np.zeros((2, 2, 3)))
+
+
+def test_gripper_collides_equals_a_box_by_box_check_of_every_grasp():
+    """The chunked, spatially ordered and prefiltered test against the plain one-grasp reference."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(3)
+    gripper = PandaGripper()
+    cloud = np.c_[rng.uniform(-0.3, 0.3, (2000, 2)), rng.uniform(-0.05, 0.05, 2000)]
+    T = np.tile(np.eye(4), (300, 1, 1))
+    T[:, :3, :3] = Rotation.random(300, random_state=4).as_matrix()
+    T[:, :3, 3] = rng.uniform(-0.5, 0.5, (300, 3)) * [1, 1, 0.4]
+    for margin, width in ((0.0, 0.04), (0.003, None)):
+        got = gripper_collides(T, cloud, gripper, margin, width, chunk=32)
+        w = gripper.max_width if width is None else width
+        want = [gripper.points_in_collision(t, w, cloud, margin).any() for t in T]
+        np.testing.assert_array_equal(got, want)
+        assert 0.05 < got.mean() < 0.95

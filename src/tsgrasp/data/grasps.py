@@ -146,29 +146,36 @@ def gripper_collides(T_frame_grasp: np.ndarray, points: np.ndarray, gripper: Pan
                      width: float | None = None, chunk: int = 128) -> np.ndarray:
     """Whether each grasp ``(M, 4, 4)`` has any of ``points (P, 3)`` (same frame) inside its gripper boxes.
 
-    The test is the hot loop of data generation. All gripper-frame coordinates of a chunk of grasps come
-    from one float32 product of the homogeneous points ``(P, 4)`` with a ``(4, 3·m)`` matrix of the grasps'
-    inverse rotations and offsets, giving contiguous ``(P, m)`` rows per axis, and an interval shared by
-    several boxes (the fingers' y and z ranges) is compared once: 3x faster than comparing ``(m, P, 3)``
-    triples box by box. Points outside the box around every grasp of a chunk (most of a scene's
-    neighbours) are dropped first.
+    The test is the hot loop of data generation and of the selection's hand check. All gripper-frame
+    coordinates of a chunk of grasps come from one float32 product of the homogeneous points ``(P, 4)`` with
+    a ``(4, 3·m)`` matrix of the grasps' inverse rotations and offsets, giving contiguous ``(P, m)`` rows per
+    axis, and an interval shared by several boxes (the fingers' y and z ranges) is compared once: 3x faster
+    than comparing ``(m, P, 3)`` triples box by box. Points outside the box around every grasp's bounding
+    sphere in a chunk are dropped first, and grasps are chunked in spatial order (sorted by a coarse cell of
+    their sphere centre), so a chunk covers a small part of a scene: exact, since only points that cannot
+    touch any grasp of the chunk are dropped.
     """
     centres, extents = gripper.collision_boxes(gripper.max_width if width is None else width)
     lo, hi = centres - extents / 2 - margin, centres + extents / 2 + margin
-    reach = float(np.abs(np.concatenate([lo, hi])).max() * np.sqrt(3))  # every box lies within this of t
+    mid_local = (lo.min(0) + hi.max(0)) / 2  # every box lies within `radius` of this gripper-frame point
+    radius = float(np.linalg.norm((hi.max(0) - lo.min(0)) / 2))
     pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
     T = np.asarray(T_frame_grasp, dtype=np.float32).reshape(-1, 4, 4)
     out = np.zeros(len(T), dtype=bool)
+    mids = T[:, :3, 3] + T[:, :3, :3] @ mid_local.astype(np.float32)
+    cells = np.floor(mids / radius).astype(np.int64)
+    order = np.lexsort(cells.T[::-1])
     for start in range(0, len(T), chunk):
-        R, t = T[start : start + chunk, :3, :3], T[start : start + chunk, :3, 3]
-        keep = ((pts >= t.min(0) - reach) & (pts <= t.max(0) + reach)).all(axis=1)
+        ids = order[start : start + chunk]
+        R, t, c = T[ids, :3, :3], T[ids, :3, 3], mids[ids]
+        keep = ((pts >= c.min(0) - radius) & (pts <= c.max(0) + radius)).all(axis=1)
         if not keep.any():
             continue
         p = np.concatenate([pts[keep], np.ones((int(keep.sum()), 1), np.float32)], axis=1)
         # gripper-frame coordinate k of point p under grasp j: (p - t_j) · R_j[:, k]
         W = np.concatenate([R.transpose(2, 1, 0), -np.einsum("mi,mik->km", t, R)[:, None]], axis=1)  # (3, 4, m)
         coords = (p @ W.transpose(1, 0, 2).reshape(4, -1)).reshape(len(p), 3, -1)
-        out[start : start + chunk] = inside_boxes(coords, lo, hi).any(axis=0)
+        out[ids] = inside_boxes(coords, lo, hi).any(axis=0)
     return out
 
 
