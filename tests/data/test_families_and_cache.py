@@ -21,7 +21,7 @@ def test_every_object_records_its_family(tiny_dataset):
     with h5py.File(objects / "mug_3_00007.h5") as f:
         assert f["object/family"][()].decode() == "mug"
     families = library_families(objects)
-    assert len(families) == 10 and families["bracket_3_00003"] == "bracket"
+    assert len(families) == len(list(objects.glob("*.h5"))) and families["bracket_3_00003"] == "bracket"
     assert {o.object_id: o.family for o in load_library(objects)} == families
 
 
@@ -53,6 +53,14 @@ def test_holdout_names_must_exist_and_need_the_object_split(tmp_path, tiny_datas
         run(replace(tiny_dataset, out=out, holdout_family=("teapot",)))
     with pytest.raises(ValueError, match="needs the object split"):
         replace(tiny_dataset, holdout_family=("mug",), object_split=False)
+    # a training-only set holding a family out never builds that family's (test) objects, and is accepted
+    from tsgrasp.data.generate import check_splits
+
+    train_only = tmp_path / "train-only"
+    (train_only / "objects").mkdir(parents=True)
+    for oid in ("bottle_3_00000", "bowl_3_00001"):
+        shutil.copy(tiny_dataset.out / "objects" / f"{oid}.h5", train_only / "objects")
+    check_splits(replace(tiny_dataset, out=train_only, holdout_family=("mug",), split_fractions=(1.0, 0.0, 0.0)))
 
 
 def test_data_sets_share_a_cached_library(tmp_path):

@@ -17,7 +17,13 @@ from ..conftest import tiny_config
 def test_layout_and_meta(tiny_dataset):
     out = tiny_dataset.out
     assert (out / "meta.json").exists()
-    assert len(list((out / "objects").glob("*.h5"))) == 10
+    # objects of the val split, which none of its scenes uses, are not built
+    from tsgrasp.data.generate import library_indices
+    from tsgrasp.data.objects import procedural_id
+
+    built = {p.stem for p in (out / "objects").glob("*.h5")}
+    assert built == {procedural_id(i, tiny_dataset.library_seed) for i in library_indices(tiny_dataset)}
+    assert 5 <= len(built) < 10
     assert [shard_path(out, s).exists() for s in range(2)] == [True, True]
     assert not list(out.rglob(".*.tmp*"))
 

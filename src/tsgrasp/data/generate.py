@@ -231,10 +231,12 @@ def check_splits(cfg: GenerateConfig) -> None:
     if not cfg.object_split:
         return
     families = library_families(cfg.out / "objects")
-    unknown = sorted(set(cfg.holdout_family) - set(families.values()))
+    # objects of splits no scene uses are never built (library_indices), but their families exist
+    known = set(families.values()) | planned_families(cfg)
+    unknown = sorted(set(cfg.holdout_family) - known)
     if unknown:
         raise ValueError(f"--holdout-family {' '.join(unknown)}: no library object is of that family; the library "
-                         f"has {', '.join(sorted(set(families.values())))}")
+                         f"has {', '.join(sorted(known))}")
     have = {object_split(i, f, cfg.holdout_family) for i, f in families.items()}
     missing = sorted({scene_split(cfg, i) for i in range(cfg.scenes)} - have)
     if missing:
@@ -356,6 +358,14 @@ def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Pr
         for level, line in lines:
             log.log(level, "%s", line)
         yield Progress("objects", i + 1, len(tasks))
+
+
+def planned_families(cfg: GenerateConfig) -> set[str]:
+    """Families of the procedural library a config describes, built or not (none for imported meshes)."""
+    lib = cfg.library
+    if lib.mesh_dir is not None or lib.acronym_dir is not None:
+        return set()
+    return {procedural_family(i) for i in range(lib.n_objects)}
 
 
 def library_indices(cfg: GenerateConfig) -> list[int]:
