@@ -20,6 +20,7 @@ from tsgrasp.eval.methods import Method
 from tsgrasp.model.pretrained import WEIGHTS_DIR, config_from_dict, export_pretrained, load_pretrained
 from tsgrasp.train.checkpoint import latest_checkpoint
 
+MADE_BY = "`scripts/train_shipped.sh` makes all three"
 RUNS = {"tsgrasp-4": "runs/tsgrasp-4-cpu", "tsgrasp-1": "runs/tsgrasp-1-cpu", "contact-graspnet": "runs/cgn-cpu"}
 
 
@@ -67,7 +68,7 @@ def test_rows(report: Path | None, name: str) -> list[str]:
 
 
 def card(name: str, preset: str, run_cfg: dict, extra: dict, data_meta: dict, n_train: int, n_val: int,
-         lineage: list[dict], calibration: dict, report: Path | None) -> str:
+         lineage: list[dict], calibration: dict, report: Path | None, made_by: str = MADE_BY) -> str:
     p = run_cfg["preset"]
     d = data_meta["config"]
     stages, total = stage_rows(lineage, preset, run_cfg, extra)
@@ -75,7 +76,7 @@ def card(name: str, preset: str, run_cfg: dict, extra: dict, data_meta: dict, n_
     return f"""# {name}
 
 Preset `{preset}` (`tsgrasp train --preset {preset}{' --init-from ' + lineage[-1]['name'] if lineage else ''}`;
-`scripts/train_shipped.sh` makes all three).
+{made_by}).
 
 | | |
 |---|---|
@@ -106,7 +107,7 @@ as fp32 by `tsgrasp.load_pretrained("{name}")`, which divides the confidence log
 
 
 def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path | None, val_examples: int,
-               weights_dir: Path, reuse_calibration: bool = False) -> Path:
+               weights_dir: Path, reuse_calibration: bool = False, made_by: str = MADE_BY) -> Path:
     run_cfg = json.loads((run / "config.json").read_text())
     ckpt = latest_checkpoint(run)
     extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
@@ -127,7 +128,7 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path |
         method = Method(name, load_pretrained(name, weights_dir=weights_dir))
         record["calibration"] = calibrate(method, val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
-                record["calibration"], report)
+                record["calibration"], report, made_by)
     return export_pretrained(run, name, text, record, weights_dir)
 
 
@@ -141,6 +142,7 @@ def main() -> None:
     ap.add_argument("--weights-dir", type=Path, default=WEIGHTS_DIR)
     ap.add_argument("--reuse-calibration", action="store_true",
                     help="keep the temperature already in the exported record (re-exporting a card only)")
+    ap.add_argument("--made-by", default=MADE_BY, help="the card's line on which script made the weights")
     args = ap.parse_args()
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
     data_meta = json.loads((args.data / "meta.json").read_text())
@@ -149,7 +151,7 @@ def main() -> None:
             print(f"skip {name}: no checkpoint in {run}")
             continue
         print("exported", export_one(name, Path(run), args.data, data_meta, args.report, args.val_examples,
-                                     args.weights_dir, args.reuse_calibration))
+                                     args.weights_dir, args.reuse_calibration, args.made_by))
 
 
 if __name__ == "__main__":
