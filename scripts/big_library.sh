@@ -29,9 +29,16 @@ wait
 weights=runs/big-weights
 python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
     --run tsgrasp-4=runs/big-tsgrasp-4-cpu --run tsgrasp-1=runs/big-tsgrasp-1-cpu --run contact-graspnet=runs/big-cgn-cpu
-eval_flags=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1)
-tsgrasp evaluate "${eval_flags[@]}" --weights-dir "$weights" --methods tsgrasp-4,tsgrasp-1,contact-graspnet \
-    --out reports/big-library/continued
-# the shipped models as they were, on the same scenes
-tsgrasp evaluate "${eval_flags[@]}" --methods tsgrasp-4,tsgrasp-1,tsgrasp-4-coarse,contact-graspnet \
-    --out reports/big-library/shipped
+# the shipped models (as of commit 0e20947) beside the continued ones, so one report holds all six and every
+# AP ratio gets a paired interval; then the same with the hand check ranking the executed grasps
+for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
+    for ext in json safetensors md; do
+        git show "0e20947:src/tsgrasp/weights/$m.$ext" > "$weights/shipped-$m.$ext"
+    done
+done
+methods=tsgrasp-4,tsgrasp-1,contact-graspnet,shipped-tsgrasp-4,shipped-tsgrasp-1,shipped-contact-graspnet
+eval_flags=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights"
+            --methods "$methods")
+tsgrasp evaluate "${eval_flags[@]}" --out reports/big-library/all
+tsgrasp evaluate "${eval_flags[@]}" --physics.collision-check --out reports/big-library/all-hand-check
+(cd scripts && python big_library_table.py --reports ../reports/big-library --notes ../reports/big-library/notes.md)
