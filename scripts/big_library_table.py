@@ -34,8 +34,8 @@ def bootstrap(report: Path) -> dict:
 def rows(reports: Path) -> tuple[list[str], dict]:
     plain, checked = reports / "all", reports / "all-hand-check"
     boot = bootstrap(plain)
-    names = [(f"{prefix}{m}", f"{label}, {kind}") for prefix, kind in (("", "continued"), (SHIPPED, "shipped"))
-             for m, label in MODELS]
+    kinds = (("", "continued (shipped now)"), (SHIPPED, "before"))
+    names = [(f"{prefix}{m}", f"{label}, {kind}") for prefix, kind in kinds for m, label in MODELS]
     numbers = {n: method_numbers(plain, n) for n, _ in names}
     hand = {n: method_numbers(checked, n)["physics"] for n, _ in names}
     lines = ["| model | AP | 95 % interval | coverage@0.5 | physics@1 | physics@1, hand check |",
@@ -45,7 +45,7 @@ def rows(reports: Path) -> tuple[list[str], dict]:
         lines.append(f"| {label} | {fmt(numbers[n]['ap'])} | {lo:.3f}–{hi:.3f} | {fmt(numbers[n]['coverage'])} | "
                      f"{fmt(numbers[n]['physics'], 2)} | {fmt(hand[n], 2)} |")
     lines += ["", "AP ratios with paired 95 % intervals (the issue asks for ≥ 1.10 in the first two rows):", "",
-              "| ratio | continued | shipped |", "|---|---|---|"]
+              "| ratio | continued | before |", "|---|---|---|"]
     for a, b in RATIOS:
         cells = []
         for prefix in ("", SHIPPED):
@@ -53,11 +53,18 @@ def rows(reports: Path) -> tuple[list[str], dict]:
             lo, hi = boot["ratio_ci95"][key]
             cells.append(f"{numbers[prefix + a]['ap'] / numbers[prefix + b]['ap']:.3f} ({lo:.3f}–{hi:.3f})")
         lines.append(f"| {a} / {b} | {cells[0]} | {cells[1]} |")
-    lines += ["", "Continued over shipped, same model:", "", "| model | AP ratio (95 %) |", "|---|---|"]
+    lines += ["", "Continued over before, same model:", "", "| model | AP ratio (95 %) |", "|---|---|"]
     for m, label in MODELS:
         lo, hi = boot["ratio_ci95"][f"{m}/{SHIPPED}{m}"]
         lines.append(f"| {label} | {numbers[m]['ap'] / numbers[SHIPPED + m]['ap']:.3f} ({lo:.3f}–{hi:.3f}) |")
     return lines, {"numbers": numbers, "hand": hand, "boot": boot, "names": names}
+
+
+def short(name: str) -> str:
+    """A tick label: the model's abbreviation over 'now' or 'before'."""
+    model = name.removeprefix(SHIPPED)
+    abbrev = {"tsgrasp-4": "TSGrasp-4", "tsgrasp-1": "TSGrasp-1", "contact-graspnet": "CGN"}[model]
+    return f"{abbrev}\n{'before' if name.startswith(SHIPPED) else 'now'}"
 
 
 def plot(data: dict, path: Path) -> None:
@@ -75,7 +82,7 @@ def plot(data: dict, path: Path) -> None:
     ax_ph.set(ylabel="physics success@1", ylim=(0.5, 1.0))
     ax_ph.legend(fontsize=7)
     for ax in (ax_ap, ax_ph):
-        ax.set_xticks(list(xs), [label.replace(", ", "\n") for _, label in names], fontsize=7)
+        ax.set_xticks(list(xs), [short(n) for n, _ in names], fontsize=7)
     save_figure(fig, path)
 
 

@@ -58,9 +58,9 @@ def test_rows(report: Path | None, name: str) -> list[str]:
     w = m.get("width", {})
     rows = [f"| test AP (`tsgrasp evaluate`, {report}) | {m['ap']:.3f} |",
             f"| test ECE | {m['ece']:.4f} |"]
-    if ph:
-        rows.append(f"| physics success@1 / @5 / @10 | {ph['success@1']:.2f} / {ph['success@5']:.3f} / "
-                    f"{ph['success@10']:.3f} |")
+    ks = [k for k in ph if k.startswith("success@")]
+    if ks:
+        rows.append(f"| physics {' / '.join(ks)} | {' / '.join(f'{ph[k]:.2f}' for k in ks)} |")
     if w.get("n"):
         rows.append(f"| width: median abs. error, share narrower than the object | {w['median_abs_error_mm']:.1f} mm, "
                     f"{w['narrower_share']:.3f} |")
