@@ -123,6 +123,12 @@ def read_bin(g: h5py.Group):
     return Bin(np.asarray(a["inner"], dtype=np.float64), float(a["wall"]), np.asarray(a["T_world_bin"]))
 
 
+def read_scene_objects(g: h5py.Group) -> dict:
+    """A stored scene's ``object_ids`` (str) and ``T_world_objs (K, 4, 4)``, without any frame data."""
+    return {"object_ids": [s.decode() if isinstance(s, bytes) else s for s in g["object_ids"][()]],
+            "T_world_objs": np.asarray(g["T_world_objs"])}
+
+
 def read_trajectory(f: h5py.File, scene_key: str, traj_key: str, frames: slice) -> dict[str, np.ndarray]:
     """One trajectory's frames and its scene's grasps, as float arrays in metres (plus its tags and bin)."""
     try:
@@ -136,8 +142,7 @@ def read_trajectory(f: h5py.File, scene_key: str, traj_key: str, frames: slice) 
             "K": np.asarray(t["K"]),
             "grasps": np.asarray(g["grasps"], dtype=np.float64),
             "contacts": np.asarray(g["contacts"], dtype=np.float64),
-            "object_ids": [s.decode() if isinstance(s, bytes) else s for s in g["object_ids"][()]],
-            "T_world_objs": np.asarray(g["T_world_objs"]),
+            **read_scene_objects(g),
         }
     except (KeyError, OSError) as err:  # h5py: "filter returned failure", missing datasets
         raise ValueError(f"{f.filename}: cannot read {scene_key}/{traj_key} ({err}); the shard is corrupt or not "

@@ -31,7 +31,7 @@ from scipy.spatial import cKDTree
 
 from ..data.dataset import DatasetConfig, GraspDataset, poses_of
 from ..data.library import LibraryConfig
-from ..data.shards import read_trajectory
+from ..data.shards import read_scene_objects
 from ..precision import Precision, check_precision, resolve_precision
 from ..sim import SceneObjects
 from ..train.presets import TABLETOP_WORKSPACE
@@ -275,11 +275,12 @@ def hash_dataset(root: Path) -> str:
 
 
 def scene_of(ds: GraspDataset, i: int) -> dict:
-    """Object ids and world poses of example ``i``'s scene, and its newest camera pose (float64)."""
+    """Object ids and world poses of example ``i``'s scene, and its newest camera pose (float64); reads no
+    depth (the example itself was read already)."""
     path, scene_key, traj_key, start = ds.index[i]
-    rec = read_trajectory(ds._file(path), scene_key, traj_key, slice(start, start + ds.cfg.frames))
-    return {"object_ids": rec["object_ids"], "T_world_objs": rec["T_world_objs"],
-            "T_world_latest": rec["T_world_cams"][-1]}
+    g = ds._file(path)[scene_key]
+    newest = g[traj_key]["T_world_cams"][start + ds.cfg.frames - 1]
+    return {**read_scene_objects(g), "T_world_latest": np.asarray(newest, dtype=np.float64)}
 
 
 def window_of(example: dict) -> list[torch.Tensor]:
