@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from tsgrasp.eval.metrics import (
     average_precision,
@@ -78,3 +79,22 @@ def test_bootstrap_ap_intervals_are_paired_and_separate_real_differences():
         assert lo < ap < hi
     assert bootstrap_ap({"good": good, "poor": poor}, n_boot=300, seed=1)["ap_ci95"]["good"] == res["ap_ci95"]["good"]
     assert bootstrap_ap({})["frames"] == 0
+
+
+def test_bootstrap_ap_lost_is_paired_across_sensors_and_orders_real_losses():
+    from tsgrasp.eval.metrics import bootstrap_ap_lost
+
+    rng = np.random.default_rng(2)
+    ths = thresholds(200)
+    clean = {"robust": frames_of(rng, 80, 3.0, ths), "fragile": frames_of(rng, 80, 3.0, ths)}
+    noisy = {"robust": clean["robust"].copy(), "fragile": frames_of(rng, 80, 0.3, ths)}
+    res = bootstrap_ap_lost(clean, noisy, n_boot=300, seed=3)
+    assert res["lost"]["robust"] == 0.0 and res["lost_ci95"]["robust"] == [0.0, 0.0]  # same frames: no loss
+    lo, hi = res["lost_ci95"]["fragile"]
+    assert 0.0 < lo < res["lost"]["fragile"] < hi < 1.0
+    lo, hi = res["diff_ci95"]["robust-fragile"]
+    assert lo < hi < 0.0  # the robust method loses less, resolved
+    with pytest.raises(ValueError, match="same test frames"):
+        bootstrap_ap_lost(clean, {"robust": clean["robust"][:50]})
+    with pytest.raises(ValueError, match="no method in both"):
+        bootstrap_ap_lost(clean, {"other": clean["robust"]})

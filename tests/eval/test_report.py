@@ -58,6 +58,12 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
     assert metrics["frames"] == 2 and 0 <= metrics["coverage_upper_bound"] <= 1
     # AP intervals (paired frame bootstrap) and the number of distinct test objects they rest on
     assert results["ap_bootstrap"]["frames"] == 2 and results["test_objects"] >= 1
+    # the per-frame counts behind them, saved for paired comparisons across reports (not in the JSON)
+    from tsgrasp.eval.report import read_frame_counts
+    saved = read_frame_counts(cfg.out)
+    assert set(saved) == set(results["frame_counts"]) and "frame_counts" not in metrics
+    for name, counts in results["frame_counts"].items():
+        np.testing.assert_array_equal(saved[name], counts)
     assert "tsgrasp-4 / tsgrasp-1 |" in text and f"{results['test_objects']} distinct objects" in text
     # physics columns for every method, none for the spread entry
     for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet"):

@@ -403,6 +403,8 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
             out["methods"][name]["width"] = width_summary(s.widths)
         if s.physics:
             out["methods"][name]["physics"] = success_at_k(s.physics, cfg.physics.top_k)
-    out["ap_bootstrap"] = bootstrap_ap({k: np.stack(s.frame_pr) for k, s in stats.items() if s.frame_pr},
-                                       seed=cfg.seed)
+    # kept as arrays (write_report saves them as frame_counts.npz): a later comparison of two runs on the
+    # same frames (a clean and a noisy sensor) resamples both with one draw
+    out["frame_counts"] = {k: np.stack(s.frame_pr) for k, s in stats.items() if s.frame_pr}
+    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed)
     return out

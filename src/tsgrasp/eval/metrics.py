@@ -120,6 +120,24 @@ def expected_calibration_error(counts: np.ndarray) -> float:
     return float((n[used] * gap).sum() / n.sum())
 
 
+def frame_weights(n_frames: int, n_boot: int, seed: int) -> np.ndarray:
+    """``(n_boot, n_frames)``: how often each test frame is drawn in each bootstrap resample."""
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(n_frames, np.full(n_frames, 1.0 / n_frames), size=n_boot)
+
+
+def resampled_ap(counts: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """``(B,)``: the AP of each resample ``weights`` ``(B, F)`` of per-frame ``pr_counts`` ``(F, T, 3)``."""
+    summed = np.einsum("bf,ftk->btk", weights, counts.astype(np.float64))
+    return np.array([average_precision_from_curve(*precision_recall(c)) for c in summed])
+
+
+def interval(x: np.ndarray) -> list[float]:
+    """The 95 % percentile interval of the finite samples ``x``."""
+    x = x[np.isfinite(x)]
+    return [float(v) for v in np.percentile(x, [2.5, 97.5])] if len(x) else [float("nan")] * 2
+
+
 def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
     """95 % intervals of every method's AP and of every pair's AP ratio, by resampling test frames.
 
@@ -132,19 +150,33 @@ def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: 
     n_frames = len(next(iter(frame_counts.values()))) if names else 0
     if n_frames == 0:
         return {"n_boot": 0, "frames": 0, "ap_ci95": {}, "ratio_ci95": {}}
-    rng = np.random.default_rng(seed)
-    weights = rng.multinomial(n_frames, np.full(n_frames, 1.0 / n_frames), size=n_boot)  # (B, F) draws per frame
-    aps = {}
-    for name in names:
-        counts = frame_counts[name]
-        summed = np.einsum("bf,ftk->btk", weights, counts.astype(np.float64))
-        aps[name] = np.array([average_precision_from_curve(*precision_recall(c)) for c in summed])
-
-    def interval(x: np.ndarray) -> list[float]:
-        x = x[np.isfinite(x)]
-        return [float(v) for v in np.percentile(x, [2.5, 97.5])] if len(x) else [float("nan")] * 2
-
+    weights = frame_weights(n_frames, n_boot, seed)
+    aps = {name: resampled_ap(frame_counts[name], weights) for name in names}
     with np.errstate(invalid="ignore", divide="ignore"):
         ratios = {f"{a}/{b}": interval(aps[a] / aps[b]) for a in names for b in names if a != b}
     return {"n_boot": n_boot, "frames": n_frames, "ap_ci95": {n: interval(aps[n]) for n in names},
             "ratio_ci95": ratios}
+
+
+def bootstrap_ap_lost(clean: dict[str, np.ndarray], noisy: dict[str, np.ndarray], n_boot: int = 1000,
+                      seed: int = 0) -> dict:
+    """The share of AP each method loses to a noisy sensor, ``1 - AP_noisy / AP_clean``, with 95 % intervals.
+
+    ``clean`` and ``noisy`` hold per-frame ``pr_counts`` ``(F, T, 3)`` of the same test frames seen through
+    two sensor models (two ``tsgrasp evaluate`` runs, ``frame_counts.npz``). One resample of frames serves
+    both sensors and every method, so ``diff_ci95["a-b"]`` (a's lost share minus b's) is paired: below zero
+    means a loses less. Raises ``ValueError`` when the two runs do not hold the same frames.
+    """
+    names = [n for n in clean if n in noisy]
+    if not names:
+        raise ValueError(f"no method in both runs: clean has {sorted(clean)}, noisy has {sorted(noisy)}")
+    n_frames = {len(clean[n]) for n in names} | {len(noisy[n]) for n in names}
+    if len(n_frames) != 1:
+        raise ValueError(f"the two runs must score the same test frames; got frame counts {sorted(n_frames)}")
+    weights = frame_weights(n_frames.pop(), n_boot, seed)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lost = {n: 1.0 - resampled_ap(noisy[n], weights) / resampled_ap(clean[n], weights) for n in names}
+    point = {n: 1.0 - average_precision_from_curve(*precision_recall(noisy[n].sum(0)))
+             / average_precision_from_curve(*precision_recall(clean[n].sum(0))) for n in names}
+    return {"n_boot": n_boot, "lost": point, "lost_ci95": {n: interval(lost[n]) for n in names},
+            "diff_ci95": {f"{a}-{b}": interval(lost[a] - lost[b]) for a in names for b in names if a != b}}

@@ -123,6 +123,26 @@ def summary_rows(results: dict) -> list[dict]:
     return rows
 
 
+FRAME_COUNTS = "frame_counts.npz"
+"""Per method and test frame its ``pr_counts`` ``(F, T, 3)``: what paired bootstraps across reports resample."""
+
+
+def write_frame_counts(frame_counts: dict[str, np.ndarray], path: Path) -> None:
+    names = list(frame_counts)
+    with atomic_path(path) as tmp:
+        np.savez_compressed(tmp, names=np.array(names), counts=np.stack([frame_counts[n] for n in names]))
+
+
+def read_frame_counts(report: Path) -> dict[str, np.ndarray]:
+    """The per-frame counts a report directory's ``frame_counts.npz`` holds, by method name."""
+    path = Path(report) / FRAME_COUNTS
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no per-frame counts; expected a report of `tsgrasp evaluate` "
+                                f"(reports written before frame_counts.npz existed lack it: re-run the evaluation)")
+    with np.load(path, allow_pickle=False) as f:
+        return {str(n): c for n, c in zip(f["names"], f["counts"], strict=True)}
+
+
 def write_report(results: dict, out: Path) -> Path:
     """Write every figure and table under ``out``; returns the path of ``report.md``."""
     out = Path(out)
@@ -134,7 +154,11 @@ def write_report(results: dict, out: Path) -> Path:
         plot_reliability(results, out / "reliability.png")
     write_curves_csv(results, out / "curves.csv")
     rows = summary_rows(results)
-    write_text_atomic(out / "metrics.json", json.dumps(finite_json({"summary": rows, **results}), indent=1))
+    arrays = results.get("frame_counts", {})
+    if arrays:
+        write_frame_counts(arrays, out / FRAME_COUNTS)
+    plain = {k: v for k, v in results.items() if k != "frame_counts"}
+    write_text_atomic(out / "metrics.json", json.dumps(finite_json({"summary": rows, **plain}), indent=1))
     cfg = results["config"]
     lines = [
         "# tsgrasp evaluation report",
