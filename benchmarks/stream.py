@@ -12,9 +12,11 @@ filling) are warm-up. Sections:
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
+4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open): what it adds per push
+   and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps checked).
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train] [--bf16 | --no-bf16]
+                                [--sections precision,busy,train,handcheck] [--bf16 | --no-bf16]
 
 bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
 elsewhere torch emulates it, ~20x slower than fp32, which measures nothing a user would run.
@@ -41,7 +43,7 @@ from tsgrasp.geometry import transform_points
 from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.precision import native_bf16
-from tsgrasp.stream import DetectorConfig, GraspDetector
+from tsgrasp.stream import DetectorConfig, GraspDetector, SelectionConfig
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording
 from tsgrasp.threads import machine_cpu_seconds
 from tsgrasp.train.presets import get_preset
@@ -176,6 +178,27 @@ def busy_section(models, rec, args) -> None:
               f"| {ratio:.2f} {'ok' if ratio <= 1.5 else 'MISSED'} | {cell(r['fixed'], None, r['fixed_others'])} |")
 
 
+def handcheck_section(models, rec, args) -> None:
+    """What the hand check (``SelectionConfig.collision_check``, fingers fully open) adds to a push, at the
+    default threshold and at threshold 0, where up to ``top_k`` = 5 000 grasps are checked."""
+    print(f"\n## 4. hand check: drop grasps whose fully open hand holds observed points, fp32, {args.threads} threads "
+          f"(median ms per frame; grasps returned per frame, mean)\n")
+    print("| model | threshold | without: ms | with: ms | added ms | with / without | grasps without | grasps with |"
+          "\n|---|---|---|---|---|---|---|---|")
+    for name, model in models.items():
+        for threshold in (0.5, 0.0):
+            row = []
+            for check in (False, True):
+                sel = SelectionConfig(threshold=threshold, collision_check=check, collision_opening="max")
+                cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
+                                     selection=sel)
+                t, results, _ = stream(model, rec, cfg)
+                row.append((stats(t)[0], float(np.mean([len(r.confidences) for r in results[WARMUP:]]))))
+            (t0, n0), (t1, n1) = row
+            print(f"| {name} | {threshold} | {1e3 * t0:.0f} | {1e3 * t1:.0f} | {1e3 * (t1 - t0):.0f} | {t1 / t0:.2f} "
+                  f"| {n0:.0f} | {n1:.0f} |")
+
+
 def cell(times: tuple[float, float], threads: int | None, others: float | None) -> str:
     extra = ", ".join(x for x in (None if threads is None else f"{threads} thr",
                                   None if others is None else f"{others:.1f} cores") if x)
@@ -260,7 +283,8 @@ def main() -> None:
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train", help="comma-separated subset to run")
+    ap.add_argument("--sections", default="precision,busy,train,handcheck",
+                    help="comma-separated subset to run")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                     help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
     args = ap.parse_args()
@@ -284,6 +308,8 @@ def main() -> None:
         busy_section(models, rec, args)
     if "train" in sections:
         train_section(rec, scene, 2 if args.quick else 3, args.bf16)
+    if "handcheck" in sections:
+        handcheck_section(models, rec, args)
     if args.decoder:
         decoder_section(rec, args.points)
 
