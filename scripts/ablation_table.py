@@ -88,5 +88,21 @@ def write_readme(out: Path, lines: list[str], notes: Path | None, figure: str) -
     print("\n".join(lines))
 
 
+def table_main(head: list[str], build, plot, figure: str, reports_help: str) -> None:
+    """The command line of a report-table script: ``--reports DIR [--notes FILE]``; ``build(reports)`` returns
+    the table lines and the data ``plot(data, path)`` draws into ``reports/figure``. A notes file that does
+    not exist yet (the first run of a script that makes the table) is skipped."""
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--reports", type=Path, required=True, help=reports_help)
+    ap.add_argument("--notes", type=Path, default=None, help="markdown appended under the tables")
+    args = ap.parse_args()
+    lines, data = build(args.reports)
+    plot(data, args.reports / figure)
+    if args.notes is not None and not args.notes.exists():
+        print(f"{args.notes}: no notes yet, the README has the tables only")
+        args.notes = None
+    write_readme(args.reports, head + lines, args.notes, figure)
+
+
 if __name__ == "__main__":
     main()

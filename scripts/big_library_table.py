@@ -9,7 +9,6 @@ Writes ``README.md`` and ``big-library.png`` (AP with its interval and physics@1
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -17,7 +16,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from ablation_table import fmt, method_numbers, write_readme  # noqa: E402  (scripts/ is on sys.path when run as a script)
+from ablation_table import fmt, method_numbers, table_main  # noqa: E402  (scripts/ is on sys.path when run as a script)
 
 from tsgrasp.viz import save_figure  # noqa: E402
 
@@ -87,17 +86,11 @@ def plot(data: dict, path: Path) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--reports", type=Path, required=True, help="directory with all/ and all-hand-check/")
-    ap.add_argument("--notes", type=Path, default=None, help="markdown appended under the tables")
-    args = ap.parse_args()
-    lines, data = rows(args.reports)
     head = ["# Issue 13: the three models continued on a 2 000-object library, tested on 147 unseen objects", "",
             "`scripts/big_library.sh`; each model fine-tuned from its shipped weights for the same wall time, side "
             "by side; `all/` and `all-hand-check/` are the `tsgrasp evaluate` reports (100 scenes, physics top-1 "
             "in MuJoCo, the second ranking only grasps whose fully open hand holds no observed point).", ""]
-    plot(data, args.reports / "big-library.png")
-    write_readme(args.reports, head + lines, args.notes, "big-library.png")
+    table_main(head, rows, plot, "big-library.png", "directory with all/ and all-hand-check/")
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ Writes ``README.md`` and ``noisy-training.png`` (AP clean and underwater per mod
 
 from __future__ import annotations
 
-import argparse
 import json
 from pathlib import Path
 
@@ -18,7 +17,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from ablation_table import fmt, method_numbers, write_readme  # noqa: E402  (scripts/ is on sys.path when run as a script)
+from ablation_table import fmt, method_numbers, table_main  # noqa: E402  (scripts/ is on sys.path when run as a script)
 
 from tsgrasp.eval.metrics import bootstrap_ap_lost  # noqa: E402
 from tsgrasp.eval.report import read_frame_counts  # noqa: E402
@@ -89,19 +88,12 @@ def plot(data: dict, path: Path) -> None:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--reports", type=Path, required=True, help="directory with clean/ and underwater/")
-    ap.add_argument("--notes", type=Path, default=None, help="markdown appended under the tables")
-    args = ap.parse_args()
-    lines, data = rows(args.reports)
     head = ["# Issue 13: AP lost to a noisy sensor, clean- and noisy-trained models, 147 unseen objects", "",
             "`scripts/noisy_big_library.sh`; the shipped models and the same models continued on noisy depth "
             "(`--sensor random`) for the same wall time, side by side; `clean/` and `underwater/` are the "
             "`tsgrasp evaluate` reports of the same 100 test scenes with clean depth and through the "
             "underwater-stereo sensor model (physics top-1 in MuJoCo).", ""]
-    plot(data, args.reports / "noisy-training.png")
-    notes = args.notes if args.notes is not None and args.notes.exists() else None
-    write_readme(args.reports, head + lines, notes, "noisy-training.png")
+    table_main(head, rows, plot, "noisy-training.png", "directory with clean/ and underwater/")
 
 
 if __name__ == "__main__":
