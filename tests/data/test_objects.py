@@ -77,11 +77,22 @@ def test_mesh_dir_errors_are_clear(tmp_path):
 
 def test_random_urdfs_are_unioned_and_scaled():
     pytest.importorskip("pybullet_data")
+    import trimesh
+
     from tsgrasp.data.objects import make_random_urdf
 
-    object_id, mesh = make_random_urdf(5)
+    object_id, mesh, parts = make_random_urdf(5)
     assert object_id == "urdf_005" and mesh.is_watertight
     assert np.sort(mesh.extents)[0] <= 0.075 + 1e-9
+    # its boxes, in the fitted object's frame, are a convex decomposition of it: the same bounds, each box
+    # inside the mesh (its vertices on or within the surface), together at least the mesh's volume
+    assert len(parts) == 4
+    np.testing.assert_allclose(np.concatenate(parts).min(0), mesh.bounds[0], atol=1e-6)
+    np.testing.assert_allclose(np.concatenate(parts).max(0), mesh.bounds[1], atol=1e-6)
+    hulls = [trimesh.convex.convex_hull(p) for p in parts]
+    for hull in hulls:  # signed distance > 0 inside the mesh
+        assert (trimesh.proximity.signed_distance(mesh, hull.vertices) > -1e-4).all()
+    assert sum(h.volume for h in hulls) >= mesh.volume * (1 - 1e-6)
 
 
 def box_file(path, extents):

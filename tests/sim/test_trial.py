@@ -99,6 +99,26 @@ def test_a_mug_is_split_into_convex_parts_and_cached(tmp_path):
     assert not any(trimesh.convex.convex_hull(p).contains(inside)[0] for p in parts)
 
 
+def test_stored_convex_pieces_are_used_instead_of_coacd(tmp_path, monkeypatch):
+    import h5py
+
+    from tsgrasp.data.library import write_convex_parts
+    from tsgrasp.sim import parts as parts_module
+
+    boxes = [trimesh.creation.box(extents=[0.1, 0.02, 0.02]),
+             trimesh.creation.box(extents=[0.02, 0.1, 0.02]).apply_translation([0.04, 0.04, 0.0])]
+    ell = trimesh.boolean.union(boxes)  # an L: concave, so decompose() would run CoACD
+    h5 = tmp_path / "urdf_000.h5"
+    with h5py.File(h5, "w") as f:
+        write_convex_parts(f, [b.vertices for b in boxes])
+    monkeypatch.setattr(parts_module, "decompose", lambda *a: pytest.fail("CoACD ran despite stored parts"))
+    parts = object_parts(h5, ell)
+    assert len(parts) == 2
+    for got, box in zip(parts, boxes, strict=True):
+        np.testing.assert_allclose(np.sort(got, axis=0), np.sort(box.vertices, axis=0), atol=1e-6)
+    assert parts_path(h5).exists()
+
+
 def test_a_corrupt_parts_file_names_itself(tmp_path):
     bad = tmp_path / "x.parts.npz"
     bad.write_bytes(b"not a zip")

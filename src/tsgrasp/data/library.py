@@ -77,9 +77,11 @@ class LibraryConfig:
 
 
 def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: ObjectGrasps, family: str,
-                stable: tuple[np.ndarray, np.ndarray] | None = None) -> Path:
+                stable: tuple[np.ndarray, np.ndarray] | None = None,
+                convex_parts: list[np.ndarray] | None = None) -> Path:
     """Write mesh + grasp file (with ``object/family`` and the ``stable`` poses, computed when not given) for
-    one object atomically; returns the h5 path."""
+    one object atomically; returns the h5 path. ``convex_parts`` (``[(V_k, 3)]``, an exact convex
+    decomposition where the object is built from convex pieces) is stored for the physics judge."""
     mesh_path = out_dir / f"{object_id}.ply"
     with atomic_path(mesh_path) as tmp:
         mesh.export(tmp, file_type="ply")
@@ -90,7 +92,29 @@ def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: Ob
         f["object/stable_poses"] = poses
         f["object/stable_probs"] = probs
         f["object/family"] = family
+        if convex_parts:
+            write_convex_parts(f, convex_parts)
     return h5_path
+
+
+def write_convex_parts(f: h5py.File, parts: list[np.ndarray]) -> None:
+    """``object/convex_parts/vertices (V, 3)`` and ``offsets (K + 1,)``: part ``k`` is
+    ``vertices[offsets[k]:offsets[k + 1]]`` (the layout of the physics judge's parts cache)."""
+    f["object/convex_parts/vertices"] = np.concatenate(parts).astype(np.float32)
+    f["object/convex_parts/offsets"] = np.cumsum([0, *[len(p) for p in parts]]).astype(np.int64)
+
+
+def read_convex_parts(h5_path: Path) -> list[np.ndarray] | None:
+    """The convex parts stored with a library object, or ``None`` where it has none (most objects)."""
+    with h5py.File(h5_path, "r") as f:
+        if "object/convex_parts" not in f:
+            return None
+        vertices = np.asarray(f["object/convex_parts/vertices"], dtype=np.float64)
+        offsets = np.asarray(f["object/convex_parts/offsets"])
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or offsets[0] != 0 or offsets[-1] != len(vertices):
+        raise ValueError(f"{h5_path}: inconsistent object/convex_parts (vertices {vertices.shape}, "
+                         f"offsets {offsets[[0, -1]]})")
+    return [vertices[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
 
 
 def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path) -> str | None:
@@ -102,15 +126,16 @@ def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path
         made = make_random_urdf(index - cfg.n_objects, cfg.objects)
         if made is None:
             return None
-        (object_id, mesh), family = made, "urdf"
+        (object_id, mesh, convex_parts), family = made, "urdf"
     else:
         (object_id, mesh), family = make_procedural(index, seed, cfg.objects), procedural_family(index)
+        convex_parts = []
     if (out_dir / f"{object_id}.h5").exists():
         return object_id
     grasps = sample_object_grasps(mesh, np.random.default_rng([seed, 7, index]), cfg.grasps)
     if not grasps.positives.success.any():
         log.warning("object %s has no successful grasp; kept as clutter only", object_id)
-    save_object(out_dir, object_id, mesh, grasps, family)
+    save_object(out_dir, object_id, mesh, grasps, family, convex_parts=convex_parts)
     return object_id
 
 

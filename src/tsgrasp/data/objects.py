@@ -78,8 +78,16 @@ def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig, name: str = "mesh",
     Returns ``None`` when no single scale satisfies both. A scale other than 1 is logged at ``level`` with
     its factor, so no object changes size unannounced.
     """
-    mesh = mesh.copy()
-    mesh.apply_translation(-mesh.bounds.mean(axis=0))
+    fit = fit_transform(mesh, cfg, name, level)
+    if fit is None:
+        return None
+    return apply_fit(mesh.copy(), *fit)
+
+
+def fit_transform(mesh: trimesh.Trimesh, cfg: ObjectConfig, name: str = "mesh",
+                  level: int = logging.DEBUG) -> tuple[np.ndarray, float] | None:
+    """The centre and scale :func:`fit_to_gripper` applies (``(v - centre) * scale``), or ``None``."""
+    centre = mesh.bounds.mean(axis=0)
     ext = np.sort(mesh.extents)
     hi = min(cfg.max_extent / ext[2], cfg.max_grasp_extent / ext[0])
     lo = cfg.min_extent / ext[2]
@@ -89,6 +97,11 @@ def fit_to_gripper(mesh: trimesh.Trimesh, cfg: ObjectConfig, name: str = "mesh",
     if scale != 1.0:
         log.log(level, "%s: rescaled by %.4g to fit the gripper (longest side %.4g m -> %.4g m)", name, scale,
                 ext[2], ext[2] * scale)
+    return centre, scale
+
+
+def apply_fit(mesh: trimesh.Trimesh, centre: np.ndarray, scale: float) -> trimesh.Trimesh:
+    mesh.apply_translation(-centre)
     mesh.apply_scale(scale)
     return mesh
 
@@ -118,27 +131,34 @@ def random_urdf_dir() -> Path:
     return Path(pybullet_data.getDataPath()) / "random_urdfs"
 
 
-def make_random_urdf(index: int, cfg: ObjectConfig = ObjectConfig()) -> tuple[str, trimesh.Trimesh] | None:
+def make_random_urdf(index: int, cfg: ObjectConfig = ObjectConfig()
+                     ) -> tuple[str, trimesh.Trimesh, list[np.ndarray]] | None:
     """Object ``index`` (0–999) of pybullet's random_urdfs: its overlapping boxes boolean-unioned into one
-    watertight mesh, scaled to the gripper. ``None`` (with a logged reason) when the mesh is unusable."""
+    watertight mesh, scaled to the gripper, and the boxes themselves (``[(V_k, 3)]`` in the object frame):
+    they are an exact convex decomposition, which the physics judge would otherwise approximate with CoACD
+    at ~30 s an object (empty if a box is not convex after all). ``None`` (with a logged reason) when the
+    mesh is unusable."""
     name = f"{index:03d}"
     path = random_urdf_dir() / name / f"{name}.obj"
     mesh = load_mesh(path)
     if mesh is None:
         return None
-    parts = mesh.split(only_watertight=False)
-    if len(parts) > 1:
+    pieces = mesh.split(only_watertight=False)
+    if len(pieces) > 1:
         try:
-            mesh = trimesh.boolean.union(list(parts))
+            mesh = trimesh.boolean.union(list(pieces))
         except Exception as err:  # noqa: BLE001 - a failed union means "skip this object"
-            log.warning("skipping %s: boolean union of %d parts failed (%s)", path, len(parts), err)
+            log.warning("skipping %s: boolean union of %d parts failed (%s)", path, len(pieces), err)
             return None
     reason = check_mesh(mesh, name)
-    fitted = fit_to_gripper(mesh, cfg, str(path)) if reason is None else None
-    if fitted is None:
+    fit = fit_transform(mesh, cfg, str(path)) if reason is None else None
+    if fit is None:
         log.warning("skipping %s: %s", path, reason or "cannot be scaled to fit the gripper")
         return None
-    return f"urdf_{name}", fitted
+    centre, scale = fit
+    convex = all(p.is_watertight and p.volume >= 0.99 * p.convex_hull.volume for p in pieces)
+    parts = [(np.asarray(p.vertices) - centre) * scale for p in pieces] if convex else []
+    return f"urdf_{name}", apply_fit(mesh, centre, scale), parts
 
 
 MESH_UNITS = {"m": 1.0, "cm": 0.01, "mm": 0.001}

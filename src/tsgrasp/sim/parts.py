@@ -3,7 +3,8 @@
 MuJoCo collides meshes through their convex hulls, so a mug or a bowl simulated as one mesh would have its
 cavity filled in: a finger could never enter a handle or a rim. Concave objects are therefore split into
 convex parts with CoACD (approximate convex decomposition); objects that are already nearly convex keep
-their hull, which is exact for them and costs nothing. The parts are cached as
+their hull, which is exact for them and costs nothing, and objects built from convex pieces (pybullet's box
+unions) keep the pieces stored with them (``object/convex_parts``), exact too. The parts are cached as
 ``objects/<id>.parts.npz`` (``vertices (V, 3)`` float32, ``offsets (K + 1,)`` int64: part ``k`` is
 ``vertices[offsets[k]:offsets[k + 1]]``), written atomically, so every trial, audit and evaluation run after
 the first reads them back in milliseconds.
@@ -19,7 +20,7 @@ import numpy as np
 import trimesh
 
 from ..atomic import atomic_path
-from ..data.library import load_library_object
+from ..data.library import load_library_object, read_convex_parts
 from ..data.scenes import LibraryObject
 from .world import SimObject
 
@@ -116,11 +117,17 @@ def load_parts(path: Path) -> list[np.ndarray]:
 
 def object_parts(h5_path: Path, mesh: trimesh.Trimesh,
                  cfg: DecompositionConfig = DecompositionConfig()) -> list[np.ndarray]:
-    """The cached parts of a library object, computing and caching them on first use."""
+    """The cached parts of a library object, computing and caching them on first use: the exact parts
+    stored with the object where it was built from convex pieces (pybullet's box unions), else
+    :func:`decompose`."""
     path = parts_path(h5_path)
     if path.exists():
         return load_parts(path)
-    parts = decompose(mesh, cfg)
+    stored = read_convex_parts(Path(h5_path)) if Path(h5_path).exists() else None
+    if stored and len(stored) <= cfg.max_parts:
+        parts = [reduce_vertices(p, cfg.max_part_vertices) for p in stored]
+    else:
+        parts = decompose(mesh, cfg)
     save_parts(path, parts)
     log.debug("%s: %d convex part(s)", Path(h5_path).stem, len(parts))
     return parts
