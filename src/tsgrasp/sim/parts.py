@@ -13,6 +13,9 @@ the first reads them back in milliseconds.
 from __future__ import annotations
 
 import logging
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -79,16 +82,35 @@ def decompose(mesh: trimesh.Trimesh, cfg: DecompositionConfig = DecompositionCon
     """Convex parts of ``mesh`` as vertex arrays ``[(V_k, 3)]`` in the mesh frame."""
     if is_nearly_convex(mesh, cfg.convex_ratio):
         return [reduce_vertices(mesh.vertices, cfg.max_part_vertices)]
-    import coacd
-
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(np.asarray(mesh.vertices), np.asarray(mesh.faces)),
-                            threshold=cfg.threshold, max_convex_hull=cfg.max_parts, seed=cfg.seed)
-    out = [reduce_vertices(np.asarray(v), cfg.max_part_vertices) for v, _ in parts if len(v) >= 4]
+    parts = run_coacd_isolated(np.asarray(mesh.vertices), np.asarray(mesh.faces), cfg)
+    out = [reduce_vertices(v, cfg.max_part_vertices) for v in parts if len(v) >= 4]
     if not out:
         log.warning("CoACD returned no usable part; simulating the convex hull instead")
         return [reduce_vertices(mesh.vertices, cfg.max_part_vertices)]
     return out
+
+
+def run_coacd_isolated(vertices: np.ndarray, faces: np.ndarray, cfg: DecompositionConfig,
+                       target=None) -> list[np.ndarray]:
+    """CoACD's part vertices, computed in a child process. CoACD aborts its whole process on some meshes (a
+    failed assertion in its triangle intersection test ended an hour-long evaluation on a 53-box union), so
+    here a crash loses one decomposition (empty result, logged), not the caller. ``target`` replaces
+    :func:`run_coacd` (tests)."""
+    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
+        try:
+            return pool.submit(target or run_coacd, vertices, faces, cfg).result()
+        except BrokenProcessPool:
+            log.warning("CoACD crashed on a mesh of %d vertices and %d faces", len(vertices), len(faces))
+            return []
+
+
+def run_coacd(vertices: np.ndarray, faces: np.ndarray, cfg: DecompositionConfig) -> list[np.ndarray]:
+    import coacd
+
+    coacd.set_log_level("error")
+    parts = coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=cfg.threshold,
+                            max_convex_hull=cfg.max_parts, seed=cfg.seed)
+    return [np.asarray(v) for v, _ in parts]
 
 
 def parts_path(h5_path: Path) -> Path:
@@ -124,7 +146,7 @@ def object_parts(h5_path: Path, mesh: trimesh.Trimesh,
     if path.exists():
         return load_parts(path)
     stored = read_convex_parts(Path(h5_path)) if Path(h5_path).exists() else None
-    if stored and len(stored) <= cfg.max_parts:
+    if stored:  # exact, so all of them: max_parts only bounds what CoACD may make
         parts = [reduce_vertices(p, cfg.max_part_vertices) for p in stored]
     else:
         parts = decompose(mesh, cfg)
