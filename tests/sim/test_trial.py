@@ -119,17 +119,12 @@ def test_stored_convex_pieces_are_used_instead_of_coacd(tmp_path, monkeypatch):
     assert parts_path(h5).exists()
 
 
-def abort_like_coacd(*_):
-    import os
-
-    os.abort()  # what CoACD's failed C++ assertion does to its process
-
-
 def test_a_crash_inside_coacd_costs_one_decomposition_not_the_process(caplog):
     from tsgrasp.sim.parts import DecompositionConfig, run_coacd_isolated
 
     box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
-    assert run_coacd_isolated(box.vertices, box.faces, DecompositionConfig(), target=abort_like_coacd) == []
+    # os.abort() is what CoACD's failed C++ assertion does to its process
+    assert run_coacd_isolated(box.vertices, box.faces, DecompositionConfig(), code="import os; os.abort()") == []
     assert "CoACD crashed" in caplog.text
 
 

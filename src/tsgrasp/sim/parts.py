@@ -13,9 +13,9 @@ the first reads them back in milliseconds.
 from __future__ import annotations
 
 import logging
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
-from concurrent.futures.process import BrokenProcessPool
+import subprocess
+import sys
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -90,27 +90,39 @@ def decompose(mesh: trimesh.Trimesh, cfg: DecompositionConfig = DecompositionCon
     return out
 
 
+COACD_CODE = """
+import sys
+import coacd
+import numpy as np
+mesh_file, parts_file, threshold, max_parts, seed = sys.argv[1:]
+coacd.set_log_level("error")
+with np.load(mesh_file) as f:
+    mesh = coacd.Mesh(f["vertices"], f["faces"])
+parts = [np.asarray(v) for v, _ in coacd.run_coacd(mesh, threshold=float(threshold),
+                                                   max_convex_hull=int(max_parts), seed=int(seed))]
+np.savez(parts_file, vertices=np.concatenate(parts) if parts else np.zeros((0, 3)),
+         offsets=np.cumsum([0, *[len(v) for v in parts]]))
+"""
+"""What the child process runs (``python -c``, the layout of :func:`save_parts`): a fresh interpreter that
+imports only CoACD and numpy, so nothing of the caller is forked, and no user script without a main guard is
+re-run (as a spawn context would)."""
+
+
 def run_coacd_isolated(vertices: np.ndarray, faces: np.ndarray, cfg: DecompositionConfig,
-                       target=None) -> list[np.ndarray]:
+                       code: str = COACD_CODE) -> list[np.ndarray]:
     """CoACD's part vertices, computed in a child process. CoACD aborts its whole process on some meshes (a
     failed assertion in its triangle intersection test ended an hour-long evaluation on a 53-box union), so
-    here a crash loses one decomposition (empty result, logged), not the caller. ``target`` replaces
-    :func:`run_coacd` (tests)."""
-    with ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn")) as pool:
-        try:
-            return pool.submit(target or run_coacd, vertices, faces, cfg).result()
-        except BrokenProcessPool:
-            log.warning("CoACD crashed on a mesh of %d vertices and %d faces", len(vertices), len(faces))
+    here a crash loses one decomposition (empty result, logged), not the caller."""
+    with tempfile.TemporaryDirectory(prefix="tsgrasp-coacd-") as tmp:
+        mesh_file, parts_file = Path(tmp) / "mesh.npz", Path(tmp) / "parts.npz"
+        np.savez(mesh_file, vertices=vertices, faces=faces)
+        args = [str(mesh_file), str(parts_file), str(cfg.threshold), str(cfg.max_parts), str(cfg.seed)]
+        done = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
+        if done.returncode != 0 or not parts_file.exists():
+            log.warning("CoACD crashed on a mesh of %d vertices and %d faces (exit %d): %s", len(vertices),
+                        len(faces), done.returncode, done.stderr.strip()[-300:])
             return []
-
-
-def run_coacd(vertices: np.ndarray, faces: np.ndarray, cfg: DecompositionConfig) -> list[np.ndarray]:
-    import coacd
-
-    coacd.set_log_level("error")
-    parts = coacd.run_coacd(coacd.Mesh(vertices, faces), threshold=cfg.threshold,
-                            max_convex_hull=cfg.max_parts, seed=cfg.seed)
-    return [np.asarray(v) for v, _ in parts]
+        return load_parts(parts_file)
 
 
 def parts_path(h5_path: Path) -> Path:
