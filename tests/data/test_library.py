@@ -85,3 +85,19 @@ def test_collect_logs_names_the_mesh_for_every_warning():
         warnings.warn("invalid value encountered in divide", RuntimeWarning, stacklevel=1)
     assert (logging.WARNING, "meshes/odd.obj: no antipodal pair") in lines
     assert (logging.WARNING, "meshes/odd.obj: RuntimeWarning: invalid value encountered in divide") in lines
+
+
+def test_a_box_union_is_stored_with_its_boxes_as_convex_parts(tmp_path):
+    pytest.importorskip("pybullet_data")
+    from tsgrasp.data.grasps import GraspSamplerConfig
+    from tsgrasp.data.library import make_library_object, read_convex_parts
+
+    cfg = LibraryConfig(n_objects=1, n_random_urdfs=1, grasps=GraspSamplerConfig(n_candidates=50))
+    object_id = make_library_object(1, cfg, seed=0, out_dir=tmp_path)  # index n_objects: random_urdf 000
+    parts = read_convex_parts(tmp_path / f"{object_id}.h5")
+    mesh = load_library_object(tmp_path / f"{object_id}.h5").mesh
+    assert object_id == "urdf_000" and parts is not None and len(parts) > 1
+    np.testing.assert_allclose(np.concatenate(parts).min(0), mesh.bounds[0], atol=1e-5)
+    np.testing.assert_allclose(np.concatenate(parts).max(0), mesh.bounds[1], atol=1e-5)
+    procedural = make_library_object(0, cfg, seed=0, out_dir=tmp_path)
+    assert read_convex_parts(tmp_path / f"{procedural}.h5") is None  # CoACD or the hull for these
