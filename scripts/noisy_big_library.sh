@@ -34,8 +34,14 @@ for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
 done
 export OMP_NUM_THREADS=2
 methods=tsgrasp-4,tsgrasp-1,contact-graspnet,noisy-tsgrasp-4,noisy-tsgrasp-1,noisy-contact-graspnet
-eval_flags=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights"
-            --methods "$methods")
+base_flags=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights")
+eval_flags=("${base_flags[@]}" --methods "$methods")
 tsgrasp evaluate "${eval_flags[@]}" --out reports/noisy-training/clean
 tsgrasp evaluate "${eval_flags[@]}" --sensor underwater-stereo --out reports/noisy-training/underwater
+# the control: the noisy-trained TSGrasp-1 inflated into a 4-D net with no further training, beside itself
+python scripts/inflate_weights.py --weights-dir "$weights" --source noisy-tsgrasp-1 --like noisy-tsgrasp-4 \
+    --name inflated-noisy-tsgrasp-1
+infl_flags=("${base_flags[@]}" --methods noisy-tsgrasp-1,inflated-noisy-tsgrasp-1)
+tsgrasp evaluate "${infl_flags[@]}" --out reports/noisy-training/inflated/clean
+tsgrasp evaluate "${infl_flags[@]}" --sensor underwater-stereo --out reports/noisy-training/inflated/underwater
 python scripts/noisy_table.py --reports reports/noisy-training --notes reports/noisy-training/notes.md
