@@ -97,11 +97,24 @@ def save_object(out_dir: Path, object_id: str, mesh: trimesh.Trimesh, grasps: Ob
     return h5_path
 
 
+def pack_parts(parts: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """Convex parts ``[(V_k, 3)]`` as ``vertices (V, 3)`` float32 and ``offsets (K + 1,)`` int64: part ``k`` is
+    ``vertices[offsets[k]:offsets[k + 1]]`` (the layout of ``object/convex_parts`` and the judge's cache)."""
+    offsets = np.cumsum([0, *[len(p) for p in parts]]).astype(np.int64)
+    return np.concatenate(parts).astype(np.float32), offsets
+
+
+def unpack_parts(vertices: np.ndarray, offsets: np.ndarray, source: str) -> list[np.ndarray]:
+    """The parts of :func:`pack_parts` back (float64); ``ValueError`` naming ``source`` if inconsistent."""
+    if vertices.ndim != 2 or vertices.shape[1] != 3 or offsets[0] != 0 or offsets[-1] != len(vertices):
+        raise ValueError(f"{source}: inconsistent convex parts (vertices {vertices.shape}, "
+                         f"offsets {offsets[[0, -1]]})")
+    return [vertices[a:b].astype(np.float64) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+
+
 def write_convex_parts(f: h5py.File, parts: list[np.ndarray]) -> None:
-    """``object/convex_parts/vertices (V, 3)`` and ``offsets (K + 1,)``: part ``k`` is
-    ``vertices[offsets[k]:offsets[k + 1]]`` (the layout of the physics judge's parts cache)."""
-    f["object/convex_parts/vertices"] = np.concatenate(parts).astype(np.float32)
-    f["object/convex_parts/offsets"] = np.cumsum([0, *[len(p) for p in parts]]).astype(np.int64)
+    """``object/convex_parts/vertices`` and ``offsets`` (:func:`pack_parts`) of an open library file."""
+    f["object/convex_parts/vertices"], f["object/convex_parts/offsets"] = pack_parts(parts)
 
 
 def read_convex_parts(h5_path: Path) -> list[np.ndarray] | None:
@@ -109,12 +122,9 @@ def read_convex_parts(h5_path: Path) -> list[np.ndarray] | None:
     with h5py.File(h5_path, "r") as f:
         if "object/convex_parts" not in f:
             return None
-        vertices = np.asarray(f["object/convex_parts/vertices"], dtype=np.float64)
+        vertices = np.asarray(f["object/convex_parts/vertices"])
         offsets = np.asarray(f["object/convex_parts/offsets"])
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or offsets[0] != 0 or offsets[-1] != len(vertices):
-        raise ValueError(f"{h5_path}: inconsistent object/convex_parts (vertices {vertices.shape}, "
-                         f"offsets {offsets[[0, -1]]})")
-    return [vertices[a:b] for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    return unpack_parts(vertices, offsets, f"{h5_path}: object/convex_parts")
 
 
 def make_library_object(index: int, cfg: LibraryConfig, seed: int, out_dir: Path) -> str | None:

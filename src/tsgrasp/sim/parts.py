@@ -23,7 +23,7 @@ import numpy as np
 import trimesh
 
 from ..atomic import atomic_path
-from ..data.library import load_library_object, read_convex_parts
+from ..data.library import load_library_object, pack_parts, read_convex_parts, unpack_parts
 from ..data.scenes import LibraryObject
 from .world import SimObject
 
@@ -132,9 +132,9 @@ def parts_path(h5_path: Path) -> Path:
 
 
 def save_parts(path: Path, parts: list[np.ndarray]) -> None:
-    offsets = np.cumsum([0, *[len(p) for p in parts]]).astype(np.int64)
+    vertices, offsets = pack_parts(parts)
     with atomic_path(path) as tmp:
-        np.savez(tmp, vertices=np.concatenate(parts).astype(np.float32), offsets=offsets)
+        np.savez(tmp, vertices=vertices, offsets=offsets)
 
 
 def load_parts(path: Path) -> list[np.ndarray]:
@@ -144,9 +144,7 @@ def load_parts(path: Path) -> list[np.ndarray]:
             vertices, offsets = f["vertices"], f["offsets"]
     except (OSError, KeyError, ValueError) as e:
         raise ValueError(f"{path}: expected a parts file with 'vertices' and 'offsets' arrays ({e})") from e
-    if vertices.ndim != 2 or vertices.shape[1] != 3 or offsets[0] != 0 or offsets[-1] != len(vertices):
-        raise ValueError(f"{path}: inconsistent parts file (vertices {vertices.shape}, offsets {offsets[[0, -1]]})")
-    return [vertices[a:b].astype(np.float64) for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    return unpack_parts(vertices, offsets, str(path))
 
 
 def object_parts(h5_path: Path, mesh: trimesh.Trimesh,
