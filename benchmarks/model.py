@@ -49,6 +49,40 @@ def model_for(name: str, preset: str) -> torch.nn.Module:
     return build_task(get_preset(preset).model, get_preset(preset).loss).net.eval()
 
 
+def n_voxels(frame: torch.Tensor) -> int:
+    """Voxels of one frame at the shipped TSGrasp-1's voxel size: the rows its heads run on per push."""
+    net = load_pretrained("tsgrasp-1") if "tsgrasp-1" in available() else None
+    size = net.cfg.voxel_size if net is not None else get_preset("tsgrasp-1-cpu").model.voxel_size
+    return int(torch.unique(torch.floor(frame / size).long(), dim=0).shape[0])
+
+
+def heads_rows_cgn() -> int:
+    """Contact-GraspNet's prediction points per frame (batch 1, ``n_centres[0]``): the rows its heads run on."""
+    return model_for("contact-graspnet", "cgn-cpu").cfg.backbone.n_centres[0]
+
+
+def heads_section(frames: list[torch.Tensor], reps: int) -> None:
+    """Heads in eval mode, batch norm folded into the last layer with (in, out) weights, vs layer by layer."""
+    print("\nheads in eval mode, batch norm folded into the last layer and (in, out) weights vs layer by layer "
+          "(the rows each model's heads get per frame: TSGrasp the newest frame's voxels, CGN its prediction points):")
+    print("| model | rows | folded ms | layer by layer ms | folded / layer by layer | max abs diff |")
+    print("|---|---|---|---|---|---|")
+    for name, preset, n in (("tsgrasp-1", "tsgrasp-1-cpu", n_voxels(frames[-1])),
+                            ("contact-graspnet", "cgn-cpu", heads_rows_cgn())):
+        heads = model_for(name, preset).heads.eval()
+        feats = torch.randn(n, heads.cfg.in_dim, generator=torch.Generator().manual_seed(0))
+        times, outs = {True: [], False: []}, {}
+        for fold in (True, False, True, False):  # interleaved: a drift in machine speed hits both alike
+            for h in (heads.conf, heads.baseline, heads.approach, heads.width):
+                h.fold = fold
+            with torch.no_grad():
+                times[fold].append(time_call(lambda heads=heads, feats=feats: heads(feats), reps)[0])
+                outs[fold] = heads(feats)["logit"]
+        f, p = min(times[True]), min(times[False])
+        print(f"| {name} | {n} | {1000 * f:.1f} | {1000 * p:.1f} | {f / p:.2f} | "
+              f"{float((outs[True] - outs[False]).abs().max()):.1e} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)
@@ -75,6 +109,8 @@ def main() -> None:
         print(f"| {name} | {med:.3f} | {sd:.3f} | {med / cgn:.2f} |")
     print(f"\nratios (paper, RTX 2060: 0.35 and 1.05): TSGrasp-1 / CGN = {rows[0][1] / cgn:.2f}, "
           f"TSGrasp-4 / CGN = {rows[1][1] / cgn:.2f}")
+
+    heads_section(frames, args.reps)
 
     print("\nstem kernel of the 4-D cpu U-Net (forward on the window, untrained weights):")
     print("| stem | median s |\n|---|---|")

@@ -39,19 +39,28 @@ def ratio_cell(report: Path, a: str, b: str) -> str:
     return f"{results['methods'][a]['ap'] / results['methods'][b]['ap']:.3f} ({lo:.3f}–{hi:.3f})"
 
 
+LOST_HEADER = ["| model | AP clean (95 %) | AP underwater (95 %) | AP lost to noise (95 %) | coverage@0.5 clean / "
+               "underwater | physics@1 clean / underwater |", "|---|---|---|---|---|---|"]
+
+
+def lost_row(reports: Path, n: str, label: str, numbers: dict, lost: dict) -> str:
+    """One model's row under :data:`LOST_HEADER`; ``numbers`` its clean and noisy ``method_numbers``, ``lost``
+    the ``bootstrap_ap_lost`` of the two reports."""
+    c, u = numbers["clean"], numbers["noisy"]
+    lo, hi = lost["lost_ci95"][n]
+    return (f"| {label} | {fmt(c['ap'])} ({ap_interval(reports / 'clean', n)}) | {fmt(u['ap'])} "
+            f"({ap_interval(reports / 'underwater', n)}) | {100 * lost['lost'][n]:.1f} % ({100 * lo:.1f}–"
+            f"{100 * hi:.1f}) | {fmt(c['coverage'])} / {fmt(u['coverage'])} | {fmt(c['physics'], 2)} / "
+            f"{fmt(u['physics'], 2)} |")
+
+
 def rows(reports: Path) -> tuple[list[str], dict]:
     clean, noisy = reports / "clean", reports / "underwater"
     names = [(f"{prefix}{m}", f"{label}, {kind}") for prefix, kind in KINDS for m, label in MODELS]
     lost = bootstrap_ap_lost(read_frame_counts(clean), read_frame_counts(noisy))
     numbers = {n: {"clean": method_numbers(clean, n), "noisy": method_numbers(noisy, n)} for n, _ in names}
-    lines = ["| model | AP clean (95 %) | AP underwater (95 %) | AP lost to noise (95 %) | coverage@0.5 clean / "
-             "underwater | physics@1 clean / underwater |", "|---|---|---|---|---|---|"]
-    for n, label in names:
-        c, u = numbers[n]["clean"], numbers[n]["noisy"]
-        lo, hi = lost["lost_ci95"][n]
-        lines.append(f"| {label} | {fmt(c['ap'])} ({ap_interval(clean, n)}) | {fmt(u['ap'])} "
-                     f"({ap_interval(noisy, n)}) | {100 * lost['lost'][n]:.1f} % ({100 * lo:.1f}–{100 * hi:.1f}) | "
-                     f"{fmt(c['coverage'])} / {fmt(u['coverage'])} | {fmt(c['physics'], 2)} / {fmt(u['physics'], 2)} |")
+    lines = list(LOST_HEADER)
+    lines += [lost_row(reports, n, label, numbers[n], lost) for n, label in names]
     lines += ["", "Difference in the share of AP lost (first minus second, percentage points; paired 95 % interval, "
               "below zero: the first loses less). The issue asks TSGrasp-4 to lose less than TSGrasp-1:", "",
               "| pair | clean-trained | noisy-trained |", "|---|---|---|"]

@@ -51,10 +51,35 @@ class HeadConfig:
         return len(WIDTH_BIN_WEIGHTS) if self.width_mode == "binned" else 1
 
 
-def head(c_in: int, hidden: int, c_out: int, dropout: float) -> nn.Sequential:
-    # ReLU before BN, as the original heads do; BN normalises over all points of all frames in the batch
-    return nn.Sequential(nn.Linear(c_in, hidden), nn.ReLU(), nn.BatchNorm1d(hidden), nn.Dropout(dropout),
+class Head(nn.Sequential):
+    """Linear → ReLU → BatchNorm → Dropout → Linear (ReLU before BN, as the original heads do; BN normalises
+    over all points of all frames in the batch).
+
+    In eval mode the batch norm is an affine map, folded into the last linear layer, and both products take
+    their weights as contiguous ``(in, out)`` matrices: MKL's fp32 GEMM of ``(45000, 64) @ (64, 64)`` ran ~2x
+    faster with that operand than with the transposed view ``nn.Linear`` passes (benchmarks/model.py, heads
+    section). The same function in exact arithmetic; floats differ by rounding (tests/model/test_heads.py).
+    """
+
+    def __init__(self, c_in: int, hidden: int, c_out: int, dropout: float) -> None:
+        super().__init__(nn.Linear(c_in, hidden), nn.ReLU(), nn.BatchNorm1d(hidden), nn.Dropout(dropout),
                          nn.Linear(hidden, c_out))
+        self.fold = True
+        """False: eval mode runs the layers one by one too (the benchmark's reference)."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        if self.training or not self.fold:
+            return super().forward(x)
+        first, bn, last = self[0], self[2], self[4]
+        scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)  # BN(z) = z * scale + shift
+        shift = bn.bias - bn.running_mean * scale
+        w_last = last.weight.t() * scale[:, None]
+        h = torch.addmm(first.bias, x, first.weight.t().contiguous()).relu_()
+        return torch.addmm(last.bias + shift @ last.weight.t(), h, w_last.contiguous())
+
+
+def head(c_in: int, hidden: int, c_out: int, dropout: float) -> Head:
+    return Head(c_in, hidden, c_out, dropout)
 
 
 def width_bin_values(decode: str = "centre") -> Tensor:

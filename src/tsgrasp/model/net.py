@@ -132,13 +132,20 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, f
     newest = t == model.cfg.frames - 1
     voxel_of_point = x.cache.point_index[newest]
     with autocast(dtype, points.device):
-        if restrict and model.cfg.unet.D == 4:  # decoder only where the newest frame's outputs depend on it
+        # the heads run once per voxel of the newest frame, not once per point: a voxel's points share its
+        # features, and the heads are per row (45 000 points are ~38 000 voxels on the benchmark window)
+        if model.cfg.unet.D == 4:
             rows = (x.coords[:, -1] == model.cfg.frames - 1).nonzero()[:, 0]
-            feats = model.backbone.forward_rows(x, rows)[torch.searchsorted(rows, voxel_of_point)]
+        else:  # a 3-D net's coordinates have no time; its one frame is all of them
+            rows = torch.arange(len(x.coords), device=points.device)
+        if restrict and model.cfg.unet.D == 4:  # decoder only where the newest frame's outputs depend on it
+            feats = model.backbone.forward_rows(x, rows)
         else:
-            feats = sp.slice(model.backbone(x), voxel_of_point)
+            feats = model.backbone(x).feats[rows]
         t2 = time.perf_counter()
-        out = model.heads(feats)
+        per_voxel = model.heads(feats)
+        of_point = torch.searchsorted(rows, voxel_of_point)
+        out = {k: v[of_point] for k, v in per_voxel.items()}
     pts = points[newest]
     poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
     t3 = time.perf_counter()

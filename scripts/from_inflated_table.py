@@ -1,0 +1,75 @@
+"""The table of scripts/noisy_from_inflated.sh: TSGrasp-1 and TSGrasp-4 trained on noisy depth from the same
+start (the noisy-trained TSGrasp-1, inflated for the 4-D arm), beside the start itself and its plain
+inflation, from the two `tsgrasp evaluate` reports of the same test frames (``clean/`` and ``underwater/``),
+with paired bootstrap intervals on each lost share and on the differences (``eval.metrics.bootstrap_ap_lost``).
+
+    python scripts/from_inflated_table.py --reports reports/noisy-training/from-inflated \
+        --notes reports/noisy-training/from-inflated/notes.md
+
+Writes ``README.md`` and ``from-inflated.png`` (AP clean and underwater per model) into ``--reports``.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+from ablation_table import method_numbers, table_main  # noqa: E402  (scripts/ is on sys.path when run as a script)
+from noisy_table import LOST_HEADER, lost_row, ratio_cell  # noqa: E402
+
+from tsgrasp.eval.metrics import bootstrap_ap_lost  # noqa: E402
+from tsgrasp.eval.report import read_frame_counts  # noqa: E402
+from tsgrasp.viz import save_figure  # noqa: E402
+
+MODELS = (("noisy-tsgrasp-1", "TSGrasp-1, noisy-trained (the start of both arms)", "start"),
+          ("inflated-noisy-tsgrasp-1", "the start inflated to 4 frames, no more training", "start, 4-D"),
+          ("noisy2-tsgrasp-1", "TSGrasp-1, start + noisy training", "TSGrasp-1"),
+          ("noisy2-tsgrasp-4", "TSGrasp-4 (4-D), inflated start + noisy 4-D training", "TSGrasp-4"))
+PAIRS = (("noisy2-tsgrasp-4", "noisy2-tsgrasp-1", "TSGrasp-4 − TSGrasp-1, after training (the issue's question)"),
+         ("inflated-noisy-tsgrasp-1", "noisy-tsgrasp-1", "inflated start − start (the window alone)"),
+         ("noisy2-tsgrasp-4", "inflated-noisy-tsgrasp-1", "TSGrasp-4 − inflated start (what 4-D training did)"),
+         ("noisy2-tsgrasp-1", "noisy-tsgrasp-1", "TSGrasp-1 − start (what more 1-frame training did)"))
+
+
+def rows(reports: Path) -> tuple[list[str], dict]:
+    clean, noisy = reports / "clean", reports / "underwater"
+    lost = bootstrap_ap_lost(read_frame_counts(clean), read_frame_counts(noisy))
+    numbers = {n: {"clean": method_numbers(clean, n), "noisy": method_numbers(noisy, n)} for n, _, _ in MODELS}
+    lines = list(LOST_HEADER) + [lost_row(reports, n, label, numbers[n], lost) for n, label, _ in MODELS]
+    lines += ["", "Difference in the share of AP lost (first minus second, percentage points; paired 95 % interval, "
+              "below zero: the first loses less), and the AP ratio of the same two models (paired 95 %):", "",
+              "| pair | lost share difference | AP ratio clean | AP ratio underwater |", "|---|---|---|---|"]
+    for a, b, label in PAIRS:
+        lo, hi = lost["diff_ci95"][f"{a}-{b}"]
+        point = lost["lost"][a] - lost["lost"][b]
+        lines.append(f"| {label} | {100 * point:+.1f} ({100 * lo:+.1f} to {100 * hi:+.1f}) | "
+                     f"{ratio_cell(clean, a, b)} | {ratio_cell(noisy, a, b)} |")
+    return lines, numbers
+
+
+def plot(numbers: dict, path: Path) -> None:
+    fig, ax = plt.subplots(figsize=(7, 3.6))
+    xs = range(len(MODELS))
+    ax.bar([x - 0.2 for x in xs], [numbers[n]["clean"]["ap"] for n, _, _ in MODELS], 0.4, label="clean")
+    ax.bar([x + 0.2 for x in xs], [numbers[n]["noisy"]["ap"] for n, _, _ in MODELS], 0.4, label="underwater-stereo")
+    ax.set_xticks(list(xs), [short for _, _, short in MODELS], fontsize=8)
+    ax.set(ylabel="AP", title="Noisy training from one start: AP with clean and noisy test depth")
+    ax.legend(fontsize=7)
+    save_figure(fig, path)
+
+
+def main() -> None:
+    head = ["# Issue 13: does 4-D training teach TSGrasp-4 to lose less to noise? Both arms from one start", "",
+            "`scripts/noisy_from_inflated.sh`; TSGrasp-1 and TSGrasp-4 continued on noisy depth (`--sensor "
+            "random`) for the same wall time, side by side, both from the noisy-trained TSGrasp-1 of "
+            "`reports/noisy-training/` (inflated for the 4-D arm); `clean/` and `underwater/` are the `tsgrasp "
+            "evaluate` reports of the same 100 test scenes of 147 unseen objects with clean depth and through "
+            "the underwater-stereo sensor model (physics top-1 in MuJoCo).", ""]
+    table_main(head, rows, plot, "from-inflated.png", "directory with clean/ and underwater/")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,84 @@
+import numpy as np
+import pytest
+import torch
+
+from tsgrasp.model.heads import GraspHeads, Head, HeadConfig
+from tsgrasp.model.inflate import inflate
+from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest, stamp_window
+from tsgrasp.model.unet import UNetConfig
+
+
+def randomise_batch_norms(net: torch.nn.Module) -> None:
+    """Non-trivial statistics and affine parameters, so a fold that dropped one of them would show."""
+    for m in net.modules():
+        if isinstance(m, torch.nn.BatchNorm1d):
+            m.running_mean.uniform_(-0.5, 0.5)
+            m.running_var.uniform_(0.3, 3.0)
+            m.weight.data.uniform_(0.5, 1.5)
+            m.bias.data.uniform_(-0.3, 0.3)
+
+
+def plain(head: Head, x: torch.Tensor) -> torch.Tensor:
+    return torch.nn.Sequential.forward(head, x)
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-12), (torch.float32, 1e-5)])
+def test_eval_head_equals_the_unfolded_layers(dtype, tol):
+    torch.manual_seed(0)
+    head = Head(24, 16, 10, 0.5).to(dtype)
+    randomise_batch_norms(head)
+    x = torch.randn(500, 24, dtype=dtype)
+    head.eval()
+    torch.testing.assert_close(head(x), plain(head, x), atol=tol, rtol=tol)
+    assert plain(head, x).std() > 0.1
+
+
+def test_training_head_is_the_plain_sequence_and_learns_through_the_fold():
+    torch.manual_seed(1)
+    head = Head(8, 8, 3, 0.0)
+    x = torch.randn(64, 8)
+    head.train()
+    torch.testing.assert_close(head(x), plain(head, x), atol=0, rtol=0)
+    head.eval()  # gradients of the folded eval path reach every parameter, as the plain path's do
+    head(x).sum().backward()
+    for name, p in head.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_grasp_heads_state_dict_keys_are_unchanged():
+    keys = set(GraspHeads(HeadConfig(in_dim=16, hidden=16)).state_dict())
+    assert {"conf.0.weight", "conf.2.running_var", "conf.4.bias", "width.4.weight"} <= keys
+
+
+def small_net(D: int) -> TSGraspNet:
+    torch.manual_seed(0)
+    unet = UNetConfig(widths=(8, 12, 16, 16, 12, 12, 8, 8), init_dim=8, out_dim=16, stem_kernel=3, D=3)
+    net = TSGraspNet(TSGraspConfig(frames=1, unet=unet, heads=HeadConfig(in_dim=16, hidden=16)))
+    if D == 4:
+        net = inflate(net, frames=4)
+    randomise_batch_norms(net)
+    return net.eval()
+
+
+def cloud(n: int, seed: int) -> torch.Tensor:
+    rng = np.random.default_rng(seed)
+    # dense enough that many voxels (5 mm) hold several points, so per-voxel heads must fan out correctly
+    pts = rng.uniform([-0.05, -0.05, 0.95], [0.05, 0.05, 1.0], (n, 3))
+    return torch.from_numpy(pts.astype(np.float32))
+
+
+@pytest.mark.parametrize("D", [3, 4])
+def test_predict_newest_runs_heads_per_voxel_with_per_point_results(D):
+    net = small_net(D)
+    frames = [cloud(4000, seed) for seed in range(net.cfg.frames)]
+    with torch.no_grad():
+        pts, poses, conf, width = predict_newest(net, frames)
+        points, t = stamp_window(frames, net.cfg.frames)
+        full = net.forward_points(points, torch.zeros_like(t), t)
+    newest = t == net.cfg.frames - 1
+    x = net.voxelize(points, torch.zeros_like(t), t)
+    assert x.cache.point_index[newest].unique().numel() < int(newest.sum())  # points do share voxels
+    torch.testing.assert_close(pts, points[newest])
+    torch.testing.assert_close(conf, torch.sigmoid(full["logit"][newest]), atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(width, full["width"][newest])
+    assert conf.std() > 1e-3
