@@ -223,8 +223,8 @@ def predict_cached(net, levels: list[sp.SparseTensor], codes: list[FrameCode], T
         slots = list(range(net.cfg.frames - len(codes), net.cfg.frames))
     fused = fuse(net, codes, T_latest, slots, max_range)
     levels = [*levels[:-1], levels[-1].replace(fused.to(levels[-1].feats.dtype))]
-    feats = decode_newest(net, levels).feats
-    return net.heads(feats[levels[0].cache.point_index])
+    out = net.heads(decode_newest(net, levels).feats)  # once per voxel; its points share its features
+    return {k: v[levels[0].cache.point_index] for k, v in out.items()}
 
 
 def to_own_frame(points: Tensor, T_latest: Tensor) -> Tensor:
