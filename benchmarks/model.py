@@ -3,9 +3,10 @@
 Input: a generated cluttered scene rendered along a 4-frame orbit, 45 000 points per frame (paper setting),
 in the newest camera frame. Times cover raw points → per-point grasps (voxelization + hashing + backbone +
 heads + decoding for TSGrasp; resampling + PointNet++ + heads + decoding for CGN). Also: one training step
-of each CPU preset, and the stem-kernel choice (3 vs 5) for the 4-D U-Net.
+of each CPU preset, the stem-kernel choice (3 vs 5) for the 4-D U-Net, and the heads in eval mode folded vs
+layer by layer (same rows, same process, interleaved).
 
-    python benchmarks/model.py [--reps 5] [--threads 2] [--points 45000]
+    python benchmarks/model.py [--reps 5] [--threads 2] [--points 45000] [--sections models,heads,stem,train]
 """
 
 from __future__ import annotations
@@ -83,25 +84,43 @@ def heads_section(frames: list[torch.Tensor], reps: int) -> None:
               f"{float((outs[True] - outs[False]).abs().max()):.1e} |")
 
 
+SECTIONS = ("models", "heads", "stem", "train")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--points", type=int, default=45000)
+    ap.add_argument("--sections", default=",".join(SECTIONS), help=f"comma-separated subset of {SECTIONS}")
     args = ap.parse_args()
+    sections = args.sections.split(",")
+    if unknown := set(sections) - set(SECTIONS):
+        ap.error(f"--sections: unknown {sorted(unknown)}; expected a subset of {SECTIONS}")
     torch.set_num_threads(args.threads)
     frames, ex = window(args.points)
     print(f"torch {torch.__version__}, {args.threads} threads, {sum(len(f) for f in frames)} points in the window "
           f"({len(frames[-1])} in the newest frame)")
+    if "models" in sections:
+        models_section(frames, args.reps)
+    if "heads" in sections:
+        heads_section(frames, args.reps)
+    if "stem" in sections:
+        stem_section(frames, args.reps)
+    if "train" in sections:
+        train_section(ex, args.reps)
+
+
+def models_section(frames: list[torch.Tensor], reps: int) -> None:
     rows = []
     methods = [("tsgrasp-1", "tsgrasp-1-cpu"), ("tsgrasp-4", "tsgrasp-4-cpu"), ("contact-graspnet", "cgn-cpu")]
     for name, preset in methods:
         m = Method(name, model_for(name, preset))
-        med, sd = time_call(lambda m=m: m.predict(frames, torch.Generator().manual_seed(0)), args.reps)
+        med, sd = time_call(lambda m=m: m.predict(frames, torch.Generator().manual_seed(0)), reps)
         rows.append((name + ("" if name in available() else " (untrained)"), med, sd))
     for name, preset in (("tsgrasp-4 paper widths", "tsgrasp-4-paper"),):
         m = Method(name, build_task(get_preset(preset).model, get_preset(preset).loss).net.eval())
-        med, sd = time_call(lambda m=m: m.predict(frames), max(2, args.reps // 2))
+        med, sd = time_call(lambda m=m: m.predict(frames), max(2, reps // 2))
         rows.append((name, med, sd))
     cgn = rows[2][1]
     print("\n| model | median s | std s | / CGN |\n|---|---|---|---|")
@@ -110,8 +129,8 @@ def main() -> None:
     print(f"\nratios (paper, RTX 2060: 0.35 and 1.05): TSGrasp-1 / CGN = {rows[0][1] / cgn:.2f}, "
           f"TSGrasp-4 / CGN = {rows[1][1] / cgn:.2f}")
 
-    heads_section(frames, args.reps)
 
+def stem_section(frames: list[torch.Tensor], reps: int) -> None:
     print("\nstem kernel of the 4-D cpu U-Net (forward on the window, untrained weights):")
     print("| stem | median s |\n|---|---|")
     import dataclasses
@@ -120,9 +139,11 @@ def main() -> None:
     for k in (3, 5):
         model_cfg = dataclasses.replace(base.model, unet=dataclasses.replace(base.model.unet, stem_kernel=k))
         m = Method(f"stem {k}", build_task(model_cfg, base.loss).net.eval())
-        med, _ = time_call(lambda m=m: m.predict(frames), max(2, args.reps // 2))
+        med, _ = time_call(lambda m=m: m.predict(frames), max(2, reps // 2))
         print(f"| {k}^4 = {k ** 4} taps | {med:.3f} |")
 
+
+def train_section(ex: dict, reps: int) -> None:
     print("\none training step (batch of the preset's size, this window repeated):")
     print("| preset | batch | median s |\n|---|---|---|")
     for preset in ("tsgrasp-4-cpu", "tsgrasp-1-cpu", "cgn-cpu"):
@@ -143,7 +164,7 @@ def main() -> None:
             loss.backward()
             opt.step()
 
-        med, _ = time_call(step, max(2, args.reps // 2))
+        med, _ = time_call(step, max(2, reps // 2))
         print(f"| {preset} | {p.batch_size} | {med:.3f} |")
 
 
