@@ -13,16 +13,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+from ablation_table import method_numbers, table_main  # scripts/ is on sys.path when run as a script
+from noisy_table import LOST_HEADER, lost_row, plot_clean_noisy, ratio_cell
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-from ablation_table import method_numbers, table_main  # noqa: E402  (scripts/ is on sys.path when run as a script)
-from noisy_table import LOST_HEADER, lost_row, ratio_cell  # noqa: E402
-
-from tsgrasp.eval.metrics import bootstrap_ap_lost  # noqa: E402
-from tsgrasp.eval.report import read_frame_counts  # noqa: E402
-from tsgrasp.viz import save_figure  # noqa: E402
+from tsgrasp.eval.metrics import bootstrap_ap_lost
+from tsgrasp.eval.report import read_frame_counts
 
 MODELS = (("noisy-tsgrasp-1", "TSGrasp-1, noisy-trained (the start of both arms)", "start"),
           ("inflated-noisy-tsgrasp-1", "the start inflated to 4 frames, no more training", "start, 4-D"),
@@ -51,14 +46,9 @@ def rows(reports: Path) -> tuple[list[str], dict]:
 
 
 def plot(numbers: dict, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(7, 3.6))
-    xs = range(len(MODELS))
-    ax.bar([x - 0.2 for x in xs], [numbers[n]["clean"]["ap"] for n, _, _ in MODELS], 0.4, label="clean")
-    ax.bar([x + 0.2 for x in xs], [numbers[n]["noisy"]["ap"] for n, _, _ in MODELS], 0.4, label="underwater-stereo")
-    ax.set_xticks(list(xs), [short for _, _, short in MODELS], fontsize=8)
-    ax.set(ylabel="AP", title="Noisy training from one start: AP with clean and noisy test depth")
-    ax.legend(fontsize=7)
-    save_figure(fig, path)
+    plot_clean_noisy([short for _, _, short in MODELS], [numbers[n]["clean"]["ap"] for n, _, _ in MODELS],
+                     [numbers[n]["noisy"]["ap"] for n, _, _ in MODELS],
+                     "Noisy training from one start: AP with clean and noisy test depth", path, (7, 3.6), 8)
 
 
 def main() -> None:

@@ -80,20 +80,27 @@ def rows(reports: Path) -> tuple[list[str], dict]:
     return lines, {"numbers": numbers, "names": names}
 
 
-def plot(data: dict, path: Path) -> None:
-    fig, ax = plt.subplots(figsize=(8, 3.6))
-    names = data["names"]
-    xs = range(len(names))
-    width = 0.4
-    ax.bar([x - width / 2 for x in xs], [data["numbers"][n]["clean"]["ap"] for n, _ in names], width, label="clean")
-    ax.bar([x + width / 2 for x in xs], [data["numbers"][n]["noisy"]["ap"] for n, _ in names], width,
-           label="underwater-stereo")
-    abbrev = {"tsgrasp-4": "TSGrasp-4", "tsgrasp-1": "TSGrasp-1", "contact-graspnet": "CGN"}
-    ax.set_xticks(list(xs), [f"{abbrev[n.removeprefix('noisy-')]}\n{'noisy' if n.startswith('noisy-') else 'clean'}"
-                             "-trained" for n, _ in names], fontsize=7)
-    ax.set(ylabel="AP", title="147 unseen objects, 100 scenes: AP with clean and noisy test depth")
+def plot_clean_noisy(labels: list[str], clean: list[float], noisy: list[float], title: str, path: Path,
+                     size: tuple[float, float] = (8, 3.6), fontsize: int = 7) -> None:
+    """AP per model, clean and underwater-stereo test depth side by side."""
+    fig, ax = plt.subplots(figsize=size)
+    xs = range(len(labels))
+    ax.bar([x - 0.2 for x in xs], clean, 0.4, label="clean")
+    ax.bar([x + 0.2 for x in xs], noisy, 0.4, label="underwater-stereo")
+    ax.set_xticks(list(xs), labels, fontsize=fontsize)
+    ax.set(ylabel="AP", title=title)
     ax.legend(fontsize=7)
     save_figure(fig, path)
+
+
+def plot(data: dict, path: Path) -> None:
+    names = [n for n, _ in data["names"]]
+    abbrev = {"tsgrasp-4": "TSGrasp-4", "tsgrasp-1": "TSGrasp-1", "contact-graspnet": "CGN"}
+    labels = [f"{abbrev[n.removeprefix('noisy-')]}\n{'noisy' if n.startswith('noisy-') else 'clean'}-trained"
+              for n in names]
+    plot_clean_noisy(labels, [data["numbers"][n]["clean"]["ap"] for n in names],
+                     [data["numbers"][n]["noisy"]["ap"] for n in names],
+                     "147 unseen objects, 100 scenes: AP with clean and noisy test depth", path)
 
 
 def main() -> None:

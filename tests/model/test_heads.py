@@ -7,15 +7,7 @@ from tsgrasp.model.inflate import inflate
 from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest, stamp_window
 from tsgrasp.model.unet import UNetConfig
 
-
-def randomise_batch_norms(net: torch.nn.Module) -> None:
-    """Non-trivial statistics and affine parameters, so a fold that dropped one of them would show."""
-    for m in net.modules():
-        if isinstance(m, torch.nn.BatchNorm1d):
-            m.running_mean.uniform_(-0.5, 0.5)
-            m.running_var.uniform_(0.3, 3.0)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.3, 0.3)
+from .nets import randomise_batch_norms
 
 
 def plain(head: Head, x: torch.Tensor) -> torch.Tensor:

@@ -7,18 +7,14 @@ from tsgrasp.model.inflate import inflate, inflate_kernel, time_slices
 from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest
 from tsgrasp.model.unet import UNetConfig
 
+from .nets import randomise_batch_norms
+
 
 def single_frame_net() -> TSGraspNet:
     torch.manual_seed(0)
     unet = UNetConfig(widths=(8, 12, 16, 16, 12, 12, 8, 8), init_dim=8, out_dim=16, stem_kernel=3, D=3)
     net = TSGraspNet(TSGraspConfig(frames=1, unet=unet, heads=HeadConfig(in_dim=16, hidden=16)))
-    # non-trivial batch-norm statistics, so the test sees them copied
-    for m in net.modules():
-        if isinstance(m, torch.nn.BatchNorm1d):
-            m.running_mean.uniform_(-0.2, 0.2)
-            m.running_var.uniform_(0.5, 2.0)
-            m.weight.data.uniform_(0.5, 1.5)
-            m.bias.data.uniform_(-0.1, 0.1)
+    randomise_batch_norms(net)
     return net.eval()
 
 
