@@ -3,10 +3,9 @@
 Input: a generated cluttered scene rendered along a 4-frame orbit, 45 000 points per frame (paper setting),
 in the newest camera frame. Times cover raw points → per-point grasps (voxelization + hashing + backbone +
 heads + decoding for TSGrasp; resampling + PointNet++ + heads + decoding for CGN). Also: one training step
-of each CPU preset, the stem-kernel choice (3 vs 5) for the 4-D U-Net, and the heads in eval mode folded vs
-layer by layer (same rows, same process, interleaved).
+of each CPU preset, and the stem-kernel choice (3 vs 5) for the 4-D U-Net.
 
-    python benchmarks/model.py [--reps 5] [--threads 2] [--points 45000] [--sections models,heads,stem,train]
+    python benchmarks/model.py [--reps 5] [--threads 2] [--points 45000] [--sections models,stem,train]
 """
 
 from __future__ import annotations
@@ -50,41 +49,7 @@ def model_for(name: str, preset: str) -> torch.nn.Module:
     return build_task(get_preset(preset).model, get_preset(preset).loss).net.eval()
 
 
-def n_voxels(frame: torch.Tensor) -> int:
-    """Voxels of one frame at the shipped TSGrasp-1's voxel size: the rows its heads run on per push."""
-    net = load_pretrained("tsgrasp-1") if "tsgrasp-1" in available() else None
-    size = net.cfg.voxel_size if net is not None else get_preset("tsgrasp-1-cpu").model.voxel_size
-    return int(torch.unique(torch.floor(frame / size).long(), dim=0).shape[0])
-
-
-def heads_rows_cgn() -> int:
-    """Contact-GraspNet's prediction points per frame (batch 1, ``n_centres[0]``): the rows its heads run on."""
-    return model_for("contact-graspnet", "cgn-cpu").cfg.backbone.n_centres[0]
-
-
-def heads_section(frames: list[torch.Tensor], reps: int) -> None:
-    """Heads in eval mode, batch norm folded into the last layer with (in, out) weights, vs layer by layer."""
-    print("\nheads in eval mode, batch norm folded into the last layer and (in, out) weights vs layer by layer "
-          "(the rows each model's heads get per frame: TSGrasp the newest frame's voxels, CGN its prediction points):")
-    print("| model | rows | folded ms | layer by layer ms | folded / layer by layer | max abs diff |")
-    print("|---|---|---|---|---|---|")
-    for name, preset, n in (("tsgrasp-1", "tsgrasp-1-cpu", n_voxels(frames[-1])),
-                            ("contact-graspnet", "cgn-cpu", heads_rows_cgn())):
-        heads = model_for(name, preset).heads.eval()
-        feats = torch.randn(n, heads.cfg.in_dim, generator=torch.Generator().manual_seed(0))
-        times, outs = {True: [], False: []}, {}
-        for fold in (True, False, True, False):  # interleaved: a drift in machine speed hits both alike
-            for h in (heads.conf, heads.baseline, heads.approach, heads.width):
-                h.fold = fold
-            with torch.no_grad():
-                times[fold].append(time_call(lambda heads=heads, feats=feats: heads(feats), reps)[0])
-                outs[fold] = heads(feats)["logit"]
-        f, p = min(times[True]), min(times[False])
-        print(f"| {name} | {n} | {1000 * f:.1f} | {1000 * p:.1f} | {f / p:.2f} | "
-              f"{float((outs[True] - outs[False]).abs().max()):.1e} |")
-
-
-SECTIONS = ("models", "heads", "stem", "train")
+SECTIONS = ("models", "stem", "train")
 
 
 def main() -> None:
@@ -103,8 +68,6 @@ def main() -> None:
           f"({len(frames[-1])} in the newest frame)")
     if "models" in sections:
         models_section(frames, args.reps)
-    if "heads" in sections:
-        heads_section(frames, args.reps)
     if "stem" in sections:
         stem_section(frames, args.reps)
     if "train" in sections:

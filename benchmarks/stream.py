@@ -14,9 +14,10 @@ filling) are warm-up. Sections:
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
 4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open): what it adds per push
    and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps checked).
+5. The heads' eval path (batch norm folded, ``model.heads.Head``) vs the same heads layer by layer, per push.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck] [--bf16 | --no-bf16]
+                                [--sections precision,busy,train,handcheck,heads] [--bf16 | --no-bf16]
 
 bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
 elsewhere torch emulates it, ~20x slower than fp32, which measures nothing a user would run.
@@ -199,6 +200,37 @@ def handcheck_section(models, rec, args) -> None:
                   f"| {n0:.0f} | {n1:.0f} |")
 
 
+def heads_section(models, rec, args) -> None:
+    """A push with the heads' eval path (batch norm folded into the last layer, ``(in, out)`` weights) vs the
+    same heads layer by layer: two detectors on the same frames, alternating frame by frame, so a drift in
+    machine speed hits both alike."""
+    print(f"\n## 5. heads: folded eval path vs layer by layer, fp32, {args.threads} threads (median ms per frame)\n")
+    print("| model | push folded | push layer by layer | folded / layer by layer | heads stage folded / layer by layer "
+          "| max abs Δconf |\n|---|---|---|---|---|---|")
+    for name, model in models.items():
+        heads = [model.heads.conf, model.heads.baseline, model.heads.approach, model.heads.width]
+        cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
+        dets = {fold: GraspDetector(model, cfg, keep_dense=True) for fold in (True, False)}
+        push, stage, conf = {True: [], False: []}, {True: [], False: []}, {}
+        for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+            for fold, det in dets.items():
+                for h in heads:
+                    h.fold = fold
+                torch.manual_seed(i)
+                t0 = time.perf_counter()
+                g = det.push(depth, K, T, stamp)
+                if i >= WARMUP:
+                    push[fold].append(time.perf_counter() - t0)
+                    stage[fold].append(g.timings.get("heads", float("nan")))
+                    conf[fold] = g.all_confidences
+        for h in heads:
+            h.fold = True
+        a, b = stats(push[True])[0], stats(push[False])[0]
+        dconf = float(np.abs(conf[True] - conf[False]).max()) if len(conf[True]) == len(conf[False]) else float("nan")
+        print(f"| {name} | {1e3 * a:.0f} | {1e3 * b:.0f} | {a / b:.3f} | {1e3 * np.median(stage[True]):.1f} / "
+              f"{1e3 * np.median(stage[False]):.1f} | {dconf:.1e} |")
+
+
 def cell(times: tuple[float, float], threads: int | None, others: float | None) -> str:
     extra = ", ".join(x for x in (None if threads is None else f"{threads} thr",
                                   None if others is None else f"{others:.1f} cores") if x)
@@ -283,7 +315,7 @@ def main() -> None:
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads",
                     help="comma-separated subset to run")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                     help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
@@ -310,6 +342,8 @@ def main() -> None:
         train_section(rec, scene, 2 if args.quick else 3, args.bf16)
     if "handcheck" in sections:
         handcheck_section(models, rec, args)
+    if "heads" in sections:
+        heads_section(models, rec, args)
     if args.decoder:
         decoder_section(rec, args.points)
 
