@@ -56,8 +56,8 @@ def main() -> None:
             "`scripts/noisy_from_inflated.sh`; TSGrasp-1 and TSGrasp-4 continued on noisy depth (`--sensor "
             "random`) for the same wall time, side by side, both from the noisy-trained TSGrasp-1 of "
             "`reports/noisy-training/` (inflated for the 4-D arm); `clean/` and `underwater/` are the `tsgrasp "
-            "evaluate` reports of the same 100 test scenes of 147 unseen objects with clean depth and through "
-            "the underwater-stereo sensor model (physics top-1 in MuJoCo).", ""]
+            "evaluate` reports of the same test scenes of unseen objects (see below) with clean depth and through "
+            "the underwater-stereo sensor model (physics top-1 in MuJoCo where it was run).", ""]
     table_main(head, rows, plot, "from-inflated.png", "directory with clean/ and underwater/")
 
 
