@@ -11,6 +11,8 @@ Writes ``README.md`` and ``from-inflated.png`` (AP clean and underwater per mode
 
 from __future__ import annotations
 
+import json
+import re
 from pathlib import Path
 
 from ablation_table import method_numbers, table_main  # scripts/ is on sys.path when run as a script
@@ -19,18 +21,33 @@ from noisy_table import LOST_HEADER, lost_row, plot_clean_noisy, ratio_cell
 from tsgrasp.eval.metrics import bootstrap_ap_lost
 from tsgrasp.eval.report import read_frame_counts
 
-MODELS = (("noisy-tsgrasp-1", "TSGrasp-1, noisy-trained (the start of both arms)", "start"),
-          ("inflated-noisy-tsgrasp-1", "the start inflated to 4 frames, no more training", "start, 4-D"),
-          ("noisy2-tsgrasp-1", "TSGrasp-1, start + noisy training", "TSGrasp-1"),
-          ("noisy2-tsgrasp-4", "TSGrasp-4 (4-D), inflated start + noisy 4-D training", "TSGrasp-4"))
-PAIRS = (("noisy2-tsgrasp-4", "noisy2-tsgrasp-1", "TSGrasp-4 − TSGrasp-1, after training (the issue's question)"),
-         ("inflated-noisy-tsgrasp-1", "noisy-tsgrasp-1", "inflated start − start (the window alone)"),
-         ("noisy2-tsgrasp-4", "inflated-noisy-tsgrasp-1", "TSGrasp-4 − inflated start (what 4-D training did)"),
-         ("noisy2-tsgrasp-1", "noisy-tsgrasp-1", "TSGrasp-1 − start (what more 1-frame training did)"))
+
+def arms(tag: str) -> tuple[tuple, tuple]:
+    """The four models and the four pairs of a report whose trained arms are ``{tag}-tsgrasp-1/-4``."""
+    one, four = f"{tag}-tsgrasp-1", f"{tag}-tsgrasp-4"
+    models = (("noisy-tsgrasp-1", "TSGrasp-1, noisy-trained (the start of both arms)", "start"),
+              ("inflated-noisy-tsgrasp-1", "the start inflated to 4 frames, no more training", "start, 4-D"),
+              (one, "TSGrasp-1, start + noisy training", "TSGrasp-1"),
+              (four, "TSGrasp-4 (4-D), inflated start + noisy 4-D training", "TSGrasp-4"))
+    pairs = ((four, one, "TSGrasp-4 − TSGrasp-1, after training (the issue's question)"),
+             ("inflated-noisy-tsgrasp-1", "noisy-tsgrasp-1", "inflated start − start (the window alone)"),
+             (four, "inflated-noisy-tsgrasp-1", "TSGrasp-4 − inflated start (what 4-D training did)"),
+             (one, "noisy-tsgrasp-1", "TSGrasp-1 − start (what more 1-frame training did)"))
+    return models, pairs
+
+
+def report_tag(report: Path) -> str:
+    """The arms' tag (``noisy2``, ``noisy3``, ...): the prefix of the report's ``*-tsgrasp-4`` method."""
+    names = json.loads((report / "metrics.json").read_text())["methods"]
+    tags = [m.group(1) for n in names if (m := re.fullmatch(r"(noisy\d+)-tsgrasp-4", n))]
+    if len(tags) != 1:
+        raise SystemExit(f"{report}: expected one noisyN-tsgrasp-4 method, got {sorted(names)}")
+    return tags[0]
 
 
 def rows(reports: Path) -> tuple[list[str], dict]:
     clean, noisy = reports / "clean", reports / "underwater"
+    MODELS, PAIRS = arms(report_tag(clean))
     lost = bootstrap_ap_lost(read_frame_counts(clean), read_frame_counts(noisy))
     numbers = {n: {"clean": method_numbers(clean, n), "noisy": method_numbers(noisy, n)} for n, _, _ in MODELS}
     lines = list(LOST_HEADER) + [lost_row(reports, n, label, numbers[n], lost) for n, label, _ in MODELS]
@@ -46,8 +63,9 @@ def rows(reports: Path) -> tuple[list[str], dict]:
 
 
 def plot(numbers: dict, path: Path) -> None:
-    plot_clean_noisy([short for _, _, short in MODELS], [numbers[n]["clean"]["ap"] for n, _, _ in MODELS],
-                     [numbers[n]["noisy"]["ap"] for n, _, _ in MODELS],
+    names = list(numbers)  # rows() keeps the order of arms()
+    plot_clean_noisy(["start", "start, 4-D", "TSGrasp-1", "TSGrasp-4"], [numbers[n]["clean"]["ap"] for n in names],
+                     [numbers[n]["noisy"]["ap"] for n in names],
                      "Noisy training from one start: AP with clean and noisy test depth", path, (7, 3.6), 8)
 
 

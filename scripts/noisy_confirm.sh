@@ -6,18 +6,20 @@
 # four models evaluated once, clean and through the underwater-stereo sensor model. AP only: the physics
 # judge would first decompose 148 new objects with CoACD (one took ~20 s of CPU here), and AP is what the
 # issue asks about.
-#   bash scripts/noisy_confirm.sh [DATA_ROOT]
+#   bash scripts/noisy_confirm.sh [DATA_ROOT] [TAG]   (TAG: that script's, default noisy2)
 set -euo pipefail
 root=${1:-data/big-library}
+tag=${2:-noisy2}
 test_set=$root/confirm-test
-weights=runs/noisy2-weights
-[ -f "$weights/noisy2-tsgrasp-4.safetensors" ] || { echo "needs $weights from scripts/noisy_from_inflated.sh" >&2; exit 1; }
+weights=runs/$tag-weights
+[ -f "$weights/$tag-tsgrasp-4.safetensors" ] || { echo "needs $weights from scripts/noisy_from_inflated.sh" >&2; exit 1; }
 export OMP_NUM_THREADS=1
-tsgrasp generate --out "$test_set" --scenes 100 --frames 4 --trajectories-per-scene 1 \
+[ -f "$test_set/meta.json" ] || tsgrasp generate --out "$test_set" --scenes 100 --frames 4 --trajectories-per-scene 1 \
     --split-fractions 0 0 1 --seed 31 --workers 2 --library.n-objects 1500
 export OMP_NUM_THREADS=2
 flags=(--data "$test_set" --scenes 100 --consistency.no-enabled --physics.no-enabled --weights-dir "$weights"
-       --methods noisy-tsgrasp-1,inflated-noisy-tsgrasp-1,noisy2-tsgrasp-1,noisy2-tsgrasp-4)
+       --methods "noisy-tsgrasp-1,inflated-noisy-tsgrasp-1,$tag-tsgrasp-1,$tag-tsgrasp-4")
 out=reports/noisy-training/from-inflated/confirm
+[ "$tag" = noisy2 ] || out=reports/noisy-training/from-inflated/$tag/confirm
 tsgrasp evaluate "${flags[@]}" --out "$out/clean"
 tsgrasp evaluate "${flags[@]}" --sensor underwater-stereo --out "$out/underwater"
