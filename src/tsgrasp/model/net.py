@@ -134,17 +134,17 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, f
     with autocast(dtype, points.device):
         # the heads run once per voxel of the newest frame, not once per point: a voxel's points share its
         # features, and the heads are per row (45 000 points are ~38 000 voxels on the benchmark window)
-        if model.cfg.unet.D == 4:
-            rows = (x.coords[:, -1] == model.cfg.frames - 1).nonzero()[:, 0]
-        else:  # a 3-D net's coordinates have no time; its one frame is all of them
-            rows = torch.arange(len(x.coords), device=points.device)
-        if restrict and model.cfg.unet.D == 4:  # decoder only where the newest frame's outputs depend on it
-            feats = model.backbone.forward_rows(x, rows)
+        if model.cfg.unet.D == 3:  # no time coordinate: every voxel is the one frame's, in point_index's order
+            feats, of_point = model.backbone(x).feats, voxel_of_point
         else:
-            feats = model.backbone(x).feats[rows]
+            rows = (x.coords[:, -1] == model.cfg.frames - 1).nonzero()[:, 0]
+            if restrict:  # decoder only where the newest frame's outputs depend on it
+                feats = model.backbone.forward_rows(x, rows)
+            else:
+                feats = model.backbone(x).feats[rows]
+            of_point = torch.searchsorted(rows, voxel_of_point)
         t2 = time.perf_counter()
         per_voxel = model.heads(feats)
-        of_point = torch.searchsorted(rows, voxel_of_point)
         out = {k: v[of_point] for k, v in per_voxel.items()}
     pts = points[newest]
     poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
