@@ -13,7 +13,7 @@ from safetensors.torch import load_file
 
 from tsgrasp.data.generate import generate
 from tsgrasp.train import presets
-from tsgrasp.train.trainer import TrainConfig, train
+from tsgrasp.train.trainer import TrainConfig, resumed_wall_s, train
 
 from ..conftest import tiny_config
 
@@ -88,6 +88,23 @@ def assert_identical_resume(tmp_path, base: TrainConfig, stop: int) -> None:
 def test_resume_takes_the_identical_next_step(tmp_path, data_dir, tiny):
     base = TrainConfig(data=data_dir, preset=tiny, max_steps=3, checkpoint_every=2, val_examples=0, log_every=1)
     assert_identical_resume(tmp_path, base, stop=2)
+
+
+def test_a_resumed_run_counts_the_wall_time_of_every_session(tmp_path, data_dir, tiny):
+    """Model cards quote a run's training budget: a resumed run once recorded only its last session."""
+    base = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", checkpoint_every=1, val_examples=0)
+    first = train(replace(base, max_steps=2))
+    second = train(replace(base, max_steps=3, resume=True))
+    assert second["session_wall_s"] > 0
+    assert second["wall_s"] == pytest.approx(first["wall_s"] + second["session_wall_s"])
+    meta = json.loads((tmp_path / "run" / "checkpoints" / "step-0000003.json").read_text())
+    assert meta["wall_s"] == meta["extra"]["wall_s"] == second["wall_s"]
+
+
+def test_resumed_wall_time_of_checkpoints_older_than_the_field():
+    assert resumed_wall_s({"wall_s": 7.0, "extra": {"wall_s": 3.0}}) == 7.0
+    assert resumed_wall_s({"extra": {"wall_s": 3.0}}) == 3.0  # the final save of an old session
+    assert resumed_wall_s({"extra": {}}) == 0.0  # an old periodic checkpoint: unknown, counted as none
 
 
 def test_two_process_gloo_run(tmp_path, data_dir):

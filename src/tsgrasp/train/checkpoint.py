@@ -24,8 +24,9 @@ def _atomic(path: Path, write) -> None:
 
 
 def save_checkpoint(run_dir: Path, step: int, epoch: int, model: torch.nn.Module, optimizer: torch.optim.Optimizer,
-                    scheduler, extra: dict | None = None) -> Path:
-    """Write the checkpoint for ``step`` and point ``latest.json`` at it."""
+                    scheduler, extra: dict | None = None, wall_s: float | None = None) -> Path:
+    """Write the checkpoint for ``step`` and point ``latest.json`` at it. ``wall_s``: training wall time up to
+    this step over every session of the run, so a resumed run's record (and model card) counts all of it."""
     ckpt_dir = Path(run_dir) / "checkpoints"
     ckpt_dir.mkdir(parents=True, exist_ok=True)
     name = f"step-{step:07d}"
@@ -43,6 +44,8 @@ def save_checkpoint(run_dir: Path, step: int, epoch: int, model: torch.nn.Module
         "scheduler": scheduler.state_dict(),
         "extra": extra or {},
     }
+    if wall_s is not None:
+        meta["wall_s"] = wall_s
     _atomic(ckpt_dir / f"{name}.json", lambda p: p.write_text(json.dumps(meta, indent=1)))
     _atomic(ckpt_dir / "latest.json", lambda p: p.write_text(json.dumps({"name": name, "step": step})))
     return ckpt_dir / f"{name}.safetensors"

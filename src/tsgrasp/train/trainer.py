@@ -286,6 +286,14 @@ def warmed_up(optimizer: torch.optim.Optimizer, step: int, warmup_steps: int) ->
             g["lr"] = lr
 
 
+def resumed_wall_s(meta: dict) -> float:
+    """Training wall time (s) up to a checkpoint: its ``wall_s``, or for checkpoints written before that field
+    existed the last session's time its final save recorded (``extra.wall_s``; earlier sessions are lost)."""
+    if "wall_s" in meta:
+        return float(meta["wall_s"])
+    return float(meta.get("extra", {}).get("wall_s", 0.0))
+
+
 def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) -> dict:
     """Run (or resume) training; returns a summary with the final validation metrics."""
     preset = resolve_preset(cfg)
@@ -306,13 +314,13 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     model = nn.parallel.DistributedDataParallel(task, find_unused_parameters=True) if world > 1 else task
     optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
-    step, epoch = 0, 0
+    step, epoch, wall_before = 0, 0, 0.0
     if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
         initialise_from(task, cfg.init_from, preset, cfg.init_weights_dir, run_dir=cfg.run_dir if rank == 0 else None)
     if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
         meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
-        step, epoch = meta["step"], meta["epoch"]
-        log.info("resumed %s at step %d (epoch %d)", cfg.run_dir, step, epoch)
+        step, epoch, wall_before = meta["step"], meta["epoch"], resumed_wall_s(meta)
+        log.info("resumed %s at step %d (epoch %d, %.1f min trained)", cfg.run_dir, step, epoch, wall_before / 60)
     logger = RunLogger(cfg.run_dir) if rank == 0 else None
     t_start = time.time()
     steps_per_epoch = len(epoch_batches(len(train_ds), preset.batch_size, cfg.seed, 0, rank, world))
@@ -341,7 +349,8 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
                 logger.log("train", step, {**values, "lr": lr, "epoch": epoch,
                                            "data_s": clock.wait, "step_s": clock.step})
             if rank == 0 and step % cfg.checkpoint_every == 0:
-                save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler)
+                save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler,
+                                wall_s=wall_before + time.time() - t_start)
             if on_step is not None and rank == 0:
                 on_step(StepEvent(step, total, epoch, values))
             out_of_time = cfg.max_minutes is not None and time.time() - t_start > 60 * cfg.max_minutes
@@ -358,11 +367,13 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
                 if on_step is not None and val:
                     on_step(StepEvent(step, total, epoch, {}, val))
             clock.restart()  # validation is not step time
-    summary = {"steps": step, "epochs": epoch, "wall_s": time.time() - t_start, "world_size": world,
-               "data_wait_share": clock.share}
+    session_s = time.time() - t_start
+    summary = {"steps": step, "epochs": epoch, "wall_s": wall_before + session_s, "session_wall_s": session_s,
+               "world_size": world, "data_wait_share": clock.share}
     if rank == 0:
         val = validate(task, val_ds, cfg.val_examples, preset.batch_size, device)
-        save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler, extra={**summary, **val})
+        save_checkpoint(cfg.run_dir, step, epoch, task, optimizer, scheduler, extra={**summary, **val},
+                        wall_s=summary["wall_s"])
         if logger is not None:
             if val:
                 logger.log("val", step, {**val, "epoch": epoch})
