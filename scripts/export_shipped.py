@@ -48,27 +48,32 @@ def stage_rows(lineage: list[dict], preset: str, run_cfg: dict, extra: dict) -> 
     return rows, total
 
 
-def test_rows(report: Path | None, name: str) -> list[str]:
-    if report is None or not (report / "metrics.json").exists():
-        return []
-    m = json.loads((report / "metrics.json").read_text())["methods"].get(name)
-    if m is None:
-        return []
-    ph = m.get("physics", {})
-    w = m.get("width", {})
-    rows = [f"| test AP (`tsgrasp evaluate`, {report}) | {m['ap']:.3f} |",
-            f"| test ECE | {m['ece']:.4f} |"]
-    ks = [k for k in ph if k.startswith("success@")]
-    if ks:
-        rows.append(f"| physics {' / '.join(ks)} | {' / '.join(f'{ph[k]:.2f}' for k in ks)} |")
-    if w.get("n"):
-        rows.append(f"| width: median abs. error, share narrower than the object | {w['median_abs_error_mm']:.1f} mm, "
-                    f"{w['narrower_share']:.3f} |")
+def test_rows(reports: list[Path], method: str) -> list[str]:
+    """The card's test rows for ``method`` from each evaluate report that scored it (labelled by report
+    when there are several, e.g. clean and noisy test depth)."""
+    rows = []
+    for report in reports:
+        if not (report / "metrics.json").exists():
+            continue
+        m = json.loads((report / "metrics.json").read_text())["methods"].get(method)
+        if m is None:
+            continue
+        at = f" ({report.name})" if len(reports) > 1 else ""
+        ph = m.get("physics", {})
+        w = m.get("width", {})
+        rows += [f"| test AP (`tsgrasp evaluate`, {report}) | {m['ap']:.3f} |", f"| test ECE{at} | {m['ece']:.4f} |"]
+        ks = [k for k in ph if k.startswith("success@")]
+        if ks:
+            rows.append(f"| physics {' / '.join(ks)}{at} | {' / '.join(f'{ph[k]:.2f}' for k in ks)} |")
+        if w.get("n"):
+            rows.append(f"| width: median abs. error, share narrower than the object{at} | "
+                        f"{w['median_abs_error_mm']:.1f} mm, {w['narrower_share']:.3f} |")
     return rows
 
 
 def card(name: str, preset: str, run_cfg: dict, extra: dict, data_meta: dict, n_train: int, n_val: int,
-         lineage: list[dict], calibration: dict, report: Path | None, made_by: str = MADE_BY) -> str:
+         lineage: list[dict], calibration: dict, reports: list[Path], made_by: str = MADE_BY,
+         report_method: str | None = None) -> str:
     p = run_cfg["preset"]
     d = data_meta["config"]
     stages, total = stage_rows(lineage, preset, run_cfg, extra)
@@ -96,7 +101,7 @@ ADD-S {extra.get('val_adds', float('nan')):.4f}, width {extra.get('val_width', f
 | validation AP (point level) | {extra.get('val_ap', float('nan')):.4f} |
 | confidence temperature | {calibration['temperature']:.3f} (fitted on {calibration['fitted_on']}; validation ECE \
 {calibration['ece_before']:.4f} → {calibration['ece_after']:.4f}) |
-{chr(10).join(test_rows(report, name))}
+{chr(10).join(test_rows(reports, report_method or name))}
 
 Numbers above the temperature are measured by the run itself (final validation at its last step);
 validation AP is over the points the model predicts at (every point for TSGrasp, the FPS prediction
@@ -106,8 +111,9 @@ as fp32 by `tsgrasp.load_pretrained("{name}")`, which divides the confidence log
 """
 
 
-def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path | None, val_examples: int,
-               weights_dir: Path, reuse_calibration: bool = False, made_by: str = MADE_BY) -> Path:
+def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[Path], val_examples: int,
+               weights_dir: Path, reuse_calibration: bool = False, made_by: str = MADE_BY,
+               report_method: str | None = None) -> Path:
     run_cfg = json.loads((run / "config.json").read_text())
     ckpt = latest_checkpoint(run)
     extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
@@ -128,7 +134,7 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, report: Path |
         method = Method(name, load_pretrained(name, weights_dir=weights_dir))
         record["calibration"] = calibrate(method, val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
-                record["calibration"], report, made_by)
+                record["calibration"], reports, made_by, report_method)
     return export_pretrained(run, name, text, record, weights_dir)
 
 
@@ -137,7 +143,10 @@ def main() -> None:
     ap.add_argument("--data", type=Path, default=Path("data/train"))
     ap.add_argument("--run", action="append", default=[], metavar="NAME=RUN_DIR",
                     help="a shipped name and the run that makes it (default: the runs of train_shipped.sh)")
-    ap.add_argument("--report", type=Path, default=None, help="an evaluate report whose test numbers go in the cards")
+    ap.add_argument("--report", type=Path, action="append", default=[],
+                    help="an evaluate report whose test numbers go in the cards (repeatable)")
+    ap.add_argument("--report-method", action="append", default=[], metavar="NAME=METHOD",
+                    help="the method a shipped name was scored as in the reports (default: the name itself)")
     ap.add_argument("--val-examples", type=int, default=48)
     ap.add_argument("--weights-dir", type=Path, default=WEIGHTS_DIR)
     ap.add_argument("--reuse-calibration", action="store_true",
@@ -145,13 +154,14 @@ def main() -> None:
     ap.add_argument("--made-by", default=MADE_BY, help="the card's line on which script made the weights")
     args = ap.parse_args()
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
+    scored_as = dict(r.split("=", 1) for r in args.report_method)
     data_meta = json.loads((args.data / "meta.json").read_text())
     for name, run in runs.items():
         if latest_checkpoint(Path(run)) is None:
             print(f"skip {name}: no checkpoint in {run}")
             continue
         print("exported", export_one(name, Path(run), args.data, data_meta, args.report, args.val_examples,
-                                     args.weights_dir, args.reuse_calibration, args.made_by))
+                                     args.weights_dir, args.reuse_calibration, args.made_by, scored_as.get(name)))
 
 
 if __name__ == "__main__":

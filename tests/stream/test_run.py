@@ -27,3 +27,18 @@ def test_save_results_creates_parent_directories(tmp_path):
     res = [det.push(depths[0], CAM.K, poses[0], 0.0)]
     path = save_results(res, tmp_path / "no" / "such" / "dir" / "g.npz")
     assert len(np.load(path)["stamps"]) == 1
+
+
+def test_the_demo_scene_goes_through_the_sensor_model_it_names():
+    from tsgrasp.stream.run import DemoSceneConfig, demo_recording
+
+    small = DemoSceneConfig(n_objects=2, frames=2)
+    clean, _ = demo_recording(small)
+    noisy, _ = demo_recording(DemoSceneConfig(n_objects=2, frames=2, sensor="underwater-stereo"))
+    again, _ = demo_recording(DemoSceneConfig(n_objects=2, frames=2, sensor="underwater-stereo"))
+    assert noisy.depth.shape == clean.depth.shape
+    np.testing.assert_array_equal(noisy.depth, again.depth)  # seeded: a demo is reproducible
+    both = (clean.depth > 0) & (noisy.depth > 0)
+    assert both.any()
+    # stereo noise at the demo's 1.5-2.5 m orbit is 1-3 cm: far above the 1 mm depth unit
+    assert np.median(np.abs(noisy.depth[both].astype(float) - clean.depth[both])) * clean.depth_unit > 0.003

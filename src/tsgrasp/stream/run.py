@@ -76,6 +76,9 @@ class DemoSceneConfig:
     yaw_step_deg: float = 2.0
     """Azimuth step per frame, degrees (a steady sweep, so the window sees the scene from several views)."""
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
+    sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
+    """Depth-sensor model applied to the rendered frames (tsgrasp.data.sensors); try underwater-stereo with
+    --model tsgrasp-4-noisy, the model trained on noisy depth."""
 
 
 def demo_recording(cfg: DemoSceneConfig = DemoSceneConfig()) -> tuple[Recording, object]:
@@ -103,6 +106,11 @@ def demo_recording(cfg: DemoSceneConfig = DemoSceneConfig()) -> tuple[Recording,
     poses = np.stack([orbit_pose(np.asarray(cfg.orbit.target), d, elev, theta0 + i * step) for i in range(cfg.frames)])
     render = RenderConfig()
     depth = render_trajectory(scene_mesh(scene), poses, rng, render)
+    if cfg.sensor != "none":
+        from ..data.sensors import SENSORS
+
+        sensor = SENSORS[cfg.sensor]()
+        depth = np.stack([sensor.apply(d, rng) for d in depth])
     return Recording.from_metres(depth, render.camera.K, poses), scene
 
 
@@ -123,7 +131,8 @@ def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
     return GraspDetector(model, cfg, keep_dense=keep_dense)
 
 
-ModelName = Literal["tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet"]
+ModelName = Literal["tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy",
+                    "tsgrasp-1-noisy"]
 
 
 @dataclass(frozen=True)
