@@ -67,7 +67,9 @@ def available() -> list[str]:
 
 def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
                     weights_dir: Path | None = None) -> nn.Module:
-    """A shipped model in eval mode: ``"tsgrasp-4"``, ``"tsgrasp-1"`` or ``"contact-graspnet"``."""
+    """A shipped model in eval mode, one of :func:`available`: ``"tsgrasp-4"``, ``"tsgrasp-1"``,
+    ``"contact-graspnet"``, ``"tsgrasp-4-coarse"``, or ``"tsgrasp-4-noisy"`` / ``"tsgrasp-1-noisy"`` (trained on
+    noisy depth, for stereo and underwater cameras)."""
     root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
     meta_path = resolve_inside(root, f"{name}.json", "model name")
     if not meta_path.exists():
