@@ -49,7 +49,8 @@ def rows(reports: Path) -> tuple[list[str], dict]:
     clean, noisy = reports / "clean", reports / "underwater"
     MODELS, PAIRS = arms(report_tag(clean))
     lost = bootstrap_ap_lost(read_frame_counts(clean), read_frame_counts(noisy))
-    numbers = {n: {"clean": method_numbers(clean, n), "noisy": method_numbers(noisy, n)} for n, _, _ in MODELS}
+    numbers = {n: {"clean": method_numbers(clean, n), "noisy": method_numbers(noisy, n), "short": short}
+               for n, _, short in MODELS}
     lines = list(LOST_HEADER) + [lost_row(reports, n, label, numbers[n], lost) for n, label, _ in MODELS]
     lines += ["", "Difference in the share of AP lost (first minus second, percentage points; paired 95 % interval, "
               "below zero: the first loses less), and the AP ratio of the same two models (paired 95 %):", "",
@@ -63,9 +64,8 @@ def rows(reports: Path) -> tuple[list[str], dict]:
 
 
 def plot(numbers: dict, path: Path) -> None:
-    names = list(numbers)  # rows() keeps the order of arms()
-    plot_clean_noisy(["start", "start, 4-D", "TSGrasp-1", "TSGrasp-4"], [numbers[n]["clean"]["ap"] for n in names],
-                     [numbers[n]["noisy"]["ap"] for n in names],
+    plot_clean_noisy([m["short"] for m in numbers.values()], [m["clean"]["ap"] for m in numbers.values()],
+                     [m["noisy"]["ap"] for m in numbers.values()],
                      "Noisy training from one start: AP with clean and noisy test depth", path, (7, 3.6), 8)
 
 
