@@ -46,8 +46,13 @@ def report_tag(report: Path) -> str:
 
 
 def rows(reports: Path) -> tuple[list[str], dict]:
+    return pair_rows(reports, *arms(report_tag(reports / "clean")))
+
+
+def pair_rows(reports: Path, MODELS: tuple, PAIRS: tuple) -> tuple[list[str], dict]:
+    """The lost-share table of ``MODELS`` ((method, label, short label), ...) and the differences and AP ratios
+    of ``PAIRS`` ((first, second, label), ...) from ``reports/clean`` and ``reports/underwater``."""
     clean, noisy = reports / "clean", reports / "underwater"
-    MODELS, PAIRS = arms(report_tag(clean))
     lost = bootstrap_ap_lost(read_frame_counts(clean), read_frame_counts(noisy))
     numbers = {n: {"clean": method_numbers(clean, n), "noisy": method_numbers(noisy, n), "short": short}
                for n, _, short in MODELS}
@@ -64,9 +69,13 @@ def rows(reports: Path) -> tuple[list[str], dict]:
 
 
 def plot(numbers: dict, path: Path) -> None:
+    plot_numbers(numbers, "Noisy training from one start: AP with clean and noisy test depth", path)
+
+
+def plot_numbers(numbers: dict, title: str, path: Path) -> None:
+    """AP clean and underwater of each model of :func:`pair_rows`' numbers, under its short label."""
     plot_clean_noisy([m["short"] for m in numbers.values()], [m["clean"]["ap"] for m in numbers.values()],
-                     [m["noisy"]["ap"] for m in numbers.values()],
-                     "Noisy training from one start: AP with clean and noisy test depth", path, (7, 3.6), 8)
+                     [m["noisy"]["ap"] for m in numbers.values()], title, path, (7, 3.6), 8)
 
 
 def main() -> None:

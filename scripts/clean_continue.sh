@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Issue 13, reports/clean-continued: does more clean training lift TSGrasp-4 over TSGrasp-1? The shipped clean
+# pair is one start (stage 2's TSGrasp-1) trained 80 more minutes as a 1-frame and as an inflated 4-frame net
+# (scripts/big_library.sh). In the noisy line of experiments the 4-D arm's clean AP over the 1-D arm's grew with
+# training (deciding set 1.005x after 95 min, 1.026x after 145), so here both shipped models continue for the
+# same wall time with the same recipe as their last stage (clean depth, Adam lr 1e-4, 50-step warm-up, one
+# thread each, side by side, 2 000-scene big-library training set), fixed before any test evaluation.
+# Then every model is evaluated once per set and sensor, beside the shipped pair and Contact-GraspNet so each
+# ratio gets a paired interval: the 147-object set with the physics judge, the deciding 400-scene set AP only.
+# A rerun resumes each run (and gives it MINUTES more).
+#   bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG]
+set -euo pipefail
+root=${1:-data/big-library}
+minutes=${2:-85}
+tag=${3:-clean5}
+init=runs/$tag-init
+mkdir -p "$init"
+# the shipped weights as committed, so editing src/tsgrasp/weights later cannot change what a rerun starts from
+for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
+    for ext in json safetensors md; do
+        [ -f "$init/$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$init/$m.$ext"
+    done
+done
+export OMP_NUM_THREADS=1
+common=(--data "$root/big-train" --checkpoint-every 100 --val-examples 32 --lr 0.0001 --warmup-steps 50
+        --num-workers 0 --max-minutes "$minutes" --init-weights-dir "$init")
+for arm in tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-cpu:tsgrasp-4; do
+    preset=${arm%:*} from=${arm#*:}
+    run=runs/$tag-$preset
+    flags=("${common[@]}" --preset "$preset" --init-from "$from" --out "$run")
+    [ -d "$run/checkpoints" ] && flags+=(--resume)
+    tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+done
+wait
+weights=runs/$tag-weights
+mkdir -p "$weights"
+python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
+    --made-by '`scripts/clean_continue.sh` makes both' \
+    --run "$tag-tsgrasp-4=runs/$tag-tsgrasp-4-cpu" --run "$tag-tsgrasp-1=runs/$tag-tsgrasp-1-cpu"
+for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
+    for ext in json safetensors md; do cp "$init/$m.$ext" "$weights/shipped-$m.$ext"; done
+done
+export OMP_NUM_THREADS=2
+methods=shipped-tsgrasp-1,shipped-tsgrasp-4,shipped-contact-graspnet,$tag-tsgrasp-1,$tag-tsgrasp-4
+out=reports/clean-continued/$tag
+many=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights"
+      --methods "$methods")
+large=(--data "$root/large-test" --scenes 400 --consistency.no-enabled --physics.no-enabled --weights-dir "$weights"
+       --methods "$methods")
+tsgrasp evaluate "${many[@]}" --out "$out/many/clean"
+tsgrasp evaluate "${large[@]}" --out "$out/large/clean"
+tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/many/underwater"
+tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/large/underwater"

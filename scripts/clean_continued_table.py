@@ -1,0 +1,64 @@
+"""The table of scripts/clean_continue.sh: the shipped clean TSGrasp-1 and TSGrasp-4 continued on clean depth
+for the same wall time, beside the shipped pair and Contact-GraspNet, from the two `tsgrasp evaluate` reports
+of one test set (``clean/`` and ``underwater/``), with paired bootstrap intervals on AP ratios and lost shares.
+
+    python scripts/clean_continued_table.py --reports reports/clean-continued/clean5/large \\
+        --notes reports/clean-continued/clean5/notes.md
+
+Writes ``README.md`` and ``clean-continued.png`` (AP clean and underwater per model) into ``--reports``.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+from ablation_table import table_main  # scripts/ is on sys.path when run as a script
+from from_inflated_table import pair_rows, plot_numbers
+
+
+def arms(tag: str) -> tuple[tuple, tuple]:
+    """The five models and the pairs of a report whose continued arms are ``{tag}-tsgrasp-1/-4``."""
+    one, four = f"{tag}-tsgrasp-1", f"{tag}-tsgrasp-4"
+    models = (("shipped-tsgrasp-1", "TSGrasp-1, shipped (180 min)", "TSGrasp-1\nshipped"),
+              ("shipped-tsgrasp-4", "TSGrasp-4 (4-D), shipped (180 min)", "TSGrasp-4\nshipped"),
+              ("shipped-contact-graspnet", "Contact-GraspNet, shipped", "CGN\nshipped"),
+              (one, "TSGrasp-1, shipped + more clean training", "TSGrasp-1\ncontinued"),
+              (four, "TSGrasp-4 (4-D), shipped + more clean 4-D training", "TSGrasp-4\ncontinued"))
+    pairs = ((four, one, "TSGrasp-4 − TSGrasp-1, continued (the issue's question)"),
+             ("shipped-tsgrasp-4", "shipped-tsgrasp-1", "TSGrasp-4 − TSGrasp-1, shipped"),
+             (four, "shipped-contact-graspnet", "TSGrasp-4 continued − Contact-GraspNet"),
+             (four, "shipped-tsgrasp-4", "TSGrasp-4: continued − shipped"),
+             (one, "shipped-tsgrasp-1", "TSGrasp-1: continued − shipped"))
+    return models, pairs
+
+
+def report_tag(report: Path) -> str:
+    """The continued arms' tag (``clean5``, ...): the prefix of the report's ``*-tsgrasp-4`` method."""
+    names = json.loads((report / "metrics.json").read_text())["methods"]
+    tags = [m.group(1) for n in names if (m := re.fullmatch(r"(clean\d+)-tsgrasp-4", n))]
+    if len(tags) != 1:
+        raise SystemExit(f"{report}: expected one cleanN-tsgrasp-4 method, got {sorted(names)}")
+    return tags[0]
+
+
+def rows(reports: Path) -> tuple[list[str], dict]:
+    return pair_rows(reports, *arms(report_tag(reports / "clean")))
+
+
+def plot(numbers: dict, path: Path) -> None:
+    plot_numbers(numbers, "Clean training continued: AP with clean and noisy test depth", path)
+
+
+def main() -> None:
+    head = ["# Issue 13: does more clean training lift TSGrasp-4 over TSGrasp-1?", "",
+            "`scripts/clean_continue.sh`; the shipped clean TSGrasp-1 and TSGrasp-4 continued on clean depth for the "
+            "same wall time, side by side, with their last stage's recipe; `clean/` and `underwater/` are the `tsgrasp "
+            "evaluate` reports of the same test scenes of unseen objects with clean depth and through the "
+            "underwater-stereo sensor model (physics top-1 in MuJoCo where it was run).", ""]
+    table_main(head, rows, plot, "clean-continued.png", "directory with clean/ and underwater/")
+
+
+if __name__ == "__main__":
+    main()
