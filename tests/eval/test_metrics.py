@@ -6,7 +6,9 @@ from tsgrasp.eval.metrics import (
     average_precision_from_curve,
     coverage_counts,
     coverage_upper_bound,
+    matched_ap,
     pr_counts,
+    precision_at_rate,
     precision_recall,
     thresholds,
 )
@@ -16,7 +18,7 @@ def test_pr_counts_by_hand():
     conf = np.array([0.9, 0.8, 0.3, 0.1])
     label = np.array([1, 0, 1, 0], bool)
     c = pr_counts(conf, label, np.array([0.0, 0.5, 0.85, 0.95]))
-    np.testing.assert_array_equal(c, [[4, 2, 2], [2, 1, 2], [1, 1, 2], [0, 0, 2]])
+    np.testing.assert_array_equal(c, [[4, 2, 2, 4], [2, 1, 2, 4], [1, 1, 2, 4], [0, 0, 2, 4]])
     p, r = precision_recall(c)
     np.testing.assert_allclose(p[:3], [0.5, 0.5, 1.0])
     np.testing.assert_allclose(r, [1.0, 0.5, 0.5, 0.0])
@@ -98,3 +100,47 @@ def test_bootstrap_ap_lost_is_paired_across_sensors_and_orders_real_losses():
         bootstrap_ap_lost(clean, {"robust": clean["robust"][:50]})
     with pytest.raises(ValueError, match="no method in both"):
         bootstrap_ap_lost(clean, {"other": clean["robust"]})
+
+
+def scored(rng, n: int, rate: float, quality: float, ths: np.ndarray) -> np.ndarray:
+    """``pr_counts`` of ``n`` points with positives at ``rate`` and confidence ``quality * label + noise``."""
+    label = rng.random(n) < rate
+    conf = 1 / (1 + np.exp(-(quality * label + rng.normal(size=n))))
+    return pr_counts(conf, label, ths)
+
+
+def test_matched_ap_removes_the_base_rate_but_keeps_the_ranking():
+    rng = np.random.default_rng(4)
+    ths = thresholds(400)
+    # one ranking quality, two shares of positives: plain AP differs, AP at one rate does not
+    dense, rich = scored(rng, 400_000, 0.02, 2.0, ths), scored(rng, 400_000, 0.04, 2.0, ths)
+    ap_dense, ap_rich = (average_precision_from_curve(*precision_recall(c)) for c in (dense, rich))
+    assert ap_rich > 1.3 * ap_dense
+    assert abs(matched_ap(rich, 0.02) / matched_ap(dense, 0.02) - 1) < 0.05
+    assert abs(matched_ap(dense, 0.02) - ap_dense) < 0.01  # its own rate: nothing changes
+    # a better ranking stays better at any reference rate
+    better = scored(rng, 400_000, 0.04, 3.0, ths)
+    assert matched_ap(better, 0.02) > 1.2 * matched_ap(rich, 0.02)
+    # a constant predictor's precision is the base rate; rescaled, it is the reference rate
+    np.testing.assert_allclose(precision_at_rate(np.array([0.04, 0.0, np.nan]), 0.04, 0.02)[:2], [0.02, 0.0])
+    assert np.isnan(precision_at_rate(np.array([np.nan]), 0.04, 0.02)[0])
+    with pytest.raises(ValueError, match="points column"):
+        matched_ap(dense[:, :3], 0.02)
+
+
+def test_bootstrap_gives_matched_intervals_only_with_a_reference():
+    from tsgrasp.eval.metrics import bootstrap_ap
+
+    rng = np.random.default_rng(5)
+    ths = thresholds(200)
+    dense = np.stack([scored(rng, 2000, 0.02, 2.0, ths) for _ in range(40)])
+    rich = np.stack([scored(rng, 2000, 0.06, 2.0, ths) for _ in range(40)])
+    plain = bootstrap_ap({"dense": dense, "rich": rich}, n_boot=200, seed=0)
+    assert "matched_ratio_ci95" not in plain
+    res = bootstrap_ap({"dense": dense, "rich": rich}, n_boot=200, seed=0, reference_rate=0.02)
+    assert res["ratio_ci95"] == plain["ratio_ci95"]
+    assert plain["ratio_ci95"]["rich/dense"][0] > 1.2  # plain AP: the richer points look better
+    lo, hi = res["matched_ratio_ci95"]["rich/dense"]
+    assert lo < 1.0 < hi  # at one rate the same ranking is no different
+    lo, hi = res["matched_ap_ci95"]["dense"]
+    assert lo < matched_ap(dense.sum(0), 0.02) < hi

@@ -65,6 +65,15 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
     for name, counts in results["frame_counts"].items():
         np.testing.assert_array_equal(saved[name], counts)
     assert "tsgrasp-4 / tsgrasp-1 |" in text and f"{results['test_objects']} distinct objects" in text
+    # AP at one positive rate: the dense methods are scored at the test set's points, so nothing changes for
+    # them; CGN at its own points, whose share of positives differs, gets its own row and rescaled AP
+    ref = results["positive_rate"]
+    for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet (nn-spread)"):
+        m = results["methods"][name]
+        assert m["positive_rate"] == ref and abs(m["ap_matched"] - m["ap"]) < 1e-9
+    cgn = results["methods"]["contact-graspnet"]
+    assert ("## AP at one positive rate" in text) == (abs(cgn["positive_rate"] - ref) > 1e-3 * ref)
+    assert set(results["ap_bootstrap"]["matched_ap_ci95"]) == set(results["methods"])
     # physics columns for every method, none for the spread entry
     for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet"):
         ph = results["methods"][name]["physics"]
@@ -141,3 +150,19 @@ def test_a_generated_test_set_draws_from_a_large_library_and_builds_only_its_tes
     assert built and all(split_of(oid) == "test" for oid in built) and len(built) < 20
     with pytest.raises(ValueError, match="test_library_objects must be >= 1, got 0"):
         EvaluateConfig(test_library_objects=0)
+
+
+def test_matched_section_appears_only_when_a_method_sees_another_share_of_positives():
+    from tsgrasp.eval.report import matched_section
+
+    def results(cgn_rate: float) -> dict:
+        methods = {"tsgrasp-4": {"ap": 0.55, "ap_matched": 0.55, "positive_rate": 0.02},
+                   "contact-graspnet": {"ap": 0.64, "ap_matched": 0.59, "positive_rate": cgn_rate}}
+        boot = {"matched_ap_ci95": {"tsgrasp-4": [0.53, 0.57], "contact-graspnet": [0.56, 0.62]},
+                "matched_ratio_ci95": {"tsgrasp-4/contact-graspnet": [0.90, 0.97]}}
+        return {"positive_rate": 0.02, "methods": methods, "ap_bootstrap": boot}
+
+    text = "\n".join(matched_section(results(0.0265)))
+    assert "| contact-graspnet | 0.0265 | 0.6400 | 0.5900 | 0.560–0.620 |" in text
+    assert "| tsgrasp-4 / contact-graspnet | 0.932 | 0.900–0.970 |" in text
+    assert matched_section(results(0.02)) == []

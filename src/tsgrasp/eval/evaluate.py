@@ -298,7 +298,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     n = min(cfg.scenes, len(ds))
     ths = thresholds(cfg.n_thresholds)
     names = [m.name for m in methods] + [spread_name(m.name) for m in methods if not m.dense]
-    stats = {k: MethodStats(np.zeros((len(ths), 3), np.int64), np.zeros((len(ths), 2), np.int64)) for k in names}
+    stats = {k: MethodStats(np.zeros((len(ths), 4), np.int64), np.zeros((len(ths), 2), np.int64)) for k in names}
     scene_objects = SceneObjects(ds.root, cfg.physics.parts) if cfg.physics.enabled else None
     jobs, owners = [], []
     bound = np.zeros(2, np.int64)
@@ -384,7 +384,7 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
 
 def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray, cfg: EvaluateConfig,
               n: int, n_points: int, n_pos: int) -> dict:
-    from .metrics import average_precision_from_curve, bootstrap_ap, precision_recall
+    from .metrics import average_precision_from_curve, bootstrap_ap, matched_ap, precision_recall
 
     out = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "frames": n,
            "scored_points": n_points, "positive_rate": n_pos / max(n_points, 1),
@@ -395,6 +395,8 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
         t = np.array(s.times[cfg.warmup :] if len(s.times) > cfg.warmup else s.times)
         out["methods"][name] = {
             "ap": average_precision_from_curve(precision, recall),
+            "positive_rate": float(s.pr[0, 2] / max(s.pr[0, 3], 1)),
+            "ap_matched": matched_ap(s.pr, out["positive_rate"]),
             "precision": precision.tolist(), "recall": recall.tolist(), "coverage": coverage.tolist(),
             "time_mean_s": float(t.mean()), "time_std_s": float(t.std()), "time_n": len(t),
             "ece": expected_calibration_error(s.calib), "reliability": s.calib.tolist(),
@@ -406,5 +408,5 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
     # kept as arrays (write_report saves them as frame_counts.npz): a later comparison of two runs on the
     # same frames (a clean and a noisy sensor) resamples both with one draw
     out["frame_counts"] = {k: np.stack(s.frame_pr) for k, s in stats.items() if s.frame_pr}
-    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed)
+    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed, reference_rate=out["positive_rate"])
     return out

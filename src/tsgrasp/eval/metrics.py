@@ -25,7 +25,8 @@ def labels_at(points: np.ndarray, gt_contacts: np.ndarray, radius: float = 0.005
 
 
 def pr_counts(conf: np.ndarray, label: np.ndarray, ths: np.ndarray) -> np.ndarray:
-    """Counts ``(len(ths), 3)``: predicted positives, correct positives, actual positives, for ``conf > th``.
+    """Counts ``(len(ths), 4)``: predicted positives, correct positives, actual positives and points scored, for
+    ``conf > th`` (the last two do not depend on ``th``; the points let :func:`matched_ap` know the base rate).
 
     Computed by sorting once, so 1 000 thresholds cost one ``searchsorted``.
     """
@@ -38,7 +39,7 @@ def pr_counts(conf: np.ndarray, label: np.ndarray, ths: np.ndarray) -> np.ndarra
     correct_suffix = np.concatenate([np.cumsum(l_sorted[::-1])[::-1], [0]])
     n_pred = len(conf) - first
     n_correct = correct_suffix[first]
-    return np.stack([n_pred, n_correct, np.full_like(n_pred, label.sum())], axis=1)
+    return np.stack([n_pred, n_correct, np.full_like(n_pred, label.sum()), np.full_like(n_pred, len(conf))], axis=1)
 
 
 def precision_recall(counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -71,6 +72,32 @@ def average_precision_from_curve(precision: np.ndarray, recall: np.ndarray) -> f
         return float("nan")
     r = np.concatenate([[0.0], r])
     return float(np.sum(np.diff(r) * p))
+
+
+def precision_at_rate(precision: np.ndarray, own_rate: float, reference_rate: float) -> np.ndarray:
+    """Precision at the same recall and false-positive rate had the scored points held positives at
+    ``reference_rate`` instead of ``own_rate`` (the "calibrated precision" of Siblini et al., 2020): the odds of
+    a positive among the predictions scale with the odds of the base rate. NaN (no prediction) stays NaN."""
+    odds = (reference_rate / (1 - reference_rate)) / (own_rate / (1 - own_rate))
+    p = np.asarray(precision, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(p > 0, 1.0 / (1.0 + (1.0 / p - 1.0) / odds), p)
+
+
+def matched_ap(counts: np.ndarray, reference_rate: float) -> float:
+    """AP of summed ``pr_counts`` ``(T, 4)`` with precision rescaled to ``reference_rate`` positives
+    (:func:`precision_at_rate`). Methods scored at different points (Contact-GraspNet at its own ~1 k, the dense
+    ones at every point) see different shares of positives, and AP grows with that share even for the same
+    ranking quality; at one reference rate their APs compare rankings only."""
+    counts = np.asarray(counts)
+    if counts.ndim != 2 or counts.shape[1] < 4:
+        raise ValueError(f"matched_ap needs pr_counts with a points column, shape (T, 4); got {counts.shape} "
+                         "(counts written before that column existed: re-run the evaluation)")
+    if counts[0, 3] == 0 or counts[0, 2] == 0:
+        return float("nan")
+    precision, recall = precision_recall(counts)
+    own = counts[0, 2] / counts[0, 3]
+    return average_precision_from_curve(precision_at_rate(precision, own, reference_rate), recall)
 
 
 def coverage_counts(points: np.ndarray, conf: np.ndarray, gt_contacts: np.ndarray, ths: np.ndarray,
@@ -132,14 +159,23 @@ def resampled_ap(counts: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.array([average_precision_from_curve(*precision_recall(c)) for c in summed])
 
 
+def resampled_matched_ap(counts: np.ndarray, weights: np.ndarray, reference_rate: float) -> np.ndarray:
+    """``(B,)``: :func:`matched_ap` of each resample ``weights`` ``(B, F)`` of per-frame ``pr_counts`` ``(F, T, 4)``."""
+    summed = np.einsum("bf,ftk->btk", weights, counts.astype(np.float64))
+    return np.array([matched_ap(c, reference_rate) for c in summed])
+
+
 def interval(x: np.ndarray) -> list[float]:
     """The 95 % percentile interval of the finite samples ``x``."""
     x = x[np.isfinite(x)]
     return [float(v) for v in np.percentile(x, [2.5, 97.5])] if len(x) else [float("nan")] * 2
 
 
-def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0) -> dict:
-    """95 % intervals of every method's AP and of every pair's AP ratio, by resampling test frames.
+def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0,
+                 reference_rate: float | None = None) -> dict:
+    """95 % intervals of every method's AP and of every pair's AP ratio, by resampling test frames; with a
+    ``reference_rate`` (and counts with a points column) also of :func:`matched_ap` and its ratios
+    (``matched_ap_ci95``, ``matched_ratio_ci95``; the reference stays fixed across resamples).
 
     ``frame_counts[name]`` is ``(F, T, 3)``: one frame's ``pr_counts`` per row, the same frames for every
     method. Each resample draws F frames with replacement once for all methods (paired), so a ratio's
@@ -152,10 +188,19 @@ def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: 
         return {"n_boot": 0, "frames": 0, "ap_ci95": {}, "ratio_ci95": {}}
     weights = frame_weights(n_frames, n_boot, seed)
     aps = {name: resampled_ap(frame_counts[name], weights) for name in names}
+    out = {"n_boot": n_boot, "frames": n_frames, **ratio_intervals(aps, "ap_ci95", "ratio_ci95")}
+    if reference_rate is not None and all(c.shape[-1] >= 4 for c in frame_counts.values()):
+        matched = {name: resampled_matched_ap(frame_counts[name], weights, reference_rate) for name in names}
+        out.update(ratio_intervals(matched, "matched_ap_ci95", "matched_ratio_ci95"))
+    return out
+
+
+def ratio_intervals(aps: dict[str, np.ndarray], single: str, ratio: str) -> dict:
+    """``{single: {name: interval}, ratio: {"a/b": interval}}`` of resampled APs ``aps[name]`` ``(B,)``."""
+    names = list(aps)
     with np.errstate(invalid="ignore", divide="ignore"):
         ratios = {f"{a}/{b}": interval(aps[a] / aps[b]) for a in names for b in names if a != b}
-    return {"n_boot": n_boot, "frames": n_frames, "ap_ci95": {n: interval(aps[n]) for n in names},
-            "ratio_ci95": ratios}
+    return {single: {n: interval(aps[n]) for n in names}, ratio: ratios}
 
 
 def bootstrap_ap_lost(clean: dict[str, np.ndarray], noisy: dict[str, np.ndarray], n_boot: int = 1000,

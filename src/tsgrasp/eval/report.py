@@ -188,6 +188,7 @@ def write_report(results: dict, out: Path) -> Path:
         time_cell = timing(r["time_mean_s"], r["time_std_s"], r["time_n"])
         lines.append(f"| {r['method']} | {scores} | {time_cell} | {cons} |")
     lines += ratio_section(results)
+    lines += matched_section(results)
     lines += [
         "",
         "Coverage upper bound from the visible points: "
@@ -254,12 +255,18 @@ def write_report(results: dict, out: Path) -> Path:
     return path
 
 
+def ratio_pairs(results: dict, key: str) -> list[tuple[str, str]]:
+    """Each method with every one listed after it (nn-spread entries left out) whose ratio ``key`` has an interval."""
+    ratios = results.get("ap_bootstrap", {}).get(key, {})
+    names = [n for n in results["methods"] if not n.endswith("(nn-spread)")]
+    return [(a, b) for i, a in enumerate(names) for b in names[i + 1 :] if f"{a}/{b}" in ratios]
+
+
 def ratio_section(results: dict) -> list[str]:
     """AP ratios of each method over those listed after it, with paired bootstrap intervals."""
     boot = results.get("ap_bootstrap", {})
     ratios = boot.get("ratio_ci95", {})
-    names = [n for n in results["methods"] if not n.endswith("(nn-spread)")]
-    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1 :] if f"{a}/{b}" in ratios]
+    pairs = ratio_pairs(results, "ratio_ci95")
     if not pairs:
         return []
     objects = results.get("test_objects")
@@ -271,6 +278,37 @@ def ratio_section(results: dict) -> list[str]:
         ap_a, ap_b = results["methods"][a]["ap"], results["methods"][b]["ap"]
         lo, hi = ratios[f"{a}/{b}"]
         lines.append(f"| {a} / {b} | {ap_a / ap_b:.3f} | {lo:.3f}–{hi:.3f} |")
+    return lines
+
+
+def matched_section(results: dict) -> list[str]:
+    """AP at the test set's positive rate, where some method was scored at points holding a different share."""
+    ref, methods = results["positive_rate"], results["methods"]
+    if not all("ap_matched" in m for m in methods.values()) or all(
+            abs(m["positive_rate"] - ref) <= 1e-3 * ref for m in methods.values()):
+        return []
+    boot = results.get("ap_bootstrap", {})
+    cis = boot.get("matched_ap_ci95", {})
+    lines = ["", "## AP at one positive rate", "",
+             "AP grows with the share of positives among the scored points, for the same ranking: a method scored "
+             "at its own points (Contact-GraspNet) is graded on a different share than the dense methods. Below, "
+             f"each method's precision rescaled to the test set's positive rate {ref:.4f} at the same recall and "
+             "false-positive rate (calibrated precision, Siblini et al. 2020), so the APs compare rankings only; "
+             "intervals from the same paired resamples as above.", "",
+             "| method | positive rate at its scored points | AP | AP at the test set's rate | 95 % interval |",
+             "|---|---|---|---|---|"]
+    for name, m in methods.items():
+        ci = cis.get(name)
+        ci_cell = f"{ci[0]:.3f}–{ci[1]:.3f}" if ci and all(np.isfinite(ci)) else "–"
+        lines.append(f"| {name} | {m['positive_rate']:.4f} | {m['ap']:.4f} | {m['ap_matched']:.4f} | {ci_cell} |")
+    ratios = boot.get("matched_ratio_ci95", {})
+    pairs = ratio_pairs(results, "matched_ratio_ci95")
+    if pairs:
+        lines += ["", "| ratio at the test set's rate | AP ratio | 95 % interval |", "|---|---|---|"]
+        for a, b in pairs:
+            lo, hi = ratios[f"{a}/{b}"]
+            lines.append(f"| {a} / {b} | {methods[a]['ap_matched'] / methods[b]['ap_matched']:.3f} | "
+                         f"{lo:.3f}–{hi:.3f} |")
     return lines
 
 
