@@ -10,12 +10,10 @@ Writes ``README.md`` and ``clean-continued.png`` (AP clean and underwater per mo
 
 from __future__ import annotations
 
-import json
-import re
 from pathlib import Path
 
 from ablation_table import table_main  # scripts/ is on sys.path when run as a script
-from from_inflated_table import pair_rows, plot_numbers
+from from_inflated_table import pair_rows, plot_numbers, report_tag
 
 
 def arms(tag: str) -> tuple[tuple, tuple]:
@@ -34,17 +32,8 @@ def arms(tag: str) -> tuple[tuple, tuple]:
     return models, pairs
 
 
-def report_tag(report: Path) -> str:
-    """The continued arms' tag (``clean5``, ...): the prefix of the report's ``*-tsgrasp-4`` method."""
-    names = json.loads((report / "metrics.json").read_text())["methods"]
-    tags = [m.group(1) for n in names if (m := re.fullmatch(r"(clean\d+)-tsgrasp-4", n))]
-    if len(tags) != 1:
-        raise SystemExit(f"{report}: expected one cleanN-tsgrasp-4 method, got {sorted(names)}")
-    return tags[0]
-
-
 def rows(reports: Path) -> tuple[list[str], dict]:
-    return pair_rows(reports, *arms(report_tag(reports / "clean")))
+    return pair_rows(reports, *arms(report_tag(reports / "clean", "clean")))
 
 
 def plot(numbers: dict, path: Path) -> None:

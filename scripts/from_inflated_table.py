@@ -36,12 +36,13 @@ def arms(tag: str) -> tuple[tuple, tuple]:
     return models, pairs
 
 
-def report_tag(report: Path) -> str:
-    """The arms' tag (``noisy2``, ``noisy3``, ...): the prefix of the report's ``*-tsgrasp-4`` method."""
+def report_tag(report: Path, kind: str = "noisy") -> str:
+    """The arms' tag (``noisy2``, ``noisy3``, ... for ``kind`` noisy): the prefix of the report's
+    ``{kind}N-tsgrasp-4`` method."""
     names = json.loads((report / "metrics.json").read_text())["methods"]
-    tags = [m.group(1) for n in names if (m := re.fullmatch(r"(noisy\d+)-tsgrasp-4", n))]
+    tags = [m.group(1) for n in names if (m := re.fullmatch(rf"({kind}\d+)-tsgrasp-4", n))]
     if len(tags) != 1:
-        raise SystemExit(f"{report}: expected one noisyN-tsgrasp-4 method, got {sorted(names)}")
+        raise SystemExit(f"{report}: expected one {kind}N-tsgrasp-4 method, got {sorted(names)}")
     return tags[0]
 
 
