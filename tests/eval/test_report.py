@@ -166,3 +166,8 @@ def test_matched_section_appears_only_when_a_method_sees_another_share_of_positi
     assert "| contact-graspnet | 0.0265 | 0.6400 | 0.5900 | 0.560–0.620 |" in text
     assert "| tsgrasp-4 / contact-graspnet | 0.932 | 0.900–0.970 |" in text
     assert matched_section(results(0.02)) == []
+    empty = results(0.0)  # no positive among its scored points: the report says so instead of printing nan
+    empty["methods"]["contact-graspnet"].update(ap=float("nan"), ap_matched=float("nan"))
+    empty["ap_bootstrap"]["matched_ratio_ci95"]["tsgrasp-4/contact-graspnet"] = [float("nan")] * 2
+    text = "\n".join(matched_section(empty))
+    assert "nan" not in text and "n/a (no positives at its scored points)" in text

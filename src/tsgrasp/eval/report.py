@@ -181,8 +181,7 @@ def write_report(results: dict, out: Path) -> Path:
     for r in rows:
         cons = " | ".join(number(r[k], 4, why_undefined(results, "consistency")) if k in r else "–"
                           for k in ("consistency_rmse", "consistency_rmse_shared"))
-        ci = boot.get("ap_ci95", {}).get(r["method"])
-        ci_cell = f"{ci[0]:.3f}–{ci[1]:.3f}" if ci and all(np.isfinite(ci)) else "–"
+        ci_cell = interval_cell(boot.get("ap_ci95", {}).get(r["method"]))
         scores = " | ".join([number(r["ap"], 4, why_undefined(results, "ap")), ci_cell] +
                             [number(r[k], 4, why_undefined(results, k)) for k in ("success_at_0.5", "coverage_at_0.5")])
         time_cell = timing(r["time_mean_s"], r["time_std_s"], r["time_n"])
@@ -255,6 +254,11 @@ def write_report(results: dict, out: Path) -> Path:
     return path
 
 
+def interval_cell(ci: list[float] | None) -> str:
+    """``lo–hi`` of a bootstrap interval, or ``–`` where there is none or it is not finite."""
+    return f"{ci[0]:.3f}–{ci[1]:.3f}" if ci and all(np.isfinite(ci)) else "–"
+
+
 def ratio_pairs(results: dict, key: str) -> list[tuple[str, str]]:
     """Each method with every one listed after it (nn-spread entries left out) whose ratio ``key`` has an interval."""
     ratios = results.get("ap_bootstrap", {}).get(key, {})
@@ -276,8 +280,7 @@ def ratio_section(results: dict) -> list[str]:
              "| ratio | AP ratio | 95 % interval |", "|---|---|---|"]
     for a, b in pairs:
         ap_a, ap_b = results["methods"][a]["ap"], results["methods"][b]["ap"]
-        lo, hi = ratios[f"{a}/{b}"]
-        lines.append(f"| {a} / {b} | {ap_a / ap_b:.3f} | {lo:.3f}–{hi:.3f} |")
+        lines.append(f"| {a} / {b} | {ap_a / ap_b:.3f} | {interval_cell(ratios[f'{a}/{b}'])} |")
     return lines
 
 
@@ -298,17 +301,16 @@ def matched_section(results: dict) -> list[str]:
              "| method | positive rate at its scored points | AP | AP at the test set's rate | 95 % interval |",
              "|---|---|---|---|---|"]
     for name, m in methods.items():
-        ci = cis.get(name)
-        ci_cell = f"{ci[0]:.3f}–{ci[1]:.3f}" if ci and all(np.isfinite(ci)) else "–"
-        lines.append(f"| {name} | {m['positive_rate']:.4f} | {m['ap']:.4f} | {m['ap_matched']:.4f} | {ci_cell} |")
+        aps = " | ".join(number(m[k], 4, "no positives at its scored points") for k in ("ap", "ap_matched"))
+        lines.append(f"| {name} | {m['positive_rate']:.4f} | {aps} | {interval_cell(cis.get(name))} |")
     ratios = boot.get("matched_ratio_ci95", {})
     pairs = ratio_pairs(results, "matched_ratio_ci95")
     if pairs:
         lines += ["", "| ratio at the test set's rate | AP ratio | 95 % interval |", "|---|---|---|"]
         for a, b in pairs:
-            lo, hi = ratios[f"{a}/{b}"]
-            lines.append(f"| {a} / {b} | {methods[a]['ap_matched'] / methods[b]['ap_matched']:.3f} | "
-                         f"{lo:.3f}–{hi:.3f} |")
+            ap_a, ap_b = methods[a]["ap_matched"], methods[b]["ap_matched"]
+            ratio = number(ap_a / ap_b if ap_b else float("nan"), 3, "an AP is undefined or zero")
+            lines.append(f"| {a} / {b} | {ratio} | {interval_cell(ratios[f'{a}/{b}'])} |")
     return lines
 
 
