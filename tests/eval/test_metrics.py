@@ -137,10 +137,13 @@ def test_bootstrap_gives_matched_intervals_only_with_a_reference():
     rich = np.stack([scored(rng, 2000, 0.06, 2.0, ths) for _ in range(40)])
     plain = bootstrap_ap({"dense": dense, "rich": rich}, n_boot=200, seed=0)
     assert "matched_ratio_ci95" not in plain
-    res = bootstrap_ap({"dense": dense, "rich": rich}, n_boot=200, seed=0, reference_rate=0.02)
+    res = bootstrap_ap({"dense": dense, "rich": rich}, n_boot=200, seed=0, reference="dense")
     assert res["ratio_ci95"] == plain["ratio_ci95"]
+    # at its own points the reference keeps its plain AP in every resample
+    np.testing.assert_allclose(res["matched_ap_ci95"]["dense"], res["ap_ci95"]["dense"], rtol=1e-9)
     assert plain["ratio_ci95"]["rich/dense"][0] > 1.2  # plain AP: the richer points look better
     lo, hi = res["matched_ratio_ci95"]["rich/dense"]
     assert lo < 1.0 < hi  # at one rate the same ranking is no different
-    lo, hi = res["matched_ap_ci95"]["dense"]
-    assert lo < matched_ap(dense.sum(0), 0.02) < hi
+    lo, hi = res["matched_ap_ci95"]["rich"]
+    summed = dense.sum(0)
+    assert lo < matched_ap(rich.sum(0), summed[0, 2] / summed[0, 3]) < hi

@@ -73,7 +73,9 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
         assert m["positive_rate"] == ref and abs(m["ap_matched"] - m["ap"]) < 1e-9
     cgn = results["methods"]["contact-graspnet"]
     assert ("## AP at one positive rate" in text) == (abs(cgn["positive_rate"] - ref) > 1e-3 * ref)
-    assert set(results["ap_bootstrap"]["matched_ap_ci95"]) == set(results["methods"])
+    boot = results["ap_bootstrap"]
+    assert set(boot["matched_ap_ci95"]) == set(results["methods"])
+    np.testing.assert_allclose(boot["matched_ap_ci95"]["tsgrasp-1"], boot["ap_ci95"]["tsgrasp-1"], rtol=1e-9)
     # physics columns for every method, none for the spread entry
     for name in ("tsgrasp-4", "tsgrasp-1", "contact-graspnet"):
         ph = results["methods"][name]["physics"]

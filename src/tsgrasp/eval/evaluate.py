@@ -408,5 +408,7 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
     # kept as arrays (write_report saves them as frame_counts.npz): a later comparison of two runs on the
     # same frames (a clean and a noisy sensor) resamples both with one draw
     out["frame_counts"] = {k: np.stack(s.frame_pr) for k, s in stats.items() if s.frame_pr}
-    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed, reference_rate=out["positive_rate"])
+    # the matched APs' reference: a method scored at every newest-frame point (the test set's positive rate)
+    dense = [k for k, s in stats.items() if s.frame_pr and s.pr[0, 3] == n_points]
+    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed, reference=dense[0] if dense else None)
     return out

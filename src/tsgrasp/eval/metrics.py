@@ -159,10 +159,12 @@ def resampled_ap(counts: np.ndarray, weights: np.ndarray) -> np.ndarray:
     return np.array([average_precision_from_curve(*precision_recall(c)) for c in summed])
 
 
-def resampled_matched_ap(counts: np.ndarray, weights: np.ndarray, reference_rate: float) -> np.ndarray:
-    """``(B,)``: :func:`matched_ap` of each resample ``weights`` ``(B, F)`` of per-frame ``pr_counts`` ``(F, T, 4)``."""
+def resampled_matched_ap(counts: np.ndarray, weights: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """``(B,)``: :func:`matched_ap` of each resample ``weights`` ``(B, F)`` of per-frame ``pr_counts`` ``(F, T, 4)``
+    at the positive rate of the same resample of the reference method's counts ``reference`` ``(F, T, 4)``."""
     summed = np.einsum("bf,ftk->btk", weights, counts.astype(np.float64))
-    return np.array([matched_ap(c, reference_rate) for c in summed])
+    ref = np.einsum("bf,fk->bk", weights, reference[:, 0, 2:4].astype(np.float64))
+    return np.array([matched_ap(c, pos / n) for c, (pos, n) in zip(summed, ref, strict=True)])
 
 
 def interval(x: np.ndarray) -> list[float]:
@@ -172,10 +174,11 @@ def interval(x: np.ndarray) -> list[float]:
 
 
 def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: int = 0,
-                 reference_rate: float | None = None) -> dict:
+                 reference: str | None = None) -> dict:
     """95 % intervals of every method's AP and of every pair's AP ratio, by resampling test frames; with a
-    ``reference_rate`` (and counts with a points column) also of :func:`matched_ap` and its ratios
-    (``matched_ap_ci95``, ``matched_ratio_ci95``; the reference stays fixed across resamples).
+    ``reference`` method (and counts with a points column) also of :func:`matched_ap` at the positive rate of
+    the reference's scored points, and of its ratios (``matched_ap_ci95``, ``matched_ratio_ci95``). The rate is
+    the resample's own, so a method scored at the reference's points keeps its plain AP in every resample.
 
     ``frame_counts[name]`` is ``(F, T, 3)``: one frame's ``pr_counts`` per row, the same frames for every
     method. Each resample draws F frames with replacement once for all methods (paired), so a ratio's
@@ -189,8 +192,9 @@ def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: 
     weights = frame_weights(n_frames, n_boot, seed)
     aps = {name: resampled_ap(frame_counts[name], weights) for name in names}
     out = {"n_boot": n_boot, "frames": n_frames, **ratio_intervals(aps, "ap_ci95", "ratio_ci95")}
-    if reference_rate is not None and all(c.shape[-1] >= 4 for c in frame_counts.values()):
-        matched = {name: resampled_matched_ap(frame_counts[name], weights, reference_rate) for name in names}
+    if reference is not None and all(c.shape[-1] >= 4 for c in frame_counts.values()):
+        ref = frame_counts[reference]
+        matched = {name: resampled_matched_ap(frame_counts[name], weights, ref) for name in names}
         out.update(ratio_intervals(matched, "matched_ap_ci95", "matched_ratio_ci95"))
     return out
 
