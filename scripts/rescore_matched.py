@@ -15,7 +15,7 @@ import argparse
 import json
 from pathlib import Path
 
-from tsgrasp.eval.metrics import bootstrap_ap
+from tsgrasp.eval.metrics import bootstrap_ap, reference_method
 from tsgrasp.eval.report import read_frame_counts, write_report
 
 
@@ -25,9 +25,8 @@ def rescore(report: Path) -> None:
     counts = read_frame_counts(report)
     if any(c.shape[-1] < 4 for c in counts.values()):
         raise SystemExit(f"{report}: frame_counts.npz has no points column; re-run the evaluation")
-    dense = [k for k, c in counts.items() if c[:, 0, 3].sum() == results["scored_points"]]
     results["frame_counts"] = counts
-    reference = dense[0] if dense else None
+    reference = reference_method(counts, results["scored_points"])
     results["ap_bootstrap"] = bootstrap_ap(counts, seed=results["config"]["seed"], reference=reference)
     print(f"rewrote {write_report(results, report)} (reference {reference})")
 

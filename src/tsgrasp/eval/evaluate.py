@@ -384,7 +384,7 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
 
 def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray, cfg: EvaluateConfig,
               n: int, n_points: int, n_pos: int) -> dict:
-    from .metrics import average_precision_from_curve, bootstrap_ap, matched_ap, precision_recall
+    from .metrics import average_precision_from_curve, bootstrap_ap, matched_ap, precision_recall, reference_method
 
     out = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "frames": n,
            "scored_points": n_points, "positive_rate": n_pos / max(n_points, 1),
@@ -408,7 +408,6 @@ def summarize(stats: dict[str, MethodStats], ths: np.ndarray, bound: np.ndarray,
     # kept as arrays (write_report saves them as frame_counts.npz): a later comparison of two runs on the
     # same frames (a clean and a noisy sensor) resamples both with one draw
     out["frame_counts"] = {k: np.stack(s.frame_pr) for k, s in stats.items() if s.frame_pr}
-    # the matched APs' reference: a method scored at every newest-frame point (the test set's positive rate)
-    dense = [k for k, s in stats.items() if s.frame_pr and s.pr[0, 3] == n_points]
-    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed, reference=dense[0] if dense else None)
+    out["ap_bootstrap"] = bootstrap_ap(out["frame_counts"], seed=cfg.seed,
+                                       reference=reference_method(out["frame_counts"], n_points))
     return out

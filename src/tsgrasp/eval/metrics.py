@@ -180,7 +180,8 @@ def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: 
     the reference's scored points, and of its ratios (``matched_ap_ci95``, ``matched_ratio_ci95``). The rate is
     the resample's own, so a method scored at the reference's points keeps its plain AP in every resample.
 
-    ``frame_counts[name]`` is ``(F, T, 3)``: one frame's ``pr_counts`` per row, the same frames for every
+    ``frame_counts[name]`` is ``(F, T, 4)`` (``(F, T, 3)`` in reports older than the points column, which
+    give no matched intervals): one frame's ``pr_counts`` per row, the same frames for every
     method. Each resample draws F frames with replacement once for all methods (paired), so a ratio's
     interval reflects how the methods differ on the same scenes, not each one's own spread. Frames, not
     objects, are resampled: a test set that repeats a few objects gets intervals that are too narrow.
@@ -197,6 +198,13 @@ def bootstrap_ap(frame_counts: dict[str, np.ndarray], n_boot: int = 1000, seed: 
         matched = {name: resampled_matched_ap(frame_counts[name], weights, ref) for name in names}
         out.update(ratio_intervals(matched, "matched_ap_ci95", "matched_ratio_ci95"))
     return out
+
+
+def reference_method(frame_counts: dict[str, np.ndarray], n_points: int) -> str | None:
+    """The first method scored at all ``n_points`` test points (a dense one), whose share of positives is the
+    test set's: the reference of :func:`bootstrap_ap`'s matched APs; None without one or without a points column."""
+    dense = [k for k, c in frame_counts.items() if c.shape[-1] >= 4 and c[:, 0, 3].sum() == n_points]
+    return dense[0] if dense else None
 
 
 def ratio_intervals(aps: dict[str, np.ndarray], single: str, ratio: str) -> dict:
