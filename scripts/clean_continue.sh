@@ -7,12 +7,15 @@
 # thread each, side by side, 2 000-scene big-library training set), fixed before any test evaluation.
 # Then every model is evaluated once per set and sensor, beside the shipped pair and Contact-GraspNet so each
 # ratio gets a paired interval: the 147-object set with the physics judge, the deciding 400-scene set AP only.
+# ARMS (preset:shipped-name pairs) picks which shipped models continue: clean6 continued Contact-GraspNet alone
+# for the same 85 minutes, so that all three shipped models have the same training budget (issue 13, item 7).
 # A rerun resumes each run (and gives it MINUTES more).
-#   bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG]
+#   bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
 minutes=${2:-85}
 tag=${3:-clean5}
+arms=${4:-tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-cpu:tsgrasp-4}
 init=runs/$tag-init
 mkdir -p "$init"
 # the shipped weights as committed, so editing src/tsgrasp/weights later cannot change what a rerun starts from
@@ -24,24 +27,26 @@ done
 export OMP_NUM_THREADS=1
 common=(--data "$root/big-train" --checkpoint-every 100 --val-examples 32 --lr 0.0001 --warmup-steps 50
         --num-workers 0 --max-minutes "$minutes" --init-weights-dir "$init")
-for arm in tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-cpu:tsgrasp-4; do
+exports=() continued=""
+for arm in $arms; do
     preset=${arm%:*} from=${arm#*:}
     run=runs/$tag-$preset
     flags=("${common[@]}" --preset "$preset" --init-from "$from" --out "$run")
     [ -d "$run/checkpoints" ] && flags+=(--resume)
     tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+    exports+=(--run "$tag-$from=$run")
+    continued+=,$tag-$from
 done
 wait
 weights=runs/$tag-weights
 mkdir -p "$weights"
 python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
-    --made-by '`scripts/clean_continue.sh` makes both' \
-    --run "$tag-tsgrasp-4=runs/$tag-tsgrasp-4-cpu" --run "$tag-tsgrasp-1=runs/$tag-tsgrasp-1-cpu"
+    --made-by '`scripts/clean_continue.sh` makes it' "${exports[@]}"
 for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
     for ext in json safetensors md; do cp "$init/$m.$ext" "$weights/shipped-$m.$ext"; done
 done
 export OMP_NUM_THREADS=2
-methods=shipped-tsgrasp-1,shipped-tsgrasp-4,shipped-contact-graspnet,$tag-tsgrasp-1,$tag-tsgrasp-4
+methods=shipped-tsgrasp-1,shipped-tsgrasp-4,shipped-contact-graspnet$continued
 out=reports/clean-continued/$tag
 many=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights"
       --methods "$methods")
