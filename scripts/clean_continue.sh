@@ -9,8 +9,10 @@
 # ratio gets a paired interval: the 147-object set with the physics judge, the deciding 400-scene set AP only.
 # ARMS (preset:shipped-name pairs) picks which shipped models continue: clean6 continued Contact-GraspNet alone
 # for the same 85 minutes, so that all three shipped models have the same training budget (issue 13, item 7).
-# A rerun resumes each run (and gives it MINUTES more).
-#   bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
+# A rerun resumes each run (and gives it MINUTES more); TRAIN=0 skips training and only exports and evaluates.
+# LARGE_PHYSICS=1 adds the physics judge (top-1) to the deciding set's clean evaluation (clean6 did; cache the
+# objects' convex parts first with scripts/decompose_objects.py, ~1 h of CoACD for its 286 objects).
+#   [TRAIN=0] [LARGE_PHYSICS=1] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
 minutes=${2:-85}
@@ -33,7 +35,7 @@ for arm in $arms; do
     run=runs/$tag-$preset
     flags=("${common[@]}" --preset "$preset" --init-from "$from" --out "$run")
     [ -d "$run/checkpoints" ] && flags+=(--resume)
-    tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+    [ "${TRAIN:-1}" = 0 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
     exports+=(--run "$tag-$from=$run")
     continued+=,$tag-$from
 done
@@ -50,9 +52,10 @@ methods=shipped-tsgrasp-1,shipped-tsgrasp-4,shipped-contact-graspnet$continued
 out=reports/clean-continued/$tag
 many=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights"
       --methods "$methods")
-large=(--data "$root/large-test" --scenes 400 --consistency.no-enabled --physics.no-enabled --weights-dir "$weights"
-       --methods "$methods")
+judge=(--physics.no-enabled)
+[ "${LARGE_PHYSICS:-0}" = 1 ] && judge=(--physics.top-k 1)
+large=(--data "$root/large-test" --scenes 400 --consistency.no-enabled --weights-dir "$weights" --methods "$methods")
 tsgrasp evaluate "${many[@]}" --out "$out/many/clean"
-tsgrasp evaluate "${large[@]}" --out "$out/large/clean"
+tsgrasp evaluate "${large[@]}" "${judge[@]}" --out "$out/large/clean"
 tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/many/underwater"
-tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/large/underwater"
+tsgrasp evaluate "${large[@]}" --physics.no-enabled --sensor underwater-stereo --out "$out/large/underwater"
