@@ -36,18 +36,27 @@ def arms(tag: str) -> tuple[tuple, tuple]:
     return models, pairs
 
 
-def report_tag(report: Path, kind: str = "noisy") -> str:
+def report_tag(report: Path, kind: str = "noisy", model: str = "tsgrasp-4") -> str | None:
     """The arms' tag (``noisy2``, ``noisy3``, ... for ``kind`` noisy): the prefix of the report's
-    ``{kind}N-tsgrasp-4`` method."""
+    ``{kind}N-{model}`` method; None if it has none (more than one is an error)."""
     names = json.loads((report / "metrics.json").read_text())["methods"]
-    tags = [m.group(1) for n in names if (m := re.fullmatch(rf"({kind}\d+)-tsgrasp-4", n))]
-    if len(tags) != 1:
-        raise SystemExit(f"{report}: expected one {kind}N-tsgrasp-4 method, got {sorted(names)}")
-    return tags[0]
+    tags = [m.group(1) for n in names if (m := re.fullmatch(rf"({kind}\d+)-{model}", n))]
+    if len(tags) > 1:
+        raise SystemExit(f"{report}: expected one {kind}N-{model} method, got {sorted(names)}")
+    return tags[0] if tags else None
+
+
+def arms_tag(report: Path, kind: str = "noisy") -> str:
+    """:func:`report_tag` of a report that must have the arms."""
+    tag = report_tag(report, kind)
+    if tag is None:
+        names = json.loads((report / "metrics.json").read_text())["methods"]
+        raise SystemExit(f"{report}: expected a {kind}N-tsgrasp-4 method, got {sorted(names)}")
+    return tag
 
 
 def rows(reports: Path) -> tuple[list[str], dict]:
-    return pair_rows(reports, *arms(report_tag(reports / "clean")))
+    return pair_rows(reports, *arms(arms_tag(reports / "clean")))
 
 
 def pair_rows(reports: Path, MODELS: tuple, PAIRS: tuple) -> tuple[list[str], dict]:
