@@ -11,6 +11,7 @@ filling) are warm-up. Sections:
 2. A busy machine: the detector's defaults (``threads="auto"``, ``precision="auto"``) idle, then with one
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
+   The idle one-thread median gives each model's floor for busy / idle when it falls back to one thread.
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
 4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open): what it adds per push
    and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps checked).
@@ -156,6 +157,9 @@ def busy_section(models, rec, args) -> None:
             t, _, det = stream(model, rec, DetectorConfig(max_points_per_frame=args.points))
         rows[name] = {"idle": stats(t), "idle_threads": det.threads.chosen, "idle_others": o.cores,
                       "dtype": str(det.dtype).replace("torch.", "")}
+        t, _, _ = stream(model, rec, DetectorConfig(max_points_per_frame=args.points, threads=1),
+                         frames=min(n, args.busy_frames))
+        rows[name]["idle_one"] = stats(t)
     proc = competitor()
     try:
         time.sleep(0.5)  # let it reach the scheduler's steady state
@@ -171,12 +175,19 @@ def busy_section(models, rec, args) -> None:
         proc.kill()
         proc.wait()
     print("| model | precision | idle: median / p95 ms (threads, others) | busy: median / p95 ms (threads, others) "
-          f"| busy / idle | busy, threads={args.threads}: median / p95 ms (others) |\n|---|---|---|---|---|---|")
+          f"| busy / idle | busy, threads={args.threads}: median / p95 ms (others) | idle, 1 thread: median ms "
+          "| 1-thread floor |\n|---|---|---|---|---|---|---|---|")
     for name, r in rows.items():
         ratio = r["busy"][0] / r["idle"][0]
         print(f"| {name} | {r['dtype']} | {cell(r['idle'], r['idle_threads'], r['idle_others'])} "
               f"| {cell(r['busy'], r['busy_threads'], r['busy_others'])} "
-              f"| {ratio:.2f} {'ok' if ratio <= 1.5 else 'MISSED'} | {cell(r['fixed'], None, r['fixed_others'])} |")
+              f"| {ratio:.2f} {'ok' if ratio <= 1.5 else 'MISSED'} | {cell(r['fixed'], None, r['fixed_others'])} "
+              f"| {1e3 * r['idle_one'][0]:.0f} | {r['idle_one'][0] / r['idle'][0]:.2f} |")
+    print(f"\n1-thread floor: idle 1-thread / idle default median, the busy / idle a push that falls back to one "
+          f"thread cannot beat. With one competing thread a fair scheduler gives {args.threads} threads "
+          f"{args.threads}/{args.threads + 1} of the machine, so a model whose floor is near 2 reaches about 1.5 at "
+          "best, and only if its work is shared out dynamically: statically split parallel regions wait for "
+          f"their preempted half (the threads={args.threads} column).")
 
 
 def handcheck_section(models, rec, args) -> None:
