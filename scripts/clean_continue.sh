@@ -11,7 +11,7 @@
 # for the same 85 minutes, so that all three shipped models have the same training budget (issue 13, item 7).
 # A rerun resumes each run (and gives it MINUTES more); TRAIN=0 skips training and only exports and evaluates.
 # LARGE_PHYSICS=1 adds the physics judge (top-1) to the deciding set's clean evaluation (clean6 did; cache the
-# objects' convex parts first with scripts/decompose_objects.py, ~1 h of CoACD for its 286 objects).
+# objects' convex parts first with scripts/decompose_objects.py, 18 min of CoACD for its 286 objects).
 #   [TRAIN=0] [LARGE_PHYSICS=1] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
