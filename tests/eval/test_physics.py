@@ -8,7 +8,7 @@ from tsgrasp.eval.clutter import ClutterConfig, on_table
 from tsgrasp.eval.consistency import ConsistencyConfig
 from tsgrasp.eval.evaluate import EvaluateConfig, command_for, load_methods, run_evaluation
 from tsgrasp.eval.metrics import calibration_counts, expected_calibration_error, labels_at, thresholds
-from tsgrasp.eval.physics import PhysicsEvalConfig, success_at_k
+from tsgrasp.eval.physics import PhysicsEvalConfig, paired_success_difference, success_at_k
 from tsgrasp.eval.report import at_threshold, write_clutter_report
 from tsgrasp.sim import TrialResult
 
@@ -40,6 +40,25 @@ def test_success_at_k_counts_missing_grasps_as_failures():
     assert r["success@1"] == pytest.approx(1 / 3)
     assert r["success@3"] == pytest.approx((2 / 3 + 0 + 0) / 3)
     assert r["trials"] == 4 and r["outcomes"] == {"held": 2, "missed": 2}
+    assert r["per_frame"] == [[1, 0, 1], [0], []]
+
+
+def test_paired_success_difference_cancels_what_the_frames_share():
+    ok, bad = TrialResult(True, "held", 0, 0.03), TrialResult(False, "missed", -1, 0.0)
+    rng = np.random.default_rng(0)
+    hard = rng.random(400) < 0.5  # frames where both fail
+    a = success_at_k([[bad] if h else [ok] for h in hard], (1,))
+    b_frames = [[bad] if h or i % 10 == 0 else [ok] for i, h in enumerate(hard)]  # b also fails 1 in 10 others
+    b = success_at_k(b_frames, (1,))
+    d, lo, hi = paired_success_difference(a, b)
+    assert d == pytest.approx(a["success@1"] - b["success@1"]) and 0 < lo <= d <= hi
+    # unpaired, a difference of ~0.05 at n = 400 would have an interval of about ±0.07, straddling zero
+    assert hi - lo < 0.06
+    assert paired_success_difference(a, a) == (0.0, 0.0, 0.0)
+    with pytest.raises(ValueError, match="same frames"):
+        paired_success_difference(a, success_at_k([[ok]], (1,)))
+    with pytest.raises(ValueError, match="per_frame"):
+        paired_success_difference({"success@1": 0.5}, a)
 
 
 def test_command_for_reproduces_non_default_fields(tmp_path):

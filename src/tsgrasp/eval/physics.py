@@ -66,7 +66,8 @@ def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.nda
 
 
 def success_at_k(frames: list[list[TrialResult]], top_k: tuple[int, ...]) -> dict:
-    """``success@k`` per k (missing grasps count as failures), trial count and outcome counts."""
+    """``success@k`` per k (missing grasps count as failures), trial count, outcome counts, and each frame's
+    successes in rank order (``per_frame``, 0/1), which pair two methods' trials frame by frame."""
     out: dict = {}
     for k in top_k:
         rates = [sum(r.success for r in res[:k]) / k for res in frames]
@@ -74,4 +75,26 @@ def success_at_k(frames: list[list[TrialResult]], top_k: tuple[int, ...]) -> dic
     out["frames"] = len(frames)
     out["trials"] = sum(len(r) for r in frames)
     out["outcomes"] = dict(sorted(Counter(r.outcome for res in frames for r in res).items()))
+    out["per_frame"] = [[int(r.success) for r in res] for res in frames]
     return out
+
+
+def frame_success(physics: dict, k: int) -> np.ndarray:
+    """Per-frame success@k ``(F,)`` from :func:`success_at_k`'s ``per_frame`` (missing grasps fail)."""
+    if "per_frame" not in physics:
+        raise ValueError("physics results without 'per_frame' successes (written before they were recorded)")
+    return np.array([sum(res[:k]) / k for res in physics["per_frame"]], dtype=np.float64)
+
+
+def paired_success_difference(a: dict, b: dict, k: int = 1, reps: int = 2000,
+                              seed: int = 0) -> tuple[float, float, float]:
+    """success@k of ``a`` minus ``b`` (two methods' :func:`success_at_k` on the same frames) and its paired
+    bootstrap 95 % interval over frames: the two methods' trials share a scene and a frame, so resampling
+    frames keeps what makes a scene hard for both out of the difference."""
+    x, y = frame_success(a, k), frame_success(b, k)
+    if x.shape != y.shape or not len(x):
+        raise ValueError(f"expected per-frame successes of the same frames, got {len(x)} and {len(y)} frames")
+    d = x - y
+    idx = np.random.default_rng(seed).integers(0, len(d), (reps, len(d)))
+    lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
+    return float(d.mean()), float(lo), float(hi)
