@@ -19,6 +19,7 @@ from ablation_table import method_numbers, table_main  # scripts/ is on sys.path
 from noisy_table import LOST_HEADER, lost_row, plot_clean_noisy, ratio_cell
 
 from tsgrasp.eval.metrics import bootstrap_ap_lost
+from tsgrasp.eval.physics import paired_success_difference
 from tsgrasp.eval.report import read_frame_counts
 
 
@@ -75,7 +76,26 @@ def pair_rows(reports: Path, MODELS: tuple, PAIRS: tuple) -> tuple[list[str], di
         point = lost["lost"][a] - lost["lost"][b]
         lines.append(f"| {label} | {100 * point:+.1f} ({100 * lo:+.1f} to {100 * hi:+.1f}) | "
                      f"{ratio_cell(clean, a, b)} | {ratio_cell(noisy, a, b)} |")
-    return lines, numbers
+    return lines + physics_pair_lines(clean, PAIRS), numbers
+
+
+def physics_pair_lines(report: Path, pairs) -> list[str]:
+    """A table of the physics success@1 difference of each pair ((first, second, label), ...) with its paired
+    bootstrap interval over the report's frames, for the pairs whose trials were recorded frame by frame."""
+    methods = json.loads((report / "metrics.json").read_text())["methods"]
+    rows, frames = [], 0
+    for a, b, label in pairs:
+        pa, pb = methods[a].get("physics", {}), methods[b].get("physics", {})
+        if "per_frame" in pa and "per_frame" in pb:
+            d, lo, hi = paired_success_difference(pa, pb)
+            frames = pa["frames"]
+            rows.append(f"| {label} | {pa['success@1']:.3f} | {pb['success@1']:.3f} | "
+                        f"{d:+.3f} ({lo:+.3f} to {hi:+.3f}) |")
+    if not rows:
+        return []
+    return ["", f"Physics success@1 of each pair (`{report.name}/`, {frames} trials each) and its difference, first "
+            "minus second, with a paired bootstrap 95 % interval over the frames both were tried on:", "",
+            "| pair | first | second | difference (95 %) |", "|---|---|---|---|", *rows]
 
 
 def plot(numbers: dict, path: Path) -> None:
