@@ -18,6 +18,7 @@ import numpy as np
 from ..sim import DecompositionConfig, SimConfig, SimObject, TrialJob, TrialResult
 from ..stream.selection import SelectionConfig
 from .methods import RANKING, Prediction
+from .metrics import frame_weights, interval
 
 
 @dataclass(frozen=True)
@@ -68,14 +69,12 @@ def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.nda
 def success_at_k(frames: list[list[TrialResult]], top_k: tuple[int, ...]) -> dict:
     """``success@k`` per k (missing grasps count as failures), trial count, outcome counts, and each frame's
     successes in rank order (``per_frame``, 0/1), which pair two methods' trials frame by frame."""
-    out: dict = {}
+    out: dict = {"per_frame": [[int(r.success) for r in res] for res in frames]}
     for k in top_k:
-        rates = [sum(r.success for r in res[:k]) / k for res in frames]
-        out[f"success@{k}"] = float(np.mean(rates)) if rates else None
+        out[f"success@{k}"] = float(frame_success(out, k).mean()) if frames else None
     out["frames"] = len(frames)
     out["trials"] = sum(len(r) for r in frames)
     out["outcomes"] = dict(sorted(Counter(r.outcome for res in frames for r in res).items()))
-    out["per_frame"] = [[int(r.success) for r in res] for res in frames]
     return out
 
 
@@ -86,15 +85,15 @@ def frame_success(physics: dict, k: int) -> np.ndarray:
     return np.array([sum(res[:k]) / k for res in physics["per_frame"]], dtype=np.float64)
 
 
-def paired_success_difference(a: dict, b: dict, k: int = 1, reps: int = 2000,
+def paired_success_difference(a: dict, b: dict, k: int = 1, n_boot: int = 1000,
                               seed: int = 0) -> tuple[float, float, float]:
     """success@k of ``a`` minus ``b`` (two methods' :func:`success_at_k` on the same frames) and its paired
-    bootstrap 95 % interval over frames: the two methods' trials share a scene and a frame, so resampling
-    frames keeps what makes a scene hard for both out of the difference."""
+    bootstrap 95 % interval over frames (the frame resampling of the AP intervals, ``metrics.frame_weights``):
+    the two methods' trials share a scene and a frame, so resampling frames keeps what makes a scene hard for
+    both out of the difference."""
     x, y = frame_success(a, k), frame_success(b, k)
     if x.shape != y.shape or not len(x):
         raise ValueError(f"expected per-frame successes of the same frames, got {len(x)} and {len(y)} frames")
     d = x - y
-    idx = np.random.default_rng(seed).integers(0, len(d), (reps, len(d)))
-    lo, hi = np.percentile(d[idx].mean(axis=1), [2.5, 97.5])
-    return float(d.mean()), float(lo), float(hi)
+    lo, hi = interval(frame_weights(len(d), n_boot, seed) @ d / len(d))
+    return float(d.mean()), lo, hi
