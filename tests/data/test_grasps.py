@@ -106,3 +106,23 @@ def test_gripper_collides_equals_a_box_by_box_check_of_every_grasp():
         want = [gripper.points_in_collision(t, w, cloud, margin).any() for t in T]
         np.testing.assert_array_equal(got, want)
         assert 0.05 < got.mean() < 0.95
+
+
+def test_gripper_collides_screening_a_large_cloud_is_exact():
+    """A cloud big enough to be screened on every 8th point: grasps that only a few points hit (which the
+    screen misses) must still be found by the full test, and the result equal the one-grasp reference."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(5)
+    gripper = PandaGripper()
+    table = np.c_[rng.uniform(-0.3, 0.3, (6000, 2)), rng.uniform(-0.01, 0.0, 6000)]
+    specks = rng.uniform(-0.3, 0.3, (40, 3)) * [1, 1, 0.5] + [0, 0, 0.15]
+    cloud = np.concatenate([table, specks])
+    T = np.tile(np.eye(4), (400, 1, 1))
+    T[:, :3, :3] = Rotation.random(400, random_state=6).as_matrix()
+    T[:, :3, 3] = rng.uniform(-0.3, 0.3, (400, 3)) * [1, 1, 0.6] + [0, 0, 0.1]
+    hits = np.array([gripper.points_in_collision(t, gripper.max_width, cloud).sum() for t in T])
+    assert ((hits > 0) & (hits < 8)).sum() >= 5, "the case under test: grasps the screen alone would miss"
+    got = gripper_collides(T, cloud, gripper, 0.0)
+    np.testing.assert_array_equal(got, hits > 0)
+    np.testing.assert_array_equal(got, gripper_collides(T, cloud, gripper, 0.0, screen=1))

@@ -154,12 +154,18 @@ def test_frame_size_change_mid_stream():
         det.push(small, CAM.K * np.array([[1, 1, 3], [1, 1, 3], [1, 1, 1]]), poses[1], 2.0)
 
 
-def test_collision_check_drops_grasps_into_the_cloud():
+def test_the_default_hand_check_drops_grasps_into_the_cloud():
+    from tsgrasp.stream.selection import collides
+
     depths, poses = clip(1)
-    sel = SelectionConfig(threshold=0.0, max_grasps=40, collision_check=True)
-    free = GraspDetector(tiny_model(1), DetectorConfig(selection=SelectionConfig(threshold=0.0, max_grasps=40)))
-    checked = GraspDetector(tiny_model(1), DetectorConfig(selection=sel))
-    assert len(checked.push(depths[0], CAM.K, poses[0], 0.0)) <= len(free.push(depths[0], CAM.K, poses[0], 0.0))
+    sel = SelectionConfig(threshold=0.0, max_grasps=40)  # the hand check is on by default
+    free = GraspDetector(tiny_model(1), DetectorConfig(selection=SelectionConfig(threshold=0.0, max_grasps=40,
+                                                                                 collision_check=False)))
+    checked = GraspDetector(tiny_model(1), DetectorConfig(selection=sel), keep_dense=True)
+    kept, unchecked = checked.push(depths[0], CAM.K, poses[0], 0.0), free.push(depths[0], CAM.K, poses[0], 0.0)
+    assert len(kept) <= len(unchecked)
+    cloud = kept.all_points_cam.astype(np.float32)
+    assert not collides(kept.poses_cam, kept.widths, cloud, sel).any()
 
 
 def window_state(det: GraspDetector):
@@ -364,7 +370,7 @@ def test_collision_check_matches_a_per_grasp_check_and_the_full_opening_sweeps_m
     poses[:, :3, :3] = flip
     poses[:, :3, 3] = np.c_[rng.uniform(-0.05, 0.05, (60, 2)), rng.uniform(0.0, 0.2, 60)]
     widths = rng.choice([0.01, 0.03, 0.05, 0.07], 60)
-    cfg = SelectionConfig(collision_check=True)
+    cfg = SelectionConfig(collision_check=True, collision_opening="predicted")
     got = collides(poses, widths, cloud, cfg, gripper)
     openings = np.minimum(np.ceil((widths + 0.005) * 1000) / 1000, gripper.max_width)
     want = [gripper_collides(p[None], cloud, gripper, 0.0, w)[0] for p, w in zip(poses, openings, strict=True)]

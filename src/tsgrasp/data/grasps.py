@@ -143,7 +143,7 @@ def is_antipodal(contacts: np.ndarray, normals: np.ndarray, baseline: np.ndarray
 
 
 def gripper_collides(T_frame_grasp: np.ndarray, points: np.ndarray, gripper: PandaGripper, margin: float,
-                     width: float | None = None, chunk: int = 128) -> np.ndarray:
+                     width: float | None = None, chunk: int = 128, screen: int = 8) -> np.ndarray:
     """Whether each grasp ``(M, 4, 4)`` has any of ``points (P, 3)`` (same frame) inside its gripper boxes.
 
     The test is the hot loop of data generation and of the selection's hand check. All gripper-frame
@@ -154,12 +154,23 @@ def gripper_collides(T_frame_grasp: np.ndarray, points: np.ndarray, gripper: Pan
     sphere in a chunk are dropped first, and grasps are chunked in spatial order (sorted by a coarse cell of
     their sphere centre), so a chunk covers a small part of a scene: exact, since only points that cannot
     touch any grasp of the chunk are dropped.
+
+    Clouds of over ``screen`` x 256 points are screened first: every ``screen``-th point is tested, and only
+    the grasps that none of those hit are tested against all points. Exact too (a hit on a subset is a hit),
+    and several times faster where most grasps collide, as a table or a neighbour fills hundreds of
+    points into a hand that is inside it; ``screen=1`` turns it off.
     """
+    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
+    if screen > 1 and len(pts) > 256 * screen:
+        out = gripper_collides(T_frame_grasp, pts[::screen], gripper, margin, width, chunk, screen=1)
+        # the survivors are scattered, so smaller chunks keep each chunk's crop of the full cloud small
+        out[~out] = gripper_collides(np.asarray(T_frame_grasp).reshape(-1, 4, 4)[~out], pts, gripper, margin,
+                                     width, max(chunk // 4, 1), screen=1)
+        return out
     centres, extents = gripper.collision_boxes(gripper.max_width if width is None else width)
     lo, hi = centres - extents / 2 - margin, centres + extents / 2 + margin
     mid_local = (lo.min(0) + hi.max(0)) / 2  # every box lies within `radius` of this gripper-frame point
     radius = float(np.linalg.norm((hi.max(0) - lo.min(0)) / 2))
-    pts = np.asarray(points, dtype=np.float32).reshape(-1, 3)
     T = np.asarray(T_frame_grasp, dtype=np.float32).reshape(-1, 4, 4)
     out = np.zeros(len(T), dtype=bool)
     mids = T[:, :3, 3] + T[:, :3, :3] @ mid_local.astype(np.float32)

@@ -20,8 +20,9 @@ from ..model.net import predict_newest
 from ..stream.selection import SelectionConfig, select_grasps
 
 #: Ranking for the physics columns: the streaming selection without a confidence threshold, so every
-#: method is judged on its best grasps whatever its calibration.
-RANKING = SelectionConfig(threshold=0.0)
+#: method is judged on its best grasps whatever its calibration, and without the hand check, which
+#: ``physics.physics_ranking`` adds at the trials' opening.
+RANKING = SelectionConfig(threshold=0.0, collision_check=False)
 
 
 @dataclass

@@ -34,9 +34,10 @@ class PhysicsEvalConfig:
     width plus ``extra_opening``."""
     extra_opening: float = 0.01
     """Margin added to a predicted width, metres."""
-    collision_check: bool = False
+    collision_check: bool = True
     """Rank only grasps whose open hand (at ``opening``) holds none of the newest frame's points, the
-    streaming selection's ``collision_check``: what a robot would do before executing (no method's own)."""
+    streaming selection's ``collision_check`` (on there by default too): what a robot would do before
+    executing (no method's own). ``--physics.no-collision-check`` executes the unchecked ranking."""
     workers: int = 2
     """Worker processes for the trials."""
     sim: SimConfig = field(default_factory=SimConfig)

@@ -334,8 +334,9 @@ def physics_section(results: dict) -> list[str]:
         "approach from 5–10 cm back, close with at most 40 N per finger, lift 0.2 m, shake. success@k = share "
         f"of the first k that hold (missing grasps count as failures); fingers open: {cfg.get('opening', 'max')}"
         + ("; **hand check on**: only grasps whose open hand holds none of the newest frame's points are ranked "
-           "(`--physics.collision-check`)" if cfg.get("collision_check") else "; no hand check (a grasp whose open "
-           "hand sweeps through observed points is executed too; `--physics.collision-check` drops them)") + ".",
+           "(the default; `--physics.no-collision-check` turns it off)" if cfg.get("collision_check") else
+           "; no hand check (a grasp whose open hand sweeps through observed points is executed too; "
+           "`--physics.no-collision-check` was given, or the run predates the check as a default)") + ".",
         "",
         "| method | " + " | ".join(ks) + " | trials | outcomes |",
         "|---|" + "---|" * len(ks) + "---|---|",

@@ -23,13 +23,15 @@ class SelectionConfig:
     """Keep at most this many of the most confident before spreading them out (None: no cap)."""
     max_grasps: int = 500
     """Farthest-point sample the grasp positions down to this many (the original node's 500)."""
-    collision_check: bool = False
-    """Drop grasps whose open gripper boxes contain observed points."""
+    collision_check: bool = True
+    """Drop grasps whose open gripper boxes contain observed points (the hand check). On by default: without
+    it 17-20 % of the shipped TSGrasp models' top grasps put the hand into the table in physics, and the check
+    costs tens of milliseconds per push (``benchmarks/stream.py`` section 4)."""
     collision_margin: float = 0.0
     """Box inflation for the collision check, metres."""
     extra_opening: float = 0.005
     """Open the gripper this much wider than the predicted width in the collision check, metres."""
-    collision_opening: Literal["predicted", "max"] = "predicted"
+    collision_opening: Literal["predicted", "max"] = "max"
     """The opening the collision check poses the fingers at: the predicted width plus ``extra_opening``, or
     fully open (what a hand that opens fully before the approach, like a Panda by default, sweeps)."""
 
