@@ -13,8 +13,9 @@ filling) are warm-up. Sections:
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
    The idle one-thread median gives each model's floor for busy / idle when it falls back to one thread.
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
-4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open): what it adds per push
-   and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps checked).
+4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open, on by default): what it
+   adds per push and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps
+   checked), and the selection stage without it, with it unscreened and screened (the default).
 5. The heads' eval path (batch norm folded, ``model.heads.Head``) vs the same heads layer by layer, per push.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
@@ -191,24 +192,32 @@ def busy_section(models, rec, args) -> None:
 
 
 def handcheck_section(models, rec, args) -> None:
-    """What the hand check (``SelectionConfig.collision_check``, fingers fully open) adds to a push, at the
-    default threshold and at threshold 0, where up to ``top_k`` = 5 000 grasps are checked."""
+    """What the hand check (``SelectionConfig.collision_check``, fingers fully open, on by default) adds to a
+    push, at the default threshold and at threshold 0, where up to ``top_k`` = 5 000 grasps are checked; and
+    the selection stage alone without the check, with it unscreened (``collision_screen=1``) and screened
+    (the default, exact: the same grasps)."""
     print(f"\n## 4. hand check: drop grasps whose fully open hand holds observed points, fp32, {args.threads} threads "
           f"(median ms per frame; grasps returned per frame, mean)\n")
-    print("| model | threshold | without: ms | with: ms | added ms | with / without | grasps without | grasps with |"
-          "\n|---|---|---|---|---|---|---|---|")
+    print("| model | threshold | push without | push with | added ms | with / without | grasps without | grasps with "
+          "| selection without | selection unscreened | selection screened | unscreened / screened | same grasps |"
+          "\n|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, model in models.items():
         for threshold in (0.5, 0.0):
             row = []
-            for check in (False, True):
-                sel = SelectionConfig(threshold=threshold, collision_check=check, collision_opening="max")
+            for check, screen in ((False, 1), (True, 1), (True, 8)):
+                sel = SelectionConfig(threshold=threshold, collision_check=check, collision_opening="max",
+                                      collision_screen=screen)
                 cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
                                      selection=sel)
                 t, results, _ = stream(model, rec, cfg)
-                row.append((stats(t)[0], float(np.mean([len(r.confidences) for r in results[WARMUP:]]))))
-            (t0, n0), (t1, n1) = row
-            print(f"| {name} | {threshold} | {1e3 * t0:.0f} | {1e3 * t1:.0f} | {1e3 * (t1 - t0):.0f} | {t1 / t0:.2f} "
-                  f"| {n0:.0f} | {n1:.0f} |")
+                row.append((stats(t)[0], float(np.mean([len(r.confidences) for r in results[WARMUP:]])),
+                            float(np.median([r.timings["selection"] for r in results[WARMUP:]])),
+                            [r.poses_cam for r in results[WARMUP:]]))
+            (t0, n0, s0, _), (_, _, s1, p1), (t2, n2, s2, p2) = row
+            same = all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(p1, p2, strict=True))
+            print(f"| {name} | {threshold} | {1e3 * t0:.0f} | {1e3 * t2:.0f} | {1e3 * (t2 - t0):.0f} | {t2 / t0:.2f} "
+                  f"| {n0:.0f} | {n2:.0f} | {1e3 * s0:.0f} | {1e3 * s1:.0f} | {1e3 * s2:.0f} | {s1 / s2:.1f} "
+                  f"| {'yes' if same else 'NO'} |")
 
 
 def heads_section(models, rec, args) -> None:

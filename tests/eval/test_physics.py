@@ -77,7 +77,17 @@ def test_on_table_drops_objects_that_fell_off():
     np.testing.assert_array_equal(on_table(poses, (1.0, 1.2, 0.6)), [True, False, False])
 
 
-def test_clutter_protocol_runs_and_reports(tmp_path):
+def test_clutter_protocol_runs_and_reports(tmp_path, monkeypatch):
+    from tsgrasp.eval.methods import Method
+
+    rankings = []
+    real = Method.predict
+
+    def spy(self, window, generator=None, poses=None, selection=None):
+        rankings.append(selection)
+        return real(self, window, generator, poses, selection)
+
+    monkeypatch.setattr(Method, "predict", spy)
     meshes = tmp_path / "meshes"
     meshes.mkdir()
     trimesh.creation.box(extents=[0.04, 0.06, 0.1]).export(meshes / "box.stl")
@@ -89,6 +99,8 @@ def test_clutter_protocol_runs_and_reports(tmp_path):
     stages = [s for s, *_ in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))]
     results = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
     assert "clutter" in stages and stages[-1] == "done"
+    # the executed grasp is the first of the streaming selection with the default hand check
+    assert rankings and all(r is not None and r.collision_check and r.threshold == 0 for r in rankings)
     for name in cfg.methods:
         r = results["clutter"][name]
         assert r["scenes"] == 1 and 1 <= r["attempts"] <= 3 and 2 <= r["objects"] <= 3

@@ -6,7 +6,8 @@ table is clear, two attempts in a row have failed, or ``max_attempts`` were made
 
 1. the camera observes along a short orbit of ``frames`` views (the training distribution, Eqs. 7–9) of
    the current state; TSGrasp-4 gets the whole window, TSGrasp-1 and Contact-GraspNet the newest frame;
-2. the most confident grasp of the streaming selection is executed (``sim.trial``);
+2. the most confident grasp of the streaming selection is executed (``sim.trial``), ranked with the hand
+   check unless ``--physics.no-collision-check`` (``ClutterRun.ranking``);
 3. a held object is removed; every object stays where the attempt left it (pushed objects stay pushed),
    and objects that left the table are removed without counting as cleared.
 
@@ -28,6 +29,7 @@ from ..data.render import RenderConfig, render_trajectory
 from ..data.scenes import LibraryObject, SceneConfig, place_objects, table_mesh
 from ..geometry import OrbitConfig, sample_orbit
 from ..sim import GraspSimulator, SimConfig, SimObject
+from ..stream.selection import SelectionConfig
 from .methods import Method
 
 
@@ -125,12 +127,13 @@ def observe(pile: Pile, method_frames: int, cfg: ClutterConfig, dcfg: DatasetCon
 
 
 def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetConfig, sim_cfg: SimConfig,
-                scene: int) -> dict:
+                scene: int, ranking: SelectionConfig | None = None) -> dict:
     """Run one method on one scene until clear; returns attempts, successes and objects cleared."""
     total, attempts, successes, cleared, failures = len(pile.objects), 0, 0, 0, 0
     while pile.objects and attempts < cfg.max_attempts and failures < cfg.max_failures:
         window, T_world_latest, poses = observe(pile, method.frames, cfg, dcfg, scene, attempts)
-        pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts), poses)
+        pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts), poses,
+                              ranking)
         attempts += 1
         if len(pred.selected) == 0:
             failures += 1
@@ -168,6 +171,8 @@ class ClutterRun:
     parts_of: object
     dcfg: DatasetConfig
     sim: SimConfig = field(default_factory=SimConfig)
+    ranking: SelectionConfig | None = None
+    """The selection whose first grasp is executed; None: each method's own (no hand check)."""
 
 
 def run_clutter(run: ClutterRun, methods: list[Method], cfg: ClutterConfig):
@@ -180,7 +185,7 @@ def run_clutter(run: ClutterRun, methods: list[Method], cfg: ClutterConfig):
     for s in range(cfg.scenes):
         for m in methods:
             pile = make_pile(run.library, run.parts_of, cfg, run.sim, s)
-            out[m.name].append(clear_scene(m, pile, cfg, run.dcfg, run.sim, s))
+            out[m.name].append(clear_scene(m, pile, cfg, run.dcfg, run.sim, s, run.ranking))
             done += 1
             yield "clutter", done, total, None
     yield "done", total, total, {name: summarize_clutter(v) for name, v in out.items()}

@@ -370,7 +370,8 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
 
     dcfg = DatasetConfig(frames=cfg.clutter.frames, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace,
                          seed=cfg.seed)
-    run = ClutterRun(library, parts_of, dcfg, cfg.physics.sim)
+    run = ClutterRun(library, parts_of, dcfg, cfg.physics.sim,
+                     physics_ranking(cfg.physics) if cfg.physics.collision_check else None)
     for stage, done, total, res in run_clutter(run, methods, cfg.clutter):
         if stage == "done":
             results = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "protocol": "clutter",

@@ -34,12 +34,17 @@ class SelectionConfig:
     collision_opening: Literal["predicted", "max"] = "max"
     """The opening the collision check poses the fingers at: the predicted width plus ``extra_opening``, or
     fully open (what a hand that opens fully before the approach, like a Panda by default, sweeps)."""
+    collision_screen: int = 8
+    """Screen a large cloud on every n-th point before testing the survivors on all points
+    (``data.grasps.gripper_collides``; exact, 1 turns it off)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.threshold <= 1:
             raise ValueError(f"threshold must be in [0, 1], got {self.threshold}")
         if self.max_grasps < 1 or (self.top_k is not None and self.top_k < 1):
             raise ValueError("max_grasps and top_k must be >= 1")
+        if self.collision_screen < 1:
+            raise ValueError(f"collision_screen must be >= 1, got {self.collision_screen}")
         if self.collision_opening not in ("predicted", "max"):
             raise ValueError(f"collision_opening must be 'predicted' or 'max', got {self.collision_opening!r}")
 
@@ -74,5 +79,6 @@ def collides(poses: np.ndarray, widths: np.ndarray, cloud: np.ndarray, cfg: Sele
     out = np.zeros(len(poses), dtype=bool)
     for w in np.unique(opening):
         group = opening == w
-        out[group] = gripper_collides(poses[group], cloud, gripper, cfg.collision_margin, float(w))
+        out[group] = gripper_collides(poses[group], cloud, gripper, cfg.collision_margin, float(w),
+                                      screen=cfg.collision_screen)
     return out
