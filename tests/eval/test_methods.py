@@ -44,3 +44,30 @@ def test_the_physics_ranking_with_the_hand_check_ranks_only_hands_free_of_the_cl
 
     assert len(checked.selected) and not hits(checked).any()
     assert hits(plain).any()  # without the check some ranked hands sweep through the table or the box
+
+
+def test_the_physics_ranking_with_the_table_check_ranks_only_hands_above_the_table():
+    import numpy as np
+
+    from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
+    from tsgrasp.stream.selection import reaches_below
+
+    assert physics_ranking(PhysicsEvalConfig()).support_z is None
+    ranking = physics_ranking(PhysicsEvalConfig(table_check=True))
+    assert ranking.support_z == 0.0 and ranking.collision_check
+    torch.manual_seed(0)
+    # the camera 1 m above the table top (world z = 0), looking straight down
+    T_world_cam = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 1.0], [0, 0, 0, 1]])
+    table = torch.cat([torch.rand(6000, 2) * 0.4 - 0.2, torch.full((6000, 1), 1.0)], 1)
+    box = torch.rand(3000, 3) * 0.06 + torch.tensor([-0.03, -0.03, 0.94])
+    window = [torch.cat([table, box])]
+    (method,) = load_methods(("tsgrasp-1",))
+    plain = method.predict(window)
+    checked = method.predict(window, selection=ranking, T_world_cam=T_world_cam)
+
+    def below(pred):
+        sel = pred.selected.numpy()
+        return reaches_below(pred.poses[sel].numpy(), pred.widths[sel].numpy(), T_world_cam, ranking)
+
+    assert len(checked.selected) and not below(checked).any()
+    assert below(plain).any()  # unchecked, some ranked hands reach into the table

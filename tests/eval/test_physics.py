@@ -83,9 +83,9 @@ def test_clutter_protocol_runs_and_reports(tmp_path, monkeypatch):
     rankings = []
     real = Method.predict
 
-    def spy(self, window, generator=None, poses=None, selection=None):
+    def spy(self, window, generator=None, poses=None, selection=None, T_world_cam=None):
         rankings.append(selection)
-        return real(self, window, generator, poses, selection)
+        return real(self, window, generator, poses, selection, T_world_cam)
 
     monkeypatch.setattr(Method, "predict", spy)
     meshes = tmp_path / "meshes"

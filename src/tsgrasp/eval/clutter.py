@@ -133,7 +133,7 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
     while pile.objects and attempts < cfg.max_attempts and failures < cfg.max_failures:
         window, T_world_latest, poses = observe(pile, method.frames, cfg, dcfg, scene, attempts)
         pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts), poses,
-                              ranking)
+                              ranking, T_world_latest)
         attempts += 1
         if len(pred.selected) == 0:
             failures += 1

@@ -304,7 +304,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     bound = np.zeros(2, np.int64)
     n_points = n_pos = 0
     test_objects: set[str] = set()
-    ranking = physics_ranking(cfg.physics) if cfg.physics.collision_check else None  # else each method's own
+    checked = cfg.physics.collision_check or cfg.physics.table_check
+    ranking = physics_ranking(cfg.physics) if checked else None  # else each method's own
     for i in range(n):
         ex = ds[i]
         window = window_of(ex)
@@ -317,12 +318,13 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         n_points += len(labels)
         n_pos += int(labels.sum())
         scene = scene_of(ds, i)
+        T_world_latest = scene["T_world_latest"]
         test_objects.update(str(o) for o in scene["object_ids"])
         if scene_objects is None:
             scene = None
         poses = poses_of(ex)
         for m in methods:
-            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking)
+            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking, T_world_latest)
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)
@@ -371,7 +373,8 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
     dcfg = DatasetConfig(frames=cfg.clutter.frames, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace,
                          seed=cfg.seed)
     run = ClutterRun(library, parts_of, dcfg, cfg.physics.sim,
-                     physics_ranking(cfg.physics) if cfg.physics.collision_check else None)
+                     physics_ranking(cfg.physics) if cfg.physics.collision_check or cfg.physics.table_check
+                     else None)
     for stage, done, total, res in run_clutter(run, methods, cfg.clutter):
         if stage == "done":
             results = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "protocol": "clutter",

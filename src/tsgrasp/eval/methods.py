@@ -13,6 +13,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numpy as np
 import torch
 
 from ..model.cgn import ContactGraspNet, nearest_index
@@ -62,10 +63,11 @@ class Method:
 
     @torch.no_grad()
     def predict(self, window: list[torch.Tensor], generator: torch.Generator | None = None,
-                poses: list | None = None, selection: SelectionConfig | None = None) -> Prediction:
+                poses: list | None = None, selection: SelectionConfig | None = None,
+                T_world_cam: np.ndarray | None = None) -> Prediction:
         """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last);
         ``poses``: their ``T_latest_i (4, 4)``, which coarse-fusion models need; ``selection`` overrides the
-        method's own."""
+        method's own; ``T_world_cam``: the newest camera's pose, which a selection with ``support_z`` needs."""
         t0 = time.perf_counter()
         if self.dense:
             pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
@@ -74,6 +76,7 @@ class Method:
             out = self.model.predict(window[-1], generator, select=False, dtype=self.dtype)
             pts, poses, conf, width = out["points"], out["poses"], out["conf"], out["width"]
         pred = Prediction(pts, conf, poses, width)
-        pred.selected = select_grasps(pts, conf, poses, width, window[-1], selection or self.selection)
+        pred.selected = select_grasps(pts, conf, poses, width, window[-1], selection or self.selection,
+                                      T_world_cam=T_world_cam)
         pred.seconds = time.perf_counter() - t0
         return pred

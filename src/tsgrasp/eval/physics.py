@@ -38,6 +38,10 @@ class PhysicsEvalConfig:
     """Rank only grasps whose open hand (at ``opening``) holds none of the newest frame's points, the
     streaming selection's ``collision_check`` (on there by default too): what a robot would do before
     executing (no method's own). ``--physics.no-collision-check`` executes the unchecked ranking."""
+    table_check: bool = False
+    """Also rank only grasps whose open hand stays above the table top (world z = 0, the trials' table;
+    ``SelectionConfig.support_z``): what a robot that knows its table height can do. Off by default, as the
+    detector does not know the table unless told."""
     workers: int = 2
     """Worker processes for the trials."""
     sim: SimConfig = field(default_factory=SimConfig)
@@ -51,9 +55,10 @@ class PhysicsEvalConfig:
 
 
 def physics_ranking(cfg: PhysicsEvalConfig) -> SelectionConfig:
-    """``methods.RANKING`` with the hand check at the opening the trials use (``collision_check``)."""
-    return dataclasses.replace(RANKING, collision_check=True, collision_opening=cfg.opening,
-                               extra_opening=cfg.extra_opening)
+    """``methods.RANKING`` with the hand check at the opening the trials use (``collision_check``) and, with
+    ``table_check``, the check against the table top."""
+    return dataclasses.replace(RANKING, collision_check=cfg.collision_check, collision_opening=cfg.opening,
+                               extra_opening=cfg.extra_opening, support_z=0.0 if cfg.table_check else None)
 
 
 def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig,

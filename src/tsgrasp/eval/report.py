@@ -336,7 +336,9 @@ def physics_section(results: dict) -> list[str]:
         + ("; **hand check on**: only grasps whose open hand holds none of the newest frame's points are ranked "
            "(the default; `--physics.no-collision-check` turns it off)" if cfg.get("collision_check") else
            "; no hand check (a grasp whose open hand sweeps through observed points is executed too; "
-           "`--physics.no-collision-check` was given, or the run predates the check as a default)") + ".",
+           "`--physics.no-collision-check` was given, or the run predates the check as a default)")
+        + ("; **table check on**: only grasps whose open hand stays above the table top are ranked "
+           "(`--physics.table-check`, `SelectionConfig.support_z`)" if cfg.get("table_check") else "") + ".",
         "",
         "| method | " + " | ".join(ks) + " | trials | outcomes |",
         "|---|" + "---|" * len(ks) + "---|---|",

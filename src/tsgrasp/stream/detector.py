@@ -259,7 +259,8 @@ class GraspDetector:
             positions, poses, conf, widths = self.run_tsgrasp(timings)
         t = time.perf_counter()
         positions, poses, conf, widths = (x.cpu() for x in (positions, poses, conf, widths))
-        idx = select_grasps(positions, conf, poses, widths, newest.points_cam, self.cfg.selection)
+        idx = select_grasps(positions, conf, poses, widths, newest.points_cam, self.cfg.selection,
+                            T_world_cam=newest.T_world_cam)
         timings["selection"] = time.perf_counter() - t
         poses_cam = poses[idx].double().numpy()
         res = Grasps(poses_cam, newest.T_world_cam @ poses_cam, widths[idx].numpy(), conf[idx].numpy(),

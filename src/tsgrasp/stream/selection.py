@@ -1,7 +1,9 @@
-"""Choosing grasps to execute: confidence threshold, top-k, farthest-point spread, optional collision check."""
+"""Choosing grasps to execute: confidence threshold, top-k, the hand check against the observed points, an
+optional check against a known support plane (a table top), farthest-point spread."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -37,6 +39,11 @@ class SelectionConfig:
     collision_screen: int = 8
     """Screen a large cloud on every n-th point before testing the survivors on all points
     (``data.grasps.gripper_collides``; exact, 1 turns it off)."""
+    support_z: float | None = None
+    """World-frame height of the surface the objects stand on (a table top), metres: grasps whose open hand (at
+    ``collision_opening``) reaches below it are dropped, even where the camera sees no table under the hand
+    (occluded by the object, or sparse points under a fingertip). None: unknown, not checked. Needs the
+    camera pose (``GraspDetector`` passes it)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.threshold <= 1:
@@ -47,16 +54,24 @@ class SelectionConfig:
             raise ValueError(f"collision_screen must be >= 1, got {self.collision_screen}")
         if self.collision_opening not in ("predicted", "max"):
             raise ValueError(f"collision_opening must be 'predicted' or 'max', got {self.collision_opening!r}")
+        z = self.support_z
+        if z is not None and not (isinstance(z, int | float) and not isinstance(z, bool) and math.isfinite(z)):
+            raise ValueError(f"support_z must be a finite height in metres or None, got {self.support_z!r}")
 
 
 def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tensor, widths: torch.Tensor,
-                  cloud: torch.Tensor | None, cfg: SelectionConfig,
-                  gripper: PandaGripper = PandaGripper()) -> torch.Tensor:
-    """Indices of the chosen grasps, most confident first. ``positions (M, 3)``, ``conf (M,)``, ``poses (M, 4, 4)``."""
+                  cloud: torch.Tensor | None, cfg: SelectionConfig, gripper: PandaGripper = PandaGripper(),
+                  T_world_cam: np.ndarray | None = None) -> torch.Tensor:
+    """Indices of the chosen grasps, most confident first. ``positions (M, 3)``, ``conf (M,)``, ``poses (M, 4, 4)``
+    (camera frame); ``T_world_cam (4, 4)`` places them in the world for ``cfg.support_z``."""
     idx = torch.nonzero(conf >= cfg.threshold)[:, 0]
     idx = idx[conf[idx].argsort(descending=True)]
     if cfg.top_k is not None:
         idx = idx[: cfg.top_k]
+    if cfg.support_z is not None and len(idx):
+        if T_world_cam is None:
+            raise ValueError("SelectionConfig.support_z is a world-frame height, so select_grasps needs T_world_cam")
+        idx = idx[torch.from_numpy(~reaches_below(poses[idx].numpy(), widths[idx].numpy(), T_world_cam, cfg, gripper))]
     if cfg.collision_check and cloud is not None and len(idx) and len(cloud):
         idx = idx[torch.from_numpy(~collides(poses[idx].numpy(), widths[idx].numpy(), cloud.numpy(), cfg, gripper))]
     if len(idx) > cfg.max_grasps:
@@ -66,16 +81,41 @@ def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tens
     return idx
 
 
+def check_openings(widths: np.ndarray, cfg: SelectionConfig, gripper: PandaGripper) -> np.ndarray:
+    """The opening each grasp's hand is checked at: fully open, or the predicted width plus ``extra_opening``
+    rounded up to whole millimetres (which only opens wider, and leaves a handful of distinct openings)."""
+    if cfg.collision_opening == "max":
+        return np.full(len(widths), gripper.max_width)
+    return np.minimum(np.ceil((np.asarray(widths, np.float64) + cfg.extra_opening) * 1000) / 1000, gripper.max_width)
+
+
+def reaches_below(poses: np.ndarray, widths: np.ndarray, T_world_cam: np.ndarray, cfg: SelectionConfig,
+                  gripper: PandaGripper = PandaGripper()) -> np.ndarray:
+    """Whether any corner of each grasp's open hand boxes (``poses (K, 4, 4)`` in the camera frame, inflated by
+    ``collision_margin``) lies below the world height ``cfg.support_z``: the simulator's table test, exact
+    for boxes against a plane, since a box goes deepest at a corner."""
+    T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
+    # world z of camera-frame point x: row 2 of T_world_cam applied to x
+    z_row = T_world_cam[2, :3] @ np.asarray(poses[:, :3, :3], np.float64)  # (K, 3): world z of each grasp axis
+    z0 = np.asarray(poses[:, :3, 3], np.float64) @ T_world_cam[2, :3] + T_world_cam[2, 3]  # (K,) grasp origin
+    opening = check_openings(widths, cfg, gripper)
+    out = np.zeros(len(poses), dtype=bool)
+    signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+    for w in np.unique(opening):
+        centres, extents = gripper.collision_boxes(float(w))
+        corners = (centres[:, None] + signs[None] * (extents[:, None] / 2 + cfg.collision_margin)).reshape(-1, 3)
+        group = opening == w
+        lowest = z0[group] + (z_row[group] @ corners.T).min(axis=1)
+        out[group] = lowest < cfg.support_z
+    return out
+
+
 def collides(poses: np.ndarray, widths: np.ndarray, cloud: np.ndarray, cfg: SelectionConfig,
              gripper: PandaGripper = PandaGripper()) -> np.ndarray:
     """Whether each grasp ``poses (K, 4, 4)`` with ``widths (K,)`` has points of ``cloud (N, 3)`` inside its open
     hand. Grasps sharing an opening are checked in one vectorized call (a binned width head predicts a
-    handful of widths); predicted openings are rounded up to whole millimetres, which only opens wider."""
-    if cfg.collision_opening == "max":
-        opening = np.full(len(poses), gripper.max_width)
-    else:
-        opening = np.minimum(np.ceil((np.asarray(widths, np.float64) + cfg.extra_opening) * 1000) / 1000,
-                             gripper.max_width)
+    handful of widths)."""
+    opening = check_openings(widths, cfg, gripper)
     out = np.zeros(len(poses), dtype=bool)
     for w in np.unique(opening):
         group = opening == w

@@ -1,0 +1,81 @@
+"""The support-plane check of the selection against the simulator's own table test and a hand pointing down."""
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.transform import Rotation
+
+from tsgrasp.geometry import PandaGripper, invert
+from tsgrasp.stream.selection import SelectionConfig, reaches_below, select_grasps
+
+GRIPPER = PandaGripper()
+
+
+def random_camera(rng) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = Rotation.random(random_state=int(rng.integers(1 << 30))).as_matrix()
+    T[:3, 3] = rng.uniform(-0.5, 0.5, 3) + [0, 0, 0.6]
+    return T
+
+
+def test_a_hand_pointing_down_reaches_below_exactly_when_its_finger_tips_do():
+    rng = np.random.default_rng(0)
+    T_world_cam = random_camera(rng)
+    heights = np.linspace(0.05, 0.15, 41)  # grasp origin above the table top at z = 0
+    T_world_grasp = np.tile(np.eye(4), (len(heights), 1, 1))
+    T_world_grasp[:, :3, :3] = np.diag([1.0, -1.0, -1.0])  # approach (+z of the hand) = -z of the world
+    T_world_grasp[:, :3, 3] = np.c_[rng.uniform(-0.2, 0.2, (len(heights), 2)), heights]
+    poses_cam = invert(T_world_cam) @ T_world_grasp
+    for margin in (0.0, 0.004):
+        cfg = SelectionConfig(support_z=0.0, collision_margin=margin)
+        got = reaches_below(poses_cam, np.full(len(heights), 0.03), T_world_cam, cfg, GRIPPER)
+        np.testing.assert_array_equal(got, heights < GRIPPER.finger_tip_z + margin)
+        assert got.any() and not got.all()
+    raised = SelectionConfig(support_z=0.02)
+    np.testing.assert_array_equal(reaches_below(poses_cam, np.full(len(heights), 0.03), T_world_cam, raised, GRIPPER),
+                                  heights < GRIPPER.finger_tip_z + 0.02)
+
+
+def test_reaches_below_agrees_with_the_simulators_table_test():
+    """The open hand at random poses near the table: the selection's corner test against MuJoCo's penetration
+    test of the same boxes (``GraspSimulator``, table top at z = 0), away from its 1 mm tolerance."""
+    from tsgrasp.sim import GraspSimulator
+
+    rng = np.random.default_rng(1)
+    sim = GraspSimulator([])
+    T_world_cam = random_camera(rng)
+    T_world_grasp = np.tile(np.eye(4), (120, 1, 1))
+    T_world_grasp[:, :3, :3] = Rotation.random(120, random_state=2).as_matrix()
+    T_world_grasp[:, :3, 3] = np.c_[rng.uniform(-0.3, 0.3, (120, 2)), rng.uniform(0.0, 0.15, 120)]
+    poses_cam = invert(T_world_cam) @ T_world_grasp
+    cfg = SelectionConfig(support_z=0.0)
+    got = reaches_below(poses_cam, np.zeros(120), T_world_cam, cfg, GRIPPER)
+    clear = reaches_below(poses_cam, np.zeros(120), T_world_cam, SelectionConfig(support_z=-0.002), GRIPPER)
+    deep = reaches_below(poses_cam, np.zeros(120), T_world_cam, SelectionConfig(support_z=0.002), GRIPPER)
+    want = []
+    for T in T_world_grasp:
+        sim.place_hand(T, GRIPPER.max_width / 2)
+        want.append(sim.hand_penetrates(np.array([sim.table_geom])))
+    want = np.array(want)
+    decided = clear == deep  # more than 2 mm from the table top either way
+    assert decided.sum() > 100 and 0.2 < got[decided].mean() < 0.8
+    np.testing.assert_array_equal(got[decided], want[decided])
+
+
+def test_select_grasps_drops_hands_below_the_support_and_needs_the_camera_pose():
+    rng = np.random.default_rng(3)
+    T_world_cam = random_camera(rng)
+    T_world_grasp = np.tile(np.eye(4), (50, 1, 1))
+    T_world_grasp[:, :3, :3] = np.diag([1.0, -1.0, -1.0])
+    T_world_grasp[:, :3, 3] = np.c_[rng.uniform(-0.2, 0.2, (50, 2)), rng.uniform(0.05, 0.15, 50)]
+    poses = torch.from_numpy(invert(T_world_cam) @ T_world_grasp).float()
+    conf, widths = torch.rand(50, generator=torch.Generator().manual_seed(0)), torch.full((50,), 0.03)
+    cfg = SelectionConfig(threshold=0.0, collision_check=False, support_z=0.0)
+    idx = select_grasps(poses[:, :3, 3], conf, poses, widths, None, cfg, T_world_cam=T_world_cam)
+    keep = T_world_grasp[:, 2, 3] >= GRIPPER.finger_tip_z
+    assert set(idx.tolist()) == set(np.flatnonzero(keep).tolist())
+    assert torch.all(conf[idx][:-1] >= conf[idx][1:])
+    with pytest.raises(ValueError, match="needs T_world_cam"):
+        select_grasps(poses[:, :3, 3], conf, poses, widths, None, cfg)
+    with pytest.raises(ValueError, match="support_z must be a finite height"):
+        SelectionConfig(support_z=float("nan"))
