@@ -107,7 +107,7 @@ def test_clutter_protocol_runs_and_reports(tmp_path, monkeypatch):
         assert r["cleared"] <= r["successes"] <= r["attempts"]
         assert 0 <= r["success_rate"] <= 1 and 0 <= r["percent_cleared"] <= 100
     path = write_clutter_report(results, cfg.out)
-    assert "| tsgrasp-4 |" in path.read_text()
+    assert "| tsgrasp-4 |" in path.read_text() and "**hand check on**" in path.read_text()
     assert (cfg.out / "clutter.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((cfg.out / "clutter.json").read_text())["protocol"] == "clutter"
 

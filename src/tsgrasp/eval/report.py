@@ -318,6 +318,18 @@ def min_timed(results: dict) -> int:
     return min((m.get("time_n") or 0 for m in results["methods"].values()), default=0)
 
 
+def checks_note(physics_cfg: dict) -> str:
+    """Which checks ranked the executed grasps (``PhysicsEvalConfig``), as a clause starting with "; "."""
+    note = ("; **hand check on**: only grasps whose open hand holds none of the newest frame's points are ranked "
+            "(the default; `--physics.no-collision-check` turns it off)" if physics_cfg.get("collision_check") else
+            "; no hand check (a grasp whose open hand sweeps through observed points is executed too; "
+            "`--physics.no-collision-check` was given, or the run predates the check as a default)")
+    if physics_cfg.get("table_check"):
+        note += ("; **table check on**: only grasps whose open hand stays above the table top are ranked "
+                 "(`--physics.table-check`, `SelectionConfig.support_z`)")
+    return note
+
+
 def physics_section(results: dict) -> list[str]:
     """The MuJoCo top-k table, if the evaluation ran the physics trials."""
     rows = [(name, m["physics"]) for name, m in results["methods"].items() if "physics" in m]
@@ -333,12 +345,7 @@ def physics_section(results: dict) -> list[str]:
         f"and the first {max(int(k.split('@')[1]) for k in ks)} are executed, each in a fresh copy of the scene: "
         "approach from 5–10 cm back, close with at most 40 N per finger, lift 0.2 m, shake. success@k = share "
         f"of the first k that hold (missing grasps count as failures); fingers open: {cfg.get('opening', 'max')}"
-        + ("; **hand check on**: only grasps whose open hand holds none of the newest frame's points are ranked "
-           "(the default; `--physics.no-collision-check` turns it off)" if cfg.get("collision_check") else
-           "; no hand check (a grasp whose open hand sweeps through observed points is executed too; "
-           "`--physics.no-collision-check` was given, or the run predates the check as a default)")
-        + ("; **table check on**: only grasps whose open hand stays above the table top are ranked "
-           "(`--physics.table-check`, `SelectionConfig.support_z`)" if cfg.get("table_check") else "") + ".",
+        + checks_note(cfg) + ".",
         "",
         "| method | " + " | ".join(ks) + " | trials | outcomes |",
         "|---|" + "---|" * len(ks) + "---|---|",
@@ -379,7 +386,9 @@ def write_clutter_report(results: dict, out: Path) -> Path:
         f"{c['objects_range'][0]}–{c['objects_range'][1]} held-out objects; observe along a {c['frames']}-view "
         "orbit (TSGrasp-4 uses the window, the others the newest view), execute the most confident selected grasp, "
         f"remove the object if it was lifted, re-observe; stop when clear, after {c['max_failures']} failures in a "
-        f"row or {c['max_attempts']} attempts. Same scenes and orbits for every method.",
+        f"row or {c['max_attempts']} attempts. Same scenes and orbits for every method. Fingers open: "
+        f"{results['config'].get('physics', {}).get('opening', 'max')}"
+        + checks_note(results["config"].get("physics", {})) + ".",
         "",
         "| method | grasp success rate | objects cleared | attempts | objects |",
         "|---|---|---|---|---|",
