@@ -111,10 +111,21 @@ as fp32 by `tsgrasp.load_pretrained("{name}")`, which divides the confidence log
 """
 
 
+def carried_sections(previous_card: str) -> str:
+    """The hand-written ``## `` sections of a card (e.g. evaluations added after the export), which a
+    re-export of the same weights (``--reuse-calibration``) keeps: the generated card has no ``## `` heading,
+    so they start at the first one."""
+    lines = previous_card.splitlines(keepends=True)
+    start = next((i for i, line in enumerate(lines) if line.startswith("## ")), None)
+    return "" if start is None else "\n" + "".join(lines[start:])
+
+
 def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[Path], val_examples: int,
                weights_dir: Path, reuse_calibration: bool = False, made_by: str = MADE_BY,
                report_method: str | None = None) -> Path:
     run_cfg = json.loads((run / "config.json").read_text())
+    card_path = weights_dir / f"{name}.md"
+    previous_card = card_path.read_text() if card_path.exists() else ""  # read before the weights overwrite it
     ckpt = latest_checkpoint(run)
     extra = json.loads((run / "checkpoints" / f"{ckpt}.json").read_text())["extra"]
     init = run / "init_record.json"
@@ -135,6 +146,8 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
         record["calibration"] = calibrate(method, val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
                 record["calibration"], reports, made_by, report_method)
+    if reuse_calibration:  # the same weights again: what was evaluated on them since still holds
+        text += carried_sections(previous_card)
     return export_pretrained(run, name, text, record, weights_dir)
 
 
@@ -150,7 +163,8 @@ def main() -> None:
     ap.add_argument("--val-examples", type=int, default=48)
     ap.add_argument("--weights-dir", type=Path, default=WEIGHTS_DIR)
     ap.add_argument("--reuse-calibration", action="store_true",
-                    help="keep the temperature already in the exported record (re-exporting a card only)")
+                    help="keep the temperature already in the exported record and the card's hand-written "
+                         "'## ' sections (re-exporting a card of the same weights)")
     ap.add_argument("--made-by", default=MADE_BY, help="the card's line on which script made the weights")
     args = ap.parse_args()
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
