@@ -304,8 +304,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     bound = np.zeros(2, np.int64)
     n_points = n_pos = 0
     test_objects: set[str] = set()
-    checked = cfg.physics.collision_check or cfg.physics.table_check
-    ranking = physics_ranking(cfg.physics) if checked else None  # else each method's own
+    ranking = physics_ranking(cfg.physics)
     for i in range(n):
         ex = ds[i]
         window = window_of(ex)
@@ -372,9 +371,7 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
 
     dcfg = DatasetConfig(frames=cfg.clutter.frames, points_per_frame=cfg.points_per_frame, workspace=cfg.workspace,
                          seed=cfg.seed)
-    run = ClutterRun(library, parts_of, dcfg, cfg.physics.sim,
-                     physics_ranking(cfg.physics) if cfg.physics.collision_check or cfg.physics.table_check
-                     else None)
+    run = ClutterRun(library, parts_of, dcfg, cfg.physics.sim, physics_ranking(cfg.physics))
     for stage, done, total, res in run_clutter(run, methods, cfg.clutter):
         if stage == "done":
             results = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "protocol": "clutter",

@@ -55,8 +55,9 @@ class PhysicsEvalConfig:
 
 
 def physics_ranking(cfg: PhysicsEvalConfig) -> SelectionConfig:
-    """``methods.RANKING`` with the hand check at the opening the trials use (``collision_check``) and, with
-    ``table_check``, the check against the table top."""
+    """``methods.RANKING`` (every method's own ranking) with the hand check at the opening the trials use
+    (``collision_check``) and, with ``table_check``, the check against the table top; with neither it ranks
+    as ``RANKING`` does."""
     return dataclasses.replace(RANKING, collision_check=cfg.collision_check, collision_opening=cfg.opening,
                                extra_opening=cfg.extra_opening, support_z=0.0 if cfg.table_check else None)
 
