@@ -50,6 +50,7 @@ def test_the_physics_ranking_with_the_table_check_ranks_only_hands_above_the_tab
     import numpy as np
 
     from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
+    from tsgrasp.geometry.plane import plane_from_height
     from tsgrasp.stream.selection import reaches_below
 
     assert physics_ranking(PhysicsEvalConfig()).support_z is None
@@ -67,7 +68,8 @@ def test_the_physics_ranking_with_the_table_check_ranks_only_hands_above_the_tab
 
     def below(pred):
         sel = pred.selected.numpy()
-        return reaches_below(pred.poses[sel].numpy(), pred.widths[sel].numpy(), T_world_cam, ranking)
+        return reaches_below(pred.poses[sel].numpy(), pred.widths[sel].numpy(), plane_from_height(T_world_cam, 0.0),
+                             ranking)
 
     assert len(checked.selected) and not below(checked).any()
     assert below(plain).any()  # unchecked, some ranked hands reach into the table

@@ -6,6 +6,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from tsgrasp.geometry import PandaGripper, invert
+from tsgrasp.geometry.plane import plane_from_height
 from tsgrasp.stream.selection import SelectionConfig, reaches_below, select_grasps
 
 GRIPPER = PandaGripper()
@@ -18,6 +19,10 @@ def random_camera(rng) -> np.ndarray:
     return T
 
 
+def below(poses_cam, widths, T_world_cam, cfg):
+    return reaches_below(poses_cam, widths, plane_from_height(T_world_cam, cfg.support_z), cfg, GRIPPER)
+
+
 def test_a_hand_pointing_down_reaches_below_exactly_when_its_finger_tips_do():
     rng = np.random.default_rng(0)
     T_world_cam = random_camera(rng)
@@ -28,11 +33,11 @@ def test_a_hand_pointing_down_reaches_below_exactly_when_its_finger_tips_do():
     poses_cam = invert(T_world_cam) @ T_world_grasp
     for margin in (0.0, 0.004):
         cfg = SelectionConfig(support_z=0.0, collision_margin=margin)
-        got = reaches_below(poses_cam, np.full(len(heights), 0.03), T_world_cam, cfg, GRIPPER)
+        got = below(poses_cam, np.full(len(heights), 0.03), T_world_cam, cfg)
         np.testing.assert_array_equal(got, heights < GRIPPER.finger_tip_z + margin)
         assert got.any() and not got.all()
     raised = SelectionConfig(support_z=0.02)
-    np.testing.assert_array_equal(reaches_below(poses_cam, np.full(len(heights), 0.03), T_world_cam, raised, GRIPPER),
+    np.testing.assert_array_equal(below(poses_cam, np.full(len(heights), 0.03), T_world_cam, raised),
                                   heights < GRIPPER.finger_tip_z + 0.02)
 
 
@@ -49,9 +54,9 @@ def test_reaches_below_agrees_with_the_simulators_table_test():
     T_world_grasp[:, :3, 3] = np.c_[rng.uniform(-0.3, 0.3, (120, 2)), rng.uniform(0.0, 0.15, 120)]
     poses_cam = invert(T_world_cam) @ T_world_grasp
     cfg = SelectionConfig(support_z=0.0)
-    got = reaches_below(poses_cam, np.zeros(120), T_world_cam, cfg, GRIPPER)
-    clear = reaches_below(poses_cam, np.zeros(120), T_world_cam, SelectionConfig(support_z=-0.002), GRIPPER)
-    deep = reaches_below(poses_cam, np.zeros(120), T_world_cam, SelectionConfig(support_z=0.002), GRIPPER)
+    got = below(poses_cam, np.zeros(120), T_world_cam, cfg)
+    clear = below(poses_cam, np.zeros(120), T_world_cam, SelectionConfig(support_z=-0.002))
+    deep = below(poses_cam, np.zeros(120), T_world_cam, SelectionConfig(support_z=0.002))
     want = []
     for T in T_world_grasp:
         sim.place_hand(T, GRIPPER.max_width / 2)

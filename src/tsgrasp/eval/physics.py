@@ -42,6 +42,9 @@ class PhysicsEvalConfig:
     """Also rank only grasps whose open hand stays above the table top (world z = 0, the trials' table;
     ``SelectionConfig.support_z``): what a robot that knows its table height can do. Off by default, as the
     detector does not know the table unless told."""
+    fit_table: bool = False
+    """Also rank only grasps whose open hand stays above the support plane fitted to the newest frame's
+    points (``SelectionConfig.fit_support``): the table check without being told the table."""
     workers: int = 2
     """Worker processes for the trials."""
     sim: SimConfig = field(default_factory=SimConfig)
@@ -52,14 +55,17 @@ class PhysicsEvalConfig:
             raise ValueError(f"top_k must hold positive integers, got {self.top_k}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
+        if self.table_check and self.fit_table:
+            raise ValueError("table_check (the known table) and fit_table (a fitted one) exclude each other")
 
 
 def physics_ranking(cfg: PhysicsEvalConfig) -> SelectionConfig:
     """``methods.RANKING`` (every method's own ranking) with the hand check at the opening the trials use
-    (``collision_check``) and, with ``table_check``, the check against the table top; with neither it ranks
-    as ``RANKING`` does."""
+    (``collision_check``) and, with ``table_check`` or ``fit_table``, the check against the known or the
+    fitted table top; with none of them it ranks as ``RANKING`` does."""
     return dataclasses.replace(RANKING, collision_check=cfg.collision_check, collision_opening=cfg.opening,
-                               extra_opening=cfg.extra_opening, support_z=0.0 if cfg.table_check else None)
+                               extra_opening=cfg.extra_opening, support_z=0.0 if cfg.table_check else None,
+                               fit_support=cfg.fit_table)
 
 
 def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig,

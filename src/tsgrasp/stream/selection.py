@@ -1,5 +1,6 @@
 """Choosing grasps to execute: confidence threshold, top-k, the hand check against the observed points, an
-optional check against a known support plane (a table top), farthest-point spread."""
+optional check against the support plane (a table top: given as a height, or fitted to the frame's points),
+farthest-point spread."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ import torch
 
 from ..data.grasps import gripper_collides
 from ..geometry import PandaGripper
+from ..geometry.plane import fit_support_plane, plane_from_height
 from ..model.point_ops import farthest_point_sample
 
 
@@ -44,6 +46,10 @@ class SelectionConfig:
     ``collision_opening``) reaches below it are dropped, even where the camera sees no table under the hand
     (occluded by the object, or sparse points under a fingertip). None: unknown, not checked. Needs the
     camera pose (``GraspDetector`` passes it)."""
+    fit_support: bool = False
+    """Fit the support plane to the frame's points (``geometry.plane``: the largest plane with almost nothing
+    seen beyond it) and drop grasps whose open hand reaches below it, as ``support_z`` does for a given
+    height; no camera pose needed. Where no such plane is seen, nothing is dropped."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.threshold <= 1:
@@ -57,6 +63,8 @@ class SelectionConfig:
         z = self.support_z
         if z is not None and not (isinstance(z, int | float) and not isinstance(z, bool) and math.isfinite(z)):
             raise ValueError(f"support_z must be a finite height in metres or None, got {self.support_z!r}")
+        if z is not None and self.fit_support:
+            raise ValueError("give the support as a height (support_z) or fit it (fit_support), not both")
 
 
 def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tensor, widths: torch.Tensor,
@@ -68,10 +76,9 @@ def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tens
     idx = idx[conf[idx].argsort(descending=True)]
     if cfg.top_k is not None:
         idx = idx[: cfg.top_k]
-    if cfg.support_z is not None and len(idx):
-        if T_world_cam is None:
-            raise ValueError("SelectionConfig.support_z is a world-frame height, so select_grasps needs T_world_cam")
-        idx = idx[torch.from_numpy(~reaches_below(poses[idx].numpy(), widths[idx].numpy(), T_world_cam, cfg, gripper))]
+    plane = support_plane(cloud, cfg, T_world_cam) if len(idx) else None
+    if plane is not None:
+        idx = idx[torch.from_numpy(~reaches_below(poses[idx].numpy(), widths[idx].numpy(), plane, cfg, gripper))]
     if cfg.collision_check and cloud is not None and len(idx) and len(cloud):
         idx = idx[torch.from_numpy(~collides(poses[idx].numpy(), widths[idx].numpy(), cloud.numpy(), cfg, gripper))]
     if len(idx) > cfg.max_grasps:
@@ -79,6 +86,19 @@ def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tens
         idx = idx[picks]
         idx = idx[conf[idx].argsort(descending=True)]
     return idx
+
+
+def support_plane(cloud: torch.Tensor | None, cfg: SelectionConfig,
+                  T_world_cam: np.ndarray | None = None) -> np.ndarray | None:
+    """The camera-frame support plane ``(4,)`` (``geometry.plane``) the selection checks against: the world
+    height ``cfg.support_z`` placed by ``T_world_cam (4, 4)``, the plane fitted to ``cloud (N, 3)``, or None."""
+    if cfg.support_z is not None:
+        if T_world_cam is None:
+            raise ValueError("SelectionConfig.support_z is a world-frame height, so select_grasps needs T_world_cam")
+        return plane_from_height(T_world_cam, cfg.support_z)
+    if cfg.fit_support and cloud is not None and len(cloud):
+        return fit_support_plane(cloud.numpy())
+    return None
 
 
 def check_openings(widths: np.ndarray, cfg: SelectionConfig, gripper: PandaGripper) -> np.ndarray:
@@ -89,15 +109,14 @@ def check_openings(widths: np.ndarray, cfg: SelectionConfig, gripper: PandaGripp
     return np.minimum(np.ceil((np.asarray(widths, np.float64) + cfg.extra_opening) * 1000) / 1000, gripper.max_width)
 
 
-def reaches_below(poses: np.ndarray, widths: np.ndarray, T_world_cam: np.ndarray, cfg: SelectionConfig,
+def reaches_below(poses: np.ndarray, widths: np.ndarray, plane: np.ndarray, cfg: SelectionConfig,
                   gripper: PandaGripper = PandaGripper()) -> np.ndarray:
     """Whether any corner of each grasp's open hand boxes (``poses (K, 4, 4)`` in the camera frame, inflated by
-    ``collision_margin``) lies below the world height ``cfg.support_z``: the simulator's table test, exact
-    for boxes against a plane, since a box goes deepest at a corner."""
-    T_world_cam = np.asarray(T_world_cam, dtype=np.float64)
-    # world z of camera-frame point x: row 2 of T_world_cam applied to x
-    z_row = T_world_cam[2, :3] @ np.asarray(poses[:, :3, :3], np.float64)  # (K, 3): world z of each grasp axis
-    z0 = np.asarray(poses[:, :3, 3], np.float64) @ T_world_cam[2, :3] + T_world_cam[2, 3]  # (K,) grasp origin
+    ``collision_margin``) lies below the camera-frame ``plane (4,)`` (``geometry.plane``): the simulator's
+    table test, exact for boxes against a plane, since a box goes deepest at a corner."""
+    plane = np.asarray(plane, dtype=np.float64)
+    up = plane[:3] @ np.asarray(poses[:, :3, :3], np.float64)  # (K, 3): height gained along each grasp axis
+    h0 = np.asarray(poses[:, :3, 3], np.float64) @ plane[:3] + plane[3]  # (K,) grasp origin's height
     opening = check_openings(widths, cfg, gripper)
     out = np.zeros(len(poses), dtype=bool)
     signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
@@ -105,8 +124,7 @@ def reaches_below(poses: np.ndarray, widths: np.ndarray, T_world_cam: np.ndarray
         centres, extents = gripper.collision_boxes(float(w))
         corners = (centres[:, None] + signs[None] * (extents[:, None] / 2 + cfg.collision_margin)).reshape(-1, 3)
         group = opening == w
-        lowest = z0[group] + (z_row[group] @ corners.T).min(axis=1)
-        out[group] = lowest < cfg.support_z
+        out[group] = h0[group] + (up[group] @ corners.T).min(axis=1) < 0
     return out
 
 

@@ -1,0 +1,128 @@
+"""The support plane (a table top) from one depth frame's points, by RANSAC, with no pose or height given.
+
+A plane is ``(4,)`` ``[n_x, n_y, n_z, d]`` with unit ``n``: a point ``x`` lies ``n · x + d`` above it. Planes
+fitted here are oriented towards the camera (the origin of the points' frame is above them, ``d > 0``).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class SupportFitConfig:
+    """What counts as the support plane of a frame."""
+
+    inlier_distance: float = 0.005
+    """A point within this distance of a plane lies on it, metres: clean depth puts 90 % of a table's points
+    within 2 mm, and a bin's floor stands 6-12 mm above the table, which a wider band would merge into one
+    tilted plane."""
+    score_distance: float = 0.002
+    """Squared distances are capped here when planes are compared (MSAC): tight enough that a plane tilted
+    across two parallel surfaces 6-12 mm apart (a bin's floor and the table) scores worse than either one."""
+    min_inlier_fraction: float = 0.2
+    """The plane must hold at least this share of the points (a table fills most of a tabletop frame)."""
+    max_below_fraction: float = 0.05
+    """At most this share of the points may lie further than ``3 × inlier_distance`` beyond it: what stands
+    on a table is seen above it, so an object's face, with the table visible beyond, is not taken for the
+    support (a table's own side faces and noise stay under this)."""
+    iterations: int = 128
+    """Random point triples tried."""
+    sample: int = 4096
+    """Points the triples are scored on (a fixed-seed subsample; the result is reproducible)."""
+
+    def __post_init__(self) -> None:
+        if not (self.inlier_distance > 0 and self.score_distance > 0):
+            raise ValueError(f"inlier_distance and score_distance must be > 0 metres, got {self.inlier_distance} "
+                             f"and {self.score_distance}")
+        for name in ("min_inlier_fraction", "max_below_fraction"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
+        if self.iterations < 1 or self.sample < 3:
+            raise ValueError(f"iterations must be >= 1 and sample >= 3, got {self.iterations} and {self.sample}")
+
+
+def plane_from_height(T_world_cam: np.ndarray, z: float) -> np.ndarray:
+    """The world plane ``z = const`` in the camera frame: a camera-frame point's height above it is row 2 of
+    ``T_world_cam (4, 4)`` applied to the point, minus ``z``."""
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    return np.concatenate([T[2, :3], [T[2, 3] - z]])
+
+
+def heights(points: np.ndarray, planes: np.ndarray) -> np.ndarray:
+    """Signed height of ``points (M, 3)`` above each of ``planes (P, 4)``: ``(P, M)``."""
+    return planes[:, :3] @ points.T + planes[:, 3:]
+
+
+def plane_through(triples: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Planes through ``triples (P, 3, 3)`` oriented with the origin above them, and which are well defined
+    (three points not on one line): ``(P, 4)``, ``(P,)``."""
+    n = np.cross(triples[:, 1] - triples[:, 0], triples[:, 2] - triples[:, 0])
+    norm = np.linalg.norm(n, axis=1)
+    ok = norm > 1e-9
+    n = n / np.where(ok, norm, 1.0)[:, None]
+    d = -np.einsum("pi,pi->p", n, triples[:, 0])
+    flip = np.where(d < 0, -1.0, 1.0)
+    return np.concatenate([n, d[:, None]], axis=1) * flip[:, None], ok
+
+
+def refit(points: np.ndarray) -> np.ndarray:
+    """Least-squares plane through ``points (M, 3)`` (M ≥ 3), oriented with the origin above it."""
+    centre = points.mean(axis=0)
+    n = np.linalg.svd(points - centre, full_matrices=False)[2][-1]
+    d = -float(n @ centre)
+    plane = np.concatenate([n, [d]])
+    return plane if d >= 0 else -plane
+
+
+def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConfig()) -> np.ndarray | None:
+    """The support plane of ``points (N, 3)`` (one frame, camera at the origin), ``(4,)``, or None where no
+    plane holds ``min_inlier_fraction`` of the points with at most ``max_below_fraction`` beyond it."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points must be (N, 3), got {points.shape}")
+    points = points[np.isfinite(points).all(axis=1)]
+    if len(points) < 3:
+        return None
+    rng = np.random.default_rng(0)
+    sample = points[rng.choice(len(points), cfg.sample, replace=False)] if len(points) > cfg.sample else points
+    planes, ok = plane_through(sample[rng.integers(0, len(sample), (cfg.iterations, 3))])
+    best = best_plane(sample, planes[ok], cfg)
+    if best is None:
+        return None
+    plane = best
+    for _ in range(2):  # least squares on the inliers, and once more on the refined plane's
+        plane = refit(sample[np.abs(heights(sample, plane[None])[0]) < cfg.inlier_distance])
+    if not accepted(heights(sample, plane[None]), cfg).any():
+        return None
+    return plane
+
+
+def accepted(h: np.ndarray, cfg: SupportFitConfig) -> np.ndarray:
+    """Which planes, given the heights ``h (P, M)`` of the sample above them, qualify as the support."""
+    m = h.shape[1]
+    inliers = (np.abs(h) < cfg.inlier_distance).sum(axis=1)
+    below = (h < -3 * cfg.inlier_distance).sum(axis=1)
+    return (inliers >= cfg.min_inlier_fraction * m) & (below <= cfg.max_below_fraction * m)
+
+
+def best_plane(sample: np.ndarray, planes: np.ndarray, cfg: SupportFitConfig) -> np.ndarray | None:
+    """The qualifying plane among ``planes (P, 4)`` that fits ``sample (M, 3)`` best, or None. The fit is
+    scored by squared distance capped at ``score_distance`` (MSAC), not by counting inliers: a plane tilted
+    across a table and a bin's floor beside it can hold as many points in its band as either surface, but
+    few of them lie on it."""
+    if not len(planes):
+        return None
+    h = heights(sample, planes)
+    ok = accepted(h, cfg)
+    if not ok.any():
+        logger.debug("no support plane: none of %d planes holds %.0f %% of the points with at most %.0f %% below",
+                     len(planes), 100 * cfg.min_inlier_fraction, 100 * cfg.max_below_fraction)
+        return None
+    cost = np.minimum(h**2, cfg.score_distance**2).sum(axis=1)
+    return planes[int(np.where(ok, cost, np.inf).argmin())]
