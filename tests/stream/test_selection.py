@@ -84,3 +84,39 @@ def test_select_grasps_drops_hands_below_the_support_and_needs_the_camera_pose()
         select_grasps(poses[:, :3, 3], conf, poses, widths, None, cfg)
     with pytest.raises(ValueError, match="support_z must be a finite height"):
         SelectionConfig(support_z=float("nan"))
+
+
+def test_a_fitted_support_drops_what_the_known_table_height_drops_without_the_camera_pose():
+    rng = np.random.default_rng(4)
+    T_world_cam = np.array([[1.0, 0, 0, 0.1], [0, -1, 0, 0.05], [0, 0, -1, 0.7], [0, 0, 0, 1]])  # looking down
+    table = np.c_[rng.uniform(-0.4, 0.4, (8000, 2)), rng.normal(0, 0.0005, 8000)]
+    cloud = torch.from_numpy(invert(T_world_cam)[:3, :3] @ table.T + invert(T_world_cam)[:3, 3:]).T.float()
+    T_world_grasp = np.tile(np.eye(4), (200, 1, 1))
+    T_world_grasp[:, :3, :3] = np.diag([1.0, -1.0, -1.0])
+    heights = rng.uniform(0.05, 0.15, 200)
+    heights = heights[np.abs(heights - GRIPPER.finger_tip_z) > 0.001]  # away from the fit's last millimetre
+    T_world_grasp = T_world_grasp[: len(heights)]
+    T_world_grasp[:, :3, 3] = np.c_[rng.uniform(-0.2, 0.2, (len(heights), 2)), heights]
+    poses = torch.from_numpy(invert(T_world_cam) @ T_world_grasp).float()
+    n = len(heights)
+    conf, widths = torch.rand(n, generator=torch.Generator().manual_seed(0)), torch.full((n,), 0.03)
+    known = SelectionConfig(threshold=0.0, collision_check=False, support_z=0.0)
+    fitted = SelectionConfig(threshold=0.0, collision_check=False, fit_support=True)
+    want = select_grasps(poses[:, :3, 3], conf, poses, widths, cloud, known, T_world_cam=T_world_cam)
+    got = select_grasps(poses[:, :3, 3], conf, poses, widths, cloud, fitted)
+    assert 0 < len(want) < len(heights)
+    assert got.tolist() == want.tolist()
+    unchecked = SelectionConfig(threshold=0.0, collision_check=False)
+    nothing_fitted = select_grasps(poses[:, :3, 3], conf, poses, widths, cloud[:2], fitted)
+    assert len(nothing_fitted) == len(select_grasps(poses[:, :3, 3], conf, poses, widths, cloud[:2], unchecked))
+    with pytest.raises(ValueError, match="not both"):
+        SelectionConfig(support_z=0.0, fit_support=True)
+
+
+def test_the_physics_ranking_fits_the_table_when_asked_and_not_beside_the_known_one():
+    from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
+
+    assert physics_ranking(PhysicsEvalConfig(fit_table=True)).fit_support
+    assert not physics_ranking(PhysicsEvalConfig()).fit_support
+    with pytest.raises(ValueError, match="exclude each other"):
+        PhysicsEvalConfig(table_check=True, fit_table=True)

@@ -96,11 +96,23 @@ def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConf
     if best is None:
         return None
     plane = best
-    for _ in range(2):  # least squares on the inliers, and once more on the refined plane's
-        plane = refit(sample[np.abs(heights(sample, plane[None])[0]) < cfg.inlier_distance])
-    if not accepted(heights(sample, plane[None]), cfg).any():
-        return None
-    return plane
+    for _ in range(2):
+        # least squares on the points within the scoring band only: a wider band reaches a parallel surface
+        # nearby (a bin's floor) and tilts the plane towards it; kept only where it fits better
+        near = sample[np.abs(heights(sample, plane[None])[0]) < cfg.score_distance]
+        if len(near) < 3:
+            break
+        candidate = refit(near)
+        if msac_cost(sample, candidate[None], cfg)[0] > msac_cost(sample, plane[None], cfg)[0]:
+            break
+        plane = candidate
+    return plane if accepted(heights(sample, plane[None]), cfg).any() else None
+
+
+def msac_cost(sample: np.ndarray, planes: np.ndarray, cfg: SupportFitConfig) -> np.ndarray:
+    """How badly each of ``planes (P, 4)`` fits ``sample (M, 3)``: squared distances capped at
+    ``score_distance``, summed."""
+    return np.minimum(heights(sample, planes) ** 2, cfg.score_distance**2).sum(axis=1)
 
 
 def accepted(h: np.ndarray, cfg: SupportFitConfig) -> np.ndarray:
@@ -124,5 +136,4 @@ def best_plane(sample: np.ndarray, planes: np.ndarray, cfg: SupportFitConfig) ->
         logger.debug("no support plane: none of %d planes holds %.0f %% of the points with at most %.0f %% below",
                      len(planes), 100 * cfg.min_inlier_fraction, 100 * cfg.max_below_fraction)
         return None
-    cost = np.minimum(h**2, cfg.score_distance**2).sum(axis=1)
-    return planes[int(np.where(ok, cost, np.inf).argmin())]
+    return planes[int(np.where(ok, msac_cost(sample, planes, cfg), np.inf).argmin())]
