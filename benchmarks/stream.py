@@ -19,7 +19,7 @@ filling) are warm-up. Sections:
 5. The heads' eval path (batch norm folded, ``model.heads.Head``) vs the same heads layer by layer, per push.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads] [--bf16 | --no-bf16]
+                                [--sections precision,busy,train,handcheck,heads,support] [--bf16 | --no-bf16]
 
 bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
 elsewhere torch emulates it, ~20x slower than fp32, which measures nothing a user would run.
@@ -43,11 +43,13 @@ import torch
 from tsgrasp.data.dataset import DatasetConfig, make_example
 from tsgrasp.eval.metrics import average_precision, labels_at
 from tsgrasp.geometry import transform_points
+from tsgrasp.geometry.plane import fit_support_plane, plane_from_height
 from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.precision import native_bf16
 from tsgrasp.stream import DetectorConfig, GraspDetector, SelectionConfig
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording
+from tsgrasp.stream.selection import reaches_below
 from tsgrasp.threads import machine_cpu_seconds
 from tsgrasp.train.presets import get_preset
 from tsgrasp.train.tasks import build_task
@@ -220,6 +222,41 @@ def handcheck_section(models, rec, args) -> None:
                   f"| {'yes' if same else 'NO'} |")
 
 
+def support_section(models, rec, args) -> None:
+    """The table check at the default threshold, beside the default hand check: the table top fitted to each
+    frame's points (``SelectionConfig.fit_support``) and given (``support_z=0``, the demo scene's table),
+    what each costs, and how many returned hands still reach below the true table."""
+    print(f"\n## 6. table check: fitted vs known table top, beside the hand check, fp32, {args.threads} threads "
+          f"(median ms per frame; grasps returned per frame, mean)\n")
+    fit_ms, tilt, offset = [], [], []
+    det = GraspDetector(next(iter(models.values())), DetectorConfig(max_points_per_frame=args.points))
+    for depth, K, T, _ in rec.frames():
+        pts = det.depth_to_points(depth, K)
+        t0 = time.perf_counter()
+        plane = fit_support_plane(pts)
+        fit_ms.append(1e3 * (time.perf_counter() - t0))
+        if plane is not None:
+            true = plane_from_height(T, 0.0)
+            tilt.append(np.degrees(np.arccos(min(1.0, abs(float(plane[:3] @ true[:3]))))))
+            offset.append(1e3 * abs(float(plane[3] - true[3])))
+    print(f"Plane fit on {len(pts)} points: median {np.median(fit_ms):.1f} ms; found on {len(tilt)} of "
+          f"{len(fit_ms)} frames, off the true table by at most {max(tilt, default=float('nan')):.3f} degrees and "
+          f"{max(offset, default=float('nan')):.2f} mm at the camera.\n")
+    print("| model | check | push | selection | grasps | hands below the table |\n|---|---|---|---|---|---|")
+    for name, model in models.items():
+        for label, extra in (("hand", {}), ("hand + fitted table", {"fit_support": True}),
+                             ("hand + known table", {"support_z": 0.0})):
+            cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
+                                 selection=SelectionConfig(**extra))
+            t, results, _ = stream(model, rec, cfg)
+            below = [reaches_below(r.poses_cam, r.widths, plane_from_height(rec.T_world_cams[i], 0.0), cfg.selection)
+                     for i, r in enumerate(results) if i >= WARMUP]
+            n = sum(len(b) for b in below)
+            print(f"| {name} | {label} | {1e3 * stats(t)[0]:.0f} "
+                  f"| {1e3 * np.median([r.timings['selection'] for r in results[WARMUP:]]):.0f} "
+                  f"| {n / max(len(below), 1):.0f} | {sum(int(b.sum()) for b in below)} of {n} |")
+
+
 def heads_section(models, rec, args) -> None:
     """A push with the heads' eval path (batch norm folded into the last layer, ``(in, out)`` weights) vs the
     same heads layer by layer: two detectors on the same frames, alternating frame by frame, so a drift in
@@ -335,7 +372,7 @@ def main() -> None:
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support",
                     help="comma-separated subset to run")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                     help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
@@ -362,6 +399,8 @@ def main() -> None:
         train_section(rec, scene, 2 if args.quick else 3, args.bf16)
     if "handcheck" in sections:
         handcheck_section(models, rec, args)
+    if "support" in sections:
+        support_section(models, rec, args)
     if "heads" in sections:
         heads_section(models, rec, args)
     if args.decoder:
