@@ -11,6 +11,7 @@ from tsgrasp.eval.metrics import calibration_counts, expected_calibration_error,
 from tsgrasp.eval.physics import PhysicsEvalConfig, paired_success_difference, success_at_k
 from tsgrasp.eval.report import at_threshold, write_clutter_report
 from tsgrasp.sim import TrialResult
+from tsgrasp.sim.trial import OUTCOMES
 
 from .test_report import tiny_loader
 
@@ -106,8 +107,12 @@ def test_clutter_protocol_runs_and_reports(tmp_path, monkeypatch):
         assert r["scenes"] == 1 and 1 <= r["attempts"] <= 3 and 2 <= r["objects"] <= 3
         assert r["cleared"] <= r["successes"] <= r["attempts"]
         assert 0 <= r["success_rate"] <= 1 and 0 <= r["percent_cleared"] <= 100
+        # every attempt ends as one outcome, and the held ones are the successes
+        assert sum(r["outcomes"].values()) == r["attempts"] and r["outcomes"].get("held", 0) == r["successes"]
+        assert set(r["outcomes"]) <= {*OUTCOMES, "no_grasp"}
     path = write_clutter_report(results, cfg.out)
     assert "| tsgrasp-4 |" in path.read_text() and "**hand check on**" in path.read_text()
+    assert "failed attempts by outcome" in path.read_text()
     assert (cfg.out / "clutter.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((cfg.out / "clutter.json").read_text())["protocol"] == "clutter"
 

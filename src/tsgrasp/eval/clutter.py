@@ -16,6 +16,7 @@ Every method starts from the same scenes and observes along the same orbits (see
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Literal
 
@@ -128,8 +129,10 @@ def observe(pile: Pile, method_frames: int, cfg: ClutterConfig, dcfg: DatasetCon
 
 def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetConfig, sim_cfg: SimConfig,
                 scene: int, ranking: SelectionConfig | None = None) -> dict:
-    """Run one method on one scene until clear; returns attempts, successes and objects cleared."""
+    """Run one method on one scene until clear; returns attempts, successes, objects cleared and what each
+    attempt ended as (``sim.OUTCOMES``, or ``no_grasp`` where the selection returned nothing)."""
     total, attempts, successes, cleared, failures = len(pile.objects), 0, 0, 0, 0
+    outcomes: Counter[str] = Counter()
     while pile.objects and attempts < cfg.max_attempts and failures < cfg.max_failures:
         window, T_world_latest, poses = observe(pile, method.frames, cfg, dcfg, scene, attempts)
         pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts), poses,
@@ -137,10 +140,12 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
         attempts += 1
         if len(pred.selected) == 0:
             failures += 1
+            outcomes["no_grasp"] += 1
             continue
         T_world_grasp = T_world_latest @ pred.poses[pred.selected[0]].double().numpy()
         sim = GraspSimulator(pile.sim_objects(), sim_cfg)
         res = sim.trial(T_world_grasp, seed=cfg.seed, index=1000 * scene + attempts)
+        outcomes[res.outcome] += 1
         poses = sim.object_poses()
         keep = on_table(poses, sim_cfg.table_size)
         if res.success:
@@ -149,7 +154,8 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
         else:
             failures += 1
         pile.keep(keep, poses)
-    return {"objects": total, "attempts": attempts, "successes": successes, "cleared": cleared}
+    return {"objects": total, "attempts": attempts, "successes": successes, "cleared": cleared,
+            "outcomes": dict(sorted(outcomes.items()))}
 
 
 def summarize_clutter(per_scene: list[dict]) -> dict:
@@ -159,6 +165,7 @@ def summarize_clutter(per_scene: list[dict]) -> dict:
         "objects": sum(s["objects"] for s in per_scene), "cleared": sum(s["cleared"] for s in per_scene),
         "success_rate": sum(s["successes"] for s in per_scene) / max(attempts, 1),
         "percent_cleared": 100.0 * sum(s["cleared"] for s in per_scene) / max(sum(s["objects"] for s in per_scene), 1),
+        "outcomes": dict(sorted(sum((Counter(s.get("outcomes", {})) for s in per_scene), Counter()).items())),
         "per_scene": per_scene,
     }
 

@@ -393,12 +393,13 @@ def write_clutter_report(results: dict, out: Path) -> Path:
         f"{results['config'].get('physics', {}).get('opening', 'max')}"
         + checks_note(results["config"].get("physics", {})) + ".",
         "",
-        "| method | grasp success rate | objects cleared | attempts | objects |",
-        "|---|---|---|---|---|",
+        "| method | grasp success rate | objects cleared | attempts | objects | failed attempts by outcome |",
+        "|---|---|---|---|---|---|",
     ]
     for name, r in results["clutter"].items():
+        failed = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in r.get("outcomes", {}).items() if k != "held")
         lines.append(f"| {name} | {100 * r['success_rate']:.1f} % | {r['percent_cleared']:.1f} % | {r['attempts']} | "
-                     f"{r['objects']} |")
+                     f"{r['objects']} | {failed or ('none' if 'outcomes' in r else 'not recorded')} |")
     lines += ["", "![clutter removal](clutter.png)", "", "## Reproduce", "", f"`{prov['command']}`", "",
               f"Objects from `{prov['data']}` (SHA-256 `{prov['data_sha256']}`), seeds {prov['seed']} / "
               f"{prov['clutter_seed']}."]
