@@ -208,7 +208,7 @@ def handcheck_section(models, rec, args) -> None:
             row = []
             for check, screen in ((False, 1), (True, 1), (True, 8)):
                 sel = SelectionConfig(threshold=threshold, collision_check=check, collision_opening="max",
-                                      collision_screen=screen)
+                                      collision_screen=screen, fit_support=False)
                 cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
                                      selection=sel)
                 t, results, _ = stream(model, rec, cfg)
@@ -244,7 +244,7 @@ def support_section(models, rec, args) -> None:
           f"{max(offset, default=float('nan')):.2f} mm at the camera.\n")
     print("| model | check | push | selection | grasps | hands below the table |\n|---|---|---|---|---|---|")
     for name, model in models.items():
-        for label, extra in (("hand", {}), ("hand + fitted table", {"fit_support": True}),
+        for label, extra in (("hand", {"fit_support": False}), ("hand + fitted table (default)", {}),
                              ("hand + known table", {"support_z": 0.0})):
             cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
                                  selection=SelectionConfig(**extra))

@@ -44,7 +44,9 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
     t0 = time.perf_counter()
     cfg = EvaluateConfig(data=test_set, out=tmp_path / "report", methods=("tsgrasp-4,tsgrasp-1,contact-graspnet",),
                          scenes=2, points_per_frame=1500, workspace=None, warmup=0, n_thresholds=50,
-                         consistency=ConsistencyConfig(scenes=2), physics=PhysicsEvalConfig(workers=1))
+                         consistency=ConsistencyConfig(scenes=2),
+                         # untrained nets: with the table check too, none of their grasps would be executed
+                         physics=PhysicsEvalConfig(workers=1, fit_table=False))
     methods = load_methods(cfg.methods, tiny_loader)
     results = [r for *_, r in run_evaluation(cfg, methods)][-1]
     path = write_report(results, cfg.out)

@@ -81,8 +81,9 @@ def test_fusion_is_real_for_four_frames_and_absent_for_one():
 
 
 def test_output_poses_are_rigid_and_world_equals_cam():
-    det = GraspDetector(tiny_model(4), DetectorConfig(selection=SelectionConfig(threshold=0.0, max_grasps=50)))
-    res = run(det, *clip())[-1]
+    # an untrained net's grasps point anywhere; without the table check enough of them pass the hand check
+    sel = SelectionConfig(threshold=0.0, max_grasps=50, fit_support=False)
+    res = run(GraspDetector(tiny_model(4), DetectorConfig(selection=sel)), *clip())[-1]
     assert len(res) == 50
     check_rigid(res.poses_cam)
     np.testing.assert_allclose(res.poses_world, clip()[1][-1] @ res.poses_cam, atol=1e-9)

@@ -101,22 +101,26 @@ def test_a_fitted_support_drops_what_the_known_table_height_drops_without_the_ca
     n = len(heights)
     conf, widths = torch.rand(n, generator=torch.Generator().manual_seed(0)), torch.full((n,), 0.03)
     known = SelectionConfig(threshold=0.0, collision_check=False, support_z=0.0)
-    fitted = SelectionConfig(threshold=0.0, collision_check=False, fit_support=True)
+    fitted = SelectionConfig(threshold=0.0, collision_check=False)  # fit_support is the default
     want = select_grasps(poses[:, :3, 3], conf, poses, widths, cloud, known, T_world_cam=T_world_cam)
     got = select_grasps(poses[:, :3, 3], conf, poses, widths, cloud, fitted)
     assert 0 < len(want) < len(heights)
     assert got.tolist() == want.tolist()
-    unchecked = SelectionConfig(threshold=0.0, collision_check=False)
+    unchecked = SelectionConfig(threshold=0.0, collision_check=False, fit_support=False)
+    assert len(select_grasps(poses[:, :3, 3], conf, poses, widths, cloud, unchecked)) == len(heights)
     nothing_fitted = select_grasps(poses[:, :3, 3], conf, poses, widths, cloud[:2], fitted)
     assert len(nothing_fitted) == len(select_grasps(poses[:, :3, 3], conf, poses, widths, cloud[:2], unchecked))
-    with pytest.raises(ValueError, match="not both"):
-        SelectionConfig(support_z=0.0, fit_support=True)
+    # a known height is used instead of the fit: a height that drops every hand wins over the fitted table
+    high = SelectionConfig(threshold=0.0, collision_check=False, support_z=1.0)
+    assert len(select_grasps(poses[:, :3, 3], conf, poses, widths, cloud, high, T_world_cam=T_world_cam)) == 0
 
 
-def test_the_physics_ranking_fits_the_table_when_asked_and_not_beside_the_known_one():
+def test_the_physics_ranking_fits_the_table_by_default_and_uses_the_known_one_when_given():
+    from tsgrasp.eval.methods import RANKING
     from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
 
-    assert physics_ranking(PhysicsEvalConfig(fit_table=True)).fit_support
-    assert not physics_ranking(PhysicsEvalConfig()).fit_support
-    with pytest.raises(ValueError, match="exclude each other"):
-        PhysicsEvalConfig(table_check=True, fit_table=True)
+    default = physics_ranking(PhysicsEvalConfig())
+    assert default.fit_support and default.support_z is None and default.collision_check
+    assert physics_ranking(PhysicsEvalConfig(table_check=True)).support_z == 0.0
+    off = physics_ranking(PhysicsEvalConfig(collision_check=False, fit_table=False))
+    assert not (off.collision_check or off.fit_support or RANKING.collision_check or RANKING.fit_support)

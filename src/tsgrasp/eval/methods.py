@@ -21,9 +21,9 @@ from ..model.net import predict_newest
 from ..stream.selection import SelectionConfig, select_grasps
 
 #: Ranking for the physics columns: the streaming selection without a confidence threshold, so every
-#: method is judged on its best grasps whatever its calibration, and without the hand check, which
-#: ``physics.physics_ranking`` adds at the trials' opening.
-RANKING = SelectionConfig(threshold=0.0, collision_check=False)
+#: method is judged on its best grasps whatever its calibration, and without the hand and table checks,
+#: which ``physics.physics_ranking`` adds at the trials' opening.
+RANKING = SelectionConfig(threshold=0.0, collision_check=False, fit_support=False)
 
 
 @dataclass

@@ -38,13 +38,13 @@ class PhysicsEvalConfig:
     """Rank only grasps whose open hand (at ``opening``) holds none of the newest frame's points, the
     streaming selection's ``collision_check`` (on there by default too): what a robot would do before
     executing (no method's own). ``--physics.no-collision-check`` executes the unchecked ranking."""
-    table_check: bool = False
-    """Also rank only grasps whose open hand stays above the table top (world z = 0, the trials' table;
-    ``SelectionConfig.support_z``): what a robot that knows its table height can do. Off by default, as the
-    detector does not know the table unless told."""
-    fit_table: bool = False
+    fit_table: bool = True
     """Also rank only grasps whose open hand stays above the support plane fitted to the newest frame's
-    points (``SelectionConfig.fit_support``): the table check without being told the table."""
+    points (``SelectionConfig.fit_support``, on in the detector by default too); ``--physics.no-fit-table``
+    turns it off."""
+    table_check: bool = False
+    """Check against the trials' own table top instead (world z = 0; ``SelectionConfig.support_z``): what a
+    robot that knows its table height can do."""
     workers: int = 2
     """Worker processes for the trials."""
     sim: SimConfig = field(default_factory=SimConfig)
@@ -55,14 +55,12 @@ class PhysicsEvalConfig:
             raise ValueError(f"top_k must hold positive integers, got {self.top_k}")
         if self.workers < 1:
             raise ValueError(f"workers must be >= 1, got {self.workers}")
-        if self.table_check and self.fit_table:
-            raise ValueError("table_check (the known table) and fit_table (a fitted one) exclude each other")
 
 
 def physics_ranking(cfg: PhysicsEvalConfig) -> SelectionConfig:
     """``methods.RANKING`` (every method's own ranking) with the hand check at the opening the trials use
-    (``collision_check``) and, with ``table_check`` or ``fit_table``, the check against the known or the
-    fitted table top; with none of them it ranks as ``RANKING`` does."""
+    (``collision_check``) and the check against the fitted table top (``fit_table``) or, with ``table_check``,
+    the known one; with none of them it ranks as ``RANKING`` does."""
     return dataclasses.replace(RANKING, collision_check=cfg.collision_check, collision_opening=cfg.opening,
                                extra_opening=cfg.extra_opening, support_z=0.0 if cfg.table_check else None,
                                fit_support=cfg.fit_table)

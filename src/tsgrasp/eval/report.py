@@ -327,9 +327,10 @@ def checks_note(physics_cfg: dict) -> str:
     if physics_cfg.get("table_check"):
         note += ("; **table check on**: only grasps whose open hand stays above the table top are ranked "
                  "(`--physics.table-check`, `SelectionConfig.support_z`)")
-    if physics_cfg.get("fit_table"):
+    elif physics_cfg.get("fit_table"):
         note += ("; **fitted table check on**: only grasps whose open hand stays above the support plane fitted "
-                 "to the newest frame's points are ranked (`--physics.fit-table`, `SelectionConfig.fit_support`)")
+                 "to the newest frame's points are ranked (the default, `SelectionConfig.fit_support`; "
+                 "`--physics.no-fit-table` turns it off)")
     return note
 
 

@@ -41,15 +41,16 @@ class SelectionConfig:
     collision_screen: int = 8
     """Screen a large cloud on every n-th point before testing the survivors on all points
     (``data.grasps.gripper_collides``; exact, 1 turns it off)."""
+    fit_support: bool = True
+    """Fit the support plane (the table top) to the frame's points (``geometry.plane``: the largest plane with
+    almost nothing seen beyond it) and drop grasps whose open hand reaches below it. On by default: the hand
+    check cannot see the table under or behind an object, and on the 400 test scenes this drops exactly the
+    grasps that the known table height does (the same executed grasp on every frame, none in the table;
+    ``benchmarks/stream.py`` section 6 for its cost). Where no such plane is seen, nothing is dropped."""
     support_z: float | None = None
-    """World-frame height of the surface the objects stand on (a table top), metres: grasps whose open hand (at
-    ``collision_opening``) reaches below it are dropped, even where the camera sees no table under the hand
-    (occluded by the object, or sparse points under a fingertip). None: unknown, not checked. Needs the
-    camera pose (``GraspDetector`` passes it)."""
-    fit_support: bool = False
-    """Fit the support plane to the frame's points (``geometry.plane``: the largest plane with almost nothing
-    seen beyond it) and drop grasps whose open hand reaches below it, as ``support_z`` does for a given
-    height; no camera pose needed. Where no such plane is seen, nothing is dropped."""
+    """World-frame height of the surface the objects stand on (a table top), metres, where it is known: used
+    instead of the fitted plane (needs the camera pose; ``GraspDetector`` passes it). None: fitted
+    (``fit_support``) or unchecked."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.threshold <= 1:
@@ -63,8 +64,6 @@ class SelectionConfig:
         z = self.support_z
         if z is not None and not (isinstance(z, int | float) and not isinstance(z, bool) and math.isfinite(z)):
             raise ValueError(f"support_z must be a finite height in metres or None, got {self.support_z!r}")
-        if z is not None and self.fit_support:
-            raise ValueError("give the support as a height (support_z) or fit it (fit_support), not both")
 
 
 def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tensor, widths: torch.Tensor,
