@@ -32,7 +32,8 @@ def test_generate_train_evaluate_plot(tmp_path, monkeypatch):
     assert model.cfg.frames == 4
     cfg = EvaluateConfig(data=data, out=tmp_path / "report", methods=("tsgrasp-4",), scenes=2, points_per_frame=1500,
                          workspace=None, warmup=0, n_thresholds=50, consistency=ConsistencyConfig(scenes=1),
-                         physics=PhysicsEvalConfig(workers=1))
+                         # three training steps: with the table check too, none of its grasps would be executed
+                         physics=PhysicsEvalConfig(workers=1, fit_table=False))
     methods = load_methods(cfg.methods, lambda n: load_pretrained(n, weights_dir=weights))
     results = [r for *_, r in run_evaluation(cfg, methods)][-1]
     report = write_report(results, cfg.out)
