@@ -54,6 +54,29 @@ def test_an_objects_face_with_the_table_seen_beyond_it_is_not_the_support():
     assert fit_support_plane(seen_from(T_world_cam, world), strict) is None
 
 
+def test_the_table_is_found_with_its_side_faces_and_a_floor_below_in_view():
+    """Seen from a low elevation, the table's vertical side faces can hold as many points as its top (45 % on
+    the benchmark's demo frames), and a floor may show under it: neither is a surface beyond the top that
+    something could stand on within reach, so neither counts against it."""
+    rng = np.random.default_rng(6)
+    T_world_cam = look_at(np.array([0.0, -1.2, 0.45]), np.zeros(3))
+    top = patch(rng, 4000, np.zeros(2), 0.5, 0.0)
+    x = rng.uniform(-0.5, 0.5, 3500)
+    side = np.c_[x, rng.normal(-0.5, 0.0005, len(x)), rng.uniform(-0.6, 0.0, len(x))]  # the face towards us
+    floor = patch(rng, 1500, np.array([0.0, -0.8]), 0.3, -0.6)
+    objects = patch(rng, 800, np.zeros(2), 0.1, 0.08)
+    points = seen_from(T_world_cam, np.concatenate([top, side, floor, objects]))
+    for up in (None, T_world_cam[2, :3]):
+        plane = fit_support_plane(points, up=up)
+        assert plane is not None
+        np.testing.assert_allclose(plane, plane_from_height(T_world_cam, 0.0), atol=2e-3)
+    # with more of the side than of the top in view, only the up direction tells them apart
+    points = seen_from(T_world_cam, np.concatenate([top[:2500], side, objects]))
+    np.testing.assert_allclose(fit_support_plane(points, up=T_world_cam[2, :3]), plane_from_height(T_world_cam, 0.0),
+                               atol=2e-3)
+    assert angle_deg(fit_support_plane(points), plane_from_height(T_world_cam, 0.0)) > 45
+
+
 @pytest.mark.parametrize("floor_points", [2500, 5000])
 def test_a_bin_floor_on_the_table_gives_one_of_the_two_parallel_planes_not_a_tilted_one(floor_points):
     """Found on generated bin scenes: a plane fitted to every point within 5 mm tilted by 1-1.5 degrees across

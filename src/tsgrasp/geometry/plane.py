@@ -10,6 +10,7 @@ import logging
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 logger = logging.getLogger(__name__)
 
@@ -28,12 +29,22 @@ class SupportFitConfig:
     min_inlier_fraction: float = 0.2
     """The plane must hold at least this share of the points (a table fills most of a tabletop frame)."""
     max_below_fraction: float = 0.05
-    """At most this share of the points may lie further than ``3 × inlier_distance`` beyond it: what stands
-    on a table is seen above it, so an object's face, with the table visible beyond, is not taken for the
-    support (a table's own side faces and noise stay under this)."""
-    iterations: int = 128
+    """At most this share of the points may lie on surfaces parallel to the plane (local normals within 30°)
+    between ``3 × inlier_distance`` and ``below_reach`` beyond it: what stands on a table is seen above it, so
+    an object's top face, with the table visible beyond it, is not taken for the support. Surfaces across the
+    plane (the table's own side faces, which a camera at a low elevation sees a lot of) do not count."""
+    below_reach: float = 0.3
+    """Parallel surfaces further beyond than this do not count against a plane (a floor seen under the
+    table: objects are at most a few tens of centimetres tall), metres."""
+    probe: int = 512
+    """Sample points whose local normals are estimated for that test."""
+    max_tilt_deg: float = 20.0
+    """Where the world's up direction is known (``fit_support_plane(..., up=)``), only planes within this
+    angle of horizontal are candidates: a wall, or a table's side face seen at a low elevation, is not what
+    objects stand on."""
+    iterations: int = 256
     """Random point triples tried."""
-    sample: int = 4096
+    sample: int = 2048
     """Points the triples are scored on (a fixed-seed subsample; the result is reproducible)."""
 
     def __post_init__(self) -> None:
@@ -43,8 +54,13 @@ class SupportFitConfig:
         for name in ("min_inlier_fraction", "max_below_fraction"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if self.iterations < 1 or self.sample < 3:
-            raise ValueError(f"iterations must be >= 1 and sample >= 3, got {self.iterations} and {self.sample}")
+        if not 0 < self.max_tilt_deg < 90:
+            raise ValueError(f"max_tilt_deg must be in (0, 90) degrees, got {self.max_tilt_deg}")
+        if not self.below_reach > 3 * self.inlier_distance:
+            raise ValueError(f"below_reach must exceed 3 × inlier_distance, got {self.below_reach}")
+        if self.iterations < 1 or self.sample < 3 or self.probe < 3:
+            raise ValueError(f"iterations must be >= 1, sample and probe >= 3, got {self.iterations}, {self.sample} "
+                             f"and {self.probe}")
 
 
 def plane_from_height(T_world_cam: np.ndarray, z: float) -> np.ndarray:
@@ -80,9 +96,12 @@ def refit(points: np.ndarray) -> np.ndarray:
     return plane if d >= 0 else -plane
 
 
-def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConfig()) -> np.ndarray | None:
+def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConfig(),
+                      up: np.ndarray | None = None) -> np.ndarray | None:
     """The support plane of ``points (N, 3)`` (one frame, camera at the origin), ``(4,)``, or None where no
-    plane holds ``min_inlier_fraction`` of the points with at most ``max_below_fraction`` beyond it."""
+    plane holds ``min_inlier_fraction`` of the points with at most ``max_below_fraction`` on a parallel
+    surface beyond it. ``up (3,)``: the world's up direction in the points' frame, if known (row 2 of the
+    rotation of ``T_world_cam`` for a z-up world), which limits the candidates to near-horizontal planes."""
     points = np.asarray(points, dtype=np.float64)
     if points.ndim != 2 or points.shape[1] != 3:
         raise ValueError(f"points must be (N, 3), got {points.shape}")
@@ -90,12 +109,17 @@ def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConf
     if len(points) < 3:
         return None
     rng = np.random.default_rng(0)
-    sample = points[rng.choice(len(points), cfg.sample, replace=False)] if len(points) > cfg.sample else points
+    # drawn with replacement: a permutation of every point costs more than the rest of the fit
+    sample = points[rng.integers(0, len(points), cfg.sample)] if len(points) > cfg.sample else points
     planes, ok = plane_through(sample[rng.integers(0, len(sample), (cfg.iterations, 3))])
-    best = best_plane(sample, planes[ok], cfg)
+    if up is not None:
+        up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+        ok &= np.abs(planes[:, :3] @ up) > np.cos(np.radians(cfg.max_tilt_deg))
+    probe = Probe(sample[: cfg.probe], local_normals(sample[: cfg.probe], sample))
+    best = best_plane(sample, planes[ok], probe, cfg)
     if best is None:
         return None
-    plane = best
+    plane, (fits, cost) = best, score(sample, best[None], probe, cfg)
     for _ in range(2):
         # least squares on the points within the scoring band only: a wider band reaches a parallel surface
         # nearby (a bin's floor) and tilts the plane towards it; kept only where it fits better
@@ -103,37 +127,53 @@ def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConf
         if len(near) < 3:
             break
         candidate = refit(near)
-        if msac_cost(sample, candidate[None], cfg)[0] > msac_cost(sample, plane[None], cfg)[0]:
+        c_fits, c_cost = score(sample, candidate[None], probe, cfg)
+        if c_cost[0] > cost[0]:
             break
-        plane = candidate
-    return plane if accepted(heights(sample, plane[None]), cfg).any() else None
+        plane, fits, cost = candidate, c_fits, c_cost
+    return plane if fits[0] else None
 
 
-def msac_cost(sample: np.ndarray, planes: np.ndarray, cfg: SupportFitConfig) -> np.ndarray:
-    """How badly each of ``planes (P, 4)`` fits ``sample (M, 3)``: squared distances capped at
-    ``score_distance``, summed."""
-    return np.minimum(heights(sample, planes) ** 2, cfg.score_distance**2).sum(axis=1)
+def score(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: SupportFitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """For each of ``planes (P, 4)``: whether it qualifies as the support (enough of ``sample (M, 3)`` on it,
+    few probe points on a parallel surface within reach beyond it) and how badly it fits the sample (squared
+    distances capped at ``score_distance``, summed: MSAC). ``(P,)`` each; float32 heights, as millimetres
+    are all that is compared."""
+    h = heights(sample.astype(np.float32), planes.astype(np.float32))
+    inliers = (np.abs(h) < cfg.inlier_distance).mean(axis=1)
+    cost = np.minimum(h * h, np.float32(cfg.score_distance**2)).sum(axis=1, dtype=np.float64)
+    hp = heights(probe.points, planes)
+    parallel = np.abs(planes[:, :3] @ probe.normals.T) > np.cos(np.radians(30.0))
+    below = ((hp < -3 * cfg.inlier_distance) & (hp > -cfg.below_reach) & parallel).mean(axis=1)
+    return (inliers >= cfg.min_inlier_fraction) & (below <= cfg.max_below_fraction), cost
 
 
-def accepted(h: np.ndarray, cfg: SupportFitConfig) -> np.ndarray:
-    """Which planes, given the heights ``h (P, M)`` of the sample above them, qualify as the support."""
-    m = h.shape[1]
-    inliers = (np.abs(h) < cfg.inlier_distance).sum(axis=1)
-    below = (h < -3 * cfg.inlier_distance).sum(axis=1)
-    return (inliers >= cfg.min_inlier_fraction * m) & (below <= cfg.max_below_fraction * m)
+@dataclass(frozen=True)
+class Probe:
+    """Points with their local unit normals ``(M, 3)`` each, for the test of what lies beyond a plane."""
+
+    points: np.ndarray
+    normals: np.ndarray
 
 
-def best_plane(sample: np.ndarray, planes: np.ndarray, cfg: SupportFitConfig) -> np.ndarray | None:
+def local_normals(points: np.ndarray, cloud: np.ndarray, k: int = 10) -> np.ndarray:
+    """Unit normal at each of ``points (M, 3)``: the least principal axis of its ``k`` nearest neighbours in
+    ``cloud (N, 3)`` (sign arbitrary)."""
+    _, nb = cKDTree(cloud).query(points, k=min(k, len(cloud)))
+    local = cloud[nb] - cloud[nb].mean(axis=1, keepdims=True)
+    return np.linalg.eigh(np.einsum("mki,mkj->mij", local, local))[1][:, :, 0]
+
+
+def best_plane(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: SupportFitConfig) -> np.ndarray | None:
     """The qualifying plane among ``planes (P, 4)`` that fits ``sample (M, 3)`` best, or None. The fit is
     scored by squared distance capped at ``score_distance`` (MSAC), not by counting inliers: a plane tilted
     across a table and a bin's floor beside it can hold as many points in its band as either surface, but
     few of them lie on it."""
     if not len(planes):
         return None
-    h = heights(sample, planes)
-    ok = accepted(h, cfg)
+    ok, cost = score(sample, planes, probe, cfg)
     if not ok.any():
         logger.debug("no support plane: none of %d planes holds %.0f %% of the points with at most %.0f %% below",
                      len(planes), 100 * cfg.min_inlier_fraction, 100 * cfg.max_below_fraction)
         return None
-    return planes[int(np.where(ok, msac_cost(sample, planes, cfg), np.inf).argmin())]
+    return planes[int(np.where(ok, cost, np.inf).argmin())]

@@ -90,13 +90,16 @@ def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tens
 def support_plane(cloud: torch.Tensor | None, cfg: SelectionConfig,
                   T_world_cam: np.ndarray | None = None) -> np.ndarray | None:
     """The camera-frame support plane ``(4,)`` (``geometry.plane``) the selection checks against: the world
-    height ``cfg.support_z`` placed by ``T_world_cam (4, 4)``, the plane fitted to ``cloud (N, 3)``, or None."""
+    height ``cfg.support_z`` placed by ``T_world_cam (4, 4)``, the plane fitted to ``cloud (N, 3)`` (among
+    near-horizontal ones where ``T_world_cam`` is given), or None."""
     if cfg.support_z is not None:
         if T_world_cam is None:
             raise ValueError("SelectionConfig.support_z is a world-frame height, so select_grasps needs T_world_cam")
         return plane_from_height(T_world_cam, cfg.support_z)
     if cfg.fit_support and cloud is not None and len(cloud):
-        return fit_support_plane(cloud.numpy())
+        # world z is up, as for support_z: only near-horizontal planes where the camera pose is known
+        up = None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64)[2, :3]
+        return fit_support_plane(cloud.numpy(), up=up)
     return None
 
 
