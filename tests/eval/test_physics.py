@@ -110,9 +110,15 @@ def test_clutter_protocol_runs_and_reports(tmp_path, monkeypatch):
         # every attempt ends as one outcome, and the held ones are the successes
         assert sum(r["outcomes"].values()) == r["attempts"] and r["outcomes"].get("held", 0) == r["successes"]
         assert set(r["outcomes"]) <= {*OUTCOMES, "no_grasp"}
+        trials = [t for s in r["per_scene"] for t in s["trials"]]
+        assert len(trials) == r["attempts"] and [t["outcome"] for t in trials].count("held") == r["successes"]
+        assert all(("conf" in t) == (t["outcome"] != "no_grasp") and t["objects"] >= 1 for t in trials)
+        binned = r["by_confidence"]
+        assert sum(b["attempts"] for b in binned) == sum("conf" in t for t in trials)
+        assert sum(b["held"] for b in binned) == r["successes"]
     path = write_clutter_report(results, cfg.out)
     assert "| tsgrasp-4 |" in path.read_text() and "**hand check on**" in path.read_text()
-    assert "failed attempts by outcome" in path.read_text()
+    assert "failed attempts by outcome" in path.read_text() and "by the executed grasp's confidence" in path.read_text()
     assert (cfg.out / "clutter.png").read_bytes()[:4] == b"\x89PNG"
     assert json.loads((cfg.out / "clutter.json").read_text())["protocol"] == "clutter"
 

@@ -129,23 +129,31 @@ def observe(pile: Pile, method_frames: int, cfg: ClutterConfig, dcfg: DatasetCon
 
 def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetConfig, sim_cfg: SimConfig,
                 scene: int, ranking: SelectionConfig | None = None) -> dict:
-    """Run one method on one scene until clear; returns attempts, successes, objects cleared and what each
-    attempt ended as (``sim.OUTCOMES``, or ``no_grasp`` where the selection returned nothing)."""
+    """Run one method on one scene until clear; returns attempts, successes, objects cleared, what each
+    attempt ended as (``sim.OUTCOMES``, or ``no_grasp`` where the selection returned nothing) and each
+    attempt's record (``trials``: outcome, objects left, grasps the selection returned, the executed grasp's
+    confidence and predicted width)."""
     total, attempts, successes, cleared, failures = len(pile.objects), 0, 0, 0, 0
     outcomes: Counter[str] = Counter()
+    trials: list[dict] = []
     while pile.objects and attempts < cfg.max_attempts and failures < cfg.max_failures:
         window, T_world_latest, poses = observe(pile, method.frames, cfg, dcfg, scene, attempts)
         pred = method.predict(window, torch.Generator().manual_seed(cfg.seed + 1000 * scene + attempts), poses,
                               ranking, T_world_latest)
         attempts += 1
+        trial = {"objects": len(pile.objects), "candidates": len(pred.selected)}
+        trials.append(trial)
         if len(pred.selected) == 0:
             failures += 1
             outcomes["no_grasp"] += 1
+            trial["outcome"] = "no_grasp"
             continue
-        T_world_grasp = T_world_latest @ pred.poses[pred.selected[0]].double().numpy()
+        best = int(pred.selected[0])
+        T_world_grasp = T_world_latest @ pred.poses[best].double().numpy()
         sim = GraspSimulator(pile.sim_objects(), sim_cfg)
         res = sim.trial(T_world_grasp, seed=cfg.seed, index=1000 * scene + attempts)
         outcomes[res.outcome] += 1
+        trial.update(outcome=res.outcome, conf=float(pred.grasp_conf[best]), width=float(pred.widths[best]))
         poses = sim.object_poses()
         keep = on_table(poses, sim_cfg.table_size)
         if res.success:
@@ -155,7 +163,22 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
             failures += 1
         pile.keep(keep, poses)
     return {"objects": total, "attempts": attempts, "successes": successes, "cleared": cleared,
-            "outcomes": dict(sorted(outcomes.items()))}
+            "outcomes": dict(sorted(outcomes.items())), "trials": trials}
+
+
+#: Confidence bins of the executed grasps in the clutter summary (fixed, so methods compare bin by bin).
+CONFIDENCE_BINS = (0.0, 0.25, 0.5, 1.0)
+
+
+def by_confidence(per_scene: list[dict]) -> list[dict]:
+    """Executed attempts and the held ones per ``CONFIDENCE_BINS`` bin of the executed grasp's confidence."""
+    executed = [t for s in per_scene for t in s.get("trials", []) if "conf" in t]
+    out = []
+    for lo, hi in zip(CONFIDENCE_BINS[:-1], CONFIDENCE_BINS[1:], strict=True):
+        inside = [t for t in executed if lo <= t["conf"] < hi or (hi == CONFIDENCE_BINS[-1] and t["conf"] == hi)]
+        held = sum(t["outcome"] == "held" for t in inside)
+        out.append({"low": lo, "high": hi, "attempts": len(inside), "held": held})
+    return out
 
 
 def summarize_clutter(per_scene: list[dict]) -> dict:
@@ -166,6 +189,7 @@ def summarize_clutter(per_scene: list[dict]) -> dict:
         "success_rate": sum(s["successes"] for s in per_scene) / max(attempts, 1),
         "percent_cleared": 100.0 * sum(s["cleared"] for s in per_scene) / max(sum(s["objects"] for s in per_scene), 1),
         "outcomes": dict(sorted(sum((Counter(s.get("outcomes", {})) for s in per_scene), Counter()).items())),
+        "by_confidence": by_confidence(per_scene),
         "per_scene": per_scene,
     }
 

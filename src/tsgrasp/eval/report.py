@@ -376,6 +376,22 @@ def plot_clutter(results: dict, path: Path) -> Path:
     return save_figure(fig, path)
 
 
+def confidence_table(clutter: dict) -> list[str]:
+    """Clutter attempts held / executed per confidence bin of the executed grasp (``clutter.by_confidence``),
+    which says whether a method's failures are the grasps it was unsure of; empty for runs without it."""
+    if not all("by_confidence" in r for r in clutter.values()) or not clutter:
+        return []
+    bins = next(iter(clutter.values()))["by_confidence"]
+    head = " | ".join(f"conf {b['low']:.2f}–{b['high']:.2f}" for b in bins)
+    lines = ["", "Held / executed attempts by the executed grasp's confidence:", "", f"| method | {head} |",
+             "|---|" + "---|" * len(bins)]
+    for name, r in clutter.items():
+        cells = " | ".join(f"{b['held']} / {b['attempts']}" + (f" ({100 * b['held'] / b['attempts']:.0f} %)"
+                                                              if b["attempts"] else "") for b in r["by_confidence"])
+        lines.append(f"| {name} | {cells} |")
+    return lines
+
+
 def write_clutter_report(results: dict, out: Path) -> Path:
     """``clutter.md``, ``clutter.png`` and ``clutter.json`` under ``out``; returns the Markdown path."""
     out = Path(out)
@@ -401,6 +417,7 @@ def write_clutter_report(results: dict, out: Path) -> Path:
         failed = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in r.get("outcomes", {}).items() if k != "held")
         lines.append(f"| {name} | {100 * r['success_rate']:.1f} % | {r['percent_cleared']:.1f} % | {r['attempts']} | "
                      f"{r['objects']} | {failed or ('none' if 'outcomes' in r else 'not recorded')} |")
+    lines += confidence_table(results["clutter"])
     lines += ["", "![clutter removal](clutter.png)", "", "## Reproduce", "", f"`{prov['command']}`", "",
               f"Objects from `{prov['data']}` (SHA-256 `{prov['data_sha256']}`), seeds {prov['seed']} / "
               f"{prov['clutter_seed']}."]
