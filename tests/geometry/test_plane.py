@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tsgrasp.geometry import invert, look_at, transform_points
-from tsgrasp.geometry.plane import SupportFitConfig, fit_support_plane, heights, plane_from_height
+from tsgrasp.geometry.plane import SupportFitConfig, fit_support_plane, heights, plane_from_height, plane_to_world
 
 
 def patch(rng, n, centre, half, z, noise=0.0005):
@@ -120,9 +120,14 @@ def test_no_support_in_a_cloud_without_a_plane_and_clear_errors():
         SupportFitConfig(inlier_distance=0.0)
 
 
-def test_heights_of_the_plane_of_a_height_are_world_heights():
+def test_heights_of_the_plane_of_a_height_are_world_heights_and_the_plane_maps_to_the_world():
     rng = np.random.default_rng(4)
     T_world_cam = look_at(np.array([0.3, 0.2, 0.9]), np.zeros(3))
     world = rng.uniform(-0.5, 0.5, (50, 3))
-    h = heights(seen_from(T_world_cam, world), plane_from_height(T_world_cam, 0.1)[None])[0]
+    plane = plane_from_height(T_world_cam, 0.1)
+    h = heights(seen_from(T_world_cam, world), plane[None])[0]
     np.testing.assert_allclose(h, world[:, 2] - 0.1, atol=1e-12)
+    np.testing.assert_allclose(plane_to_world(plane, T_world_cam), [0, 0, 1, -0.1], atol=1e-12)
+    tilted = np.array([0.6, 0.0, 0.8, 0.3])
+    np.testing.assert_allclose(heights(world, plane_to_world(tilted, T_world_cam)[None]),
+                               heights(seen_from(T_world_cam, world), tilted[None]), atol=1e-12)

@@ -80,6 +80,17 @@ def test_fusion_is_real_for_four_frames_and_absent_for_one():
         assert changed == should_change
 
 
+def test_the_detector_reports_the_table_it_checked_against():
+    depths, poses = clip()
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=SelectionConfig(threshold=0.0)))
+    res = run(det, depths, poses)[-1]
+    np.testing.assert_allclose(res.support_plane_world, [0, 0, 1, 0], atol=1e-3)  # the clip's plane z = 0
+    known = GraspDetector(tiny_model(1), DetectorConfig(selection=SelectionConfig(threshold=0.0, support_z=0.02)))
+    np.testing.assert_allclose(run(known, depths, poses)[-1].support_plane_world, [0, 0, 1, -0.02], atol=1e-9)
+    off = GraspDetector(tiny_model(1), DetectorConfig(selection=SelectionConfig(threshold=0.0, fit_support=False)))
+    assert run(off, depths, poses)[-1].support_plane_world is None
+
+
 def test_output_poses_are_rigid_and_world_equals_cam():
     # an untrained net's grasps point anywhere; without the table check enough of them pass the hand check
     sel = SelectionConfig(threshold=0.0, max_grasps=50, fit_support=False)

@@ -27,6 +27,8 @@ def test_save_results_creates_parent_directories(tmp_path):
     res = [det.push(depths[0], CAM.K, poses[0], 0.0)]
     path = save_results(res, tmp_path / "no" / "such" / "dir" / "g.npz")
     assert len(np.load(path)["stamps"]) == 1
+    np.testing.assert_allclose(np.load(path)["support_planes_world"], [[0, 0, 1, 0]], atol=1e-3)  # the clip's table
+    assert np.load(save_results([], tmp_path / "empty.npz"))["support_planes_world"].shape == (0, 4)
 
 
 def test_the_demo_scene_goes_through_the_sensor_model_it_names():

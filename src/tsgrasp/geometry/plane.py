@@ -70,6 +70,14 @@ def plane_from_height(T_world_cam: np.ndarray, z: float) -> np.ndarray:
     return np.concatenate([T[2, :3], [T[2, 3] - z]])
 
 
+def plane_to_world(plane: np.ndarray, T_world_cam: np.ndarray) -> np.ndarray:
+    """The camera-frame ``plane (4,)`` in the world frame of ``T_world_cam (4, 4)``: a world point's height
+    above it is its camera-frame point's height above ``plane``."""
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    n = T[:3, :3] @ np.asarray(plane[:3], dtype=np.float64)
+    return np.concatenate([n, [float(plane[3]) - float(n @ T[:3, 3])]])
+
+
 def heights(points: np.ndarray, planes: np.ndarray) -> np.ndarray:
     """Signed height of ``points (M, 3)`` above each of ``planes (P, 4)``: ``(P, M)``."""
     return planes[:, :3] @ points.T + planes[:, 3:]

@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
+from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
@@ -33,7 +34,7 @@ from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
 from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres
-from .selection import SelectionConfig, select_grasps
+from .selection import SelectionConfig, select_on_support, support_plane
 
 log = logging.getLogger(__name__)
 
@@ -94,6 +95,10 @@ class Grasps:
     dropped_far: int = 0  # window points beyond DetectorConfig.max_range from the newest camera, not voxelized
     all_points_cam: np.ndarray | None = None  # (P, 3) newest-frame points the model saw
     all_confidences: np.ndarray | None = None  # (P,)
+    support_plane_world: np.ndarray | None = None
+    """The table top the grasps were checked against, ``(4,)`` ``[n, d]`` with ``n · x + d`` the height of a
+    world point above it (``SelectionConfig.fit_support`` or ``support_z``), e.g. for the robot's own
+    collision scene; None where no support was checked."""
 
     def __len__(self) -> int:
         return len(self.widths)
@@ -259,12 +264,13 @@ class GraspDetector:
             positions, poses, conf, widths = self.run_tsgrasp(timings)
         t = time.perf_counter()
         positions, poses, conf, widths = (x.cpu() for x in (positions, poses, conf, widths))
-        idx = select_grasps(positions, conf, poses, widths, newest.points_cam, self.cfg.selection,
-                            T_world_cam=newest.T_world_cam)
+        plane = support_plane(newest.points_cam, self.cfg.selection, newest.T_world_cam)
+        idx = select_on_support(positions, conf, poses, widths, newest.points_cam, self.cfg.selection, plane)
         timings["selection"] = time.perf_counter() - t
         poses_cam = poses[idx].double().numpy()
         res = Grasps(poses_cam, newest.T_world_cam @ poses_cam, widths[idx].numpy(), conf[idx].numpy(),
-                     positions[idx].numpy(), newest.stamp, len(self.window), timings)
+                     positions[idx].numpy(), newest.stamp, len(self.window), timings,
+                     support_plane_world=None if plane is None else plane_to_world(plane, newest.T_world_cam))
         if self.keep_dense:
             res.all_points_cam, res.all_confidences = positions.numpy(), conf.numpy()
         return res

@@ -45,7 +45,8 @@ def latency_summary(results: list[Grasps], warmup: int = 1) -> dict[str, dict[st
 
 
 def save_results(results: list[Grasps], path: Path) -> Path:
-    """All frames' grasps in one ``.npz``: ragged per-frame arrays concatenated with a ``frame`` index.
+    """All frames' grasps in one ``.npz``: ragged per-frame arrays concatenated with a ``frame`` index, and per
+    frame its stamp and the table plane it was checked against (``support_planes_world (F, 4)``, NaN where none).
 
     Parent directories are created (callers that stream for minutes check the path first with
     ``tsgrasp.atomic.prepare_output``)."""
@@ -59,7 +60,9 @@ def save_results(results: list[Grasps], path: Path) -> Path:
         np.savez_compressed(tmp, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
                             poses_world=cat("poses_world", (4, 4)), widths=cat("widths", ()),
                             confidences=cat("confidences", ()), contacts_cam=cat("contacts_cam", (3,)),
-                            stamps=np.array([r.stamp for r in results]))
+                            stamps=np.array([r.stamp for r in results]),
+                            support_planes_world=np.array([np.full(4, np.nan) if r.support_plane_world is None
+                                                           else r.support_plane_world for r in results]).reshape(-1, 4))
     return path
 
 

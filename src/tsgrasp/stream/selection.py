@@ -70,13 +70,22 @@ def select_grasps(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tens
                   cloud: torch.Tensor | None, cfg: SelectionConfig, gripper: PandaGripper = PandaGripper(),
                   T_world_cam: np.ndarray | None = None) -> torch.Tensor:
     """Indices of the chosen grasps, most confident first. ``positions (M, 3)``, ``conf (M,)``, ``poses (M, 4, 4)``
-    (camera frame); ``T_world_cam (4, 4)`` places them in the world for ``cfg.support_z``."""
+    (camera frame); ``T_world_cam (4, 4)`` places them in the world for ``cfg.support_z`` (and tells the
+    support fit which way is up)."""
+    plane = support_plane(cloud, cfg, T_world_cam) if bool((conf >= cfg.threshold).any()) else None
+    return select_on_support(positions, conf, poses, widths, cloud, cfg, plane, gripper)
+
+
+def select_on_support(positions: torch.Tensor, conf: torch.Tensor, poses: torch.Tensor, widths: torch.Tensor,
+                      cloud: torch.Tensor | None, cfg: SelectionConfig, plane: np.ndarray | None,
+                      gripper: PandaGripper = PandaGripper()) -> torch.Tensor:
+    """``select_grasps`` given the camera-frame support ``plane (4,)`` (``support_plane``; None: no table
+    check), for a caller that keeps the plane."""
     idx = torch.nonzero(conf >= cfg.threshold)[:, 0]
     idx = idx[conf[idx].argsort(descending=True)]
     if cfg.top_k is not None:
         idx = idx[: cfg.top_k]
-    plane = support_plane(cloud, cfg, T_world_cam) if len(idx) else None
-    if plane is not None:
+    if plane is not None and len(idx):
         idx = idx[torch.from_numpy(~reaches_below(poses[idx].numpy(), widths[idx].numpy(), plane, cfg, gripper))]
     if cfg.collision_check and cloud is not None and len(idx) and len(cloud):
         idx = idx[torch.from_numpy(~collides(poses[idx].numpy(), widths[idx].numpy(), cloud.numpy(), cfg, gripper))]
