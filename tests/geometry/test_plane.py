@@ -116,6 +116,8 @@ def test_no_support_in_a_cloud_without_a_plane_and_clear_errors():
     assert fit_support_plane(np.zeros((2, 3))) is None
     with pytest.raises(ValueError, match=r"points must be \(N, 3\)"):
         fit_support_plane(np.zeros((10, 2)))
+    with pytest.raises(ValueError, match=r"up must be a non-zero \(3,\) direction"):
+        fit_support_plane(ball, up=np.zeros(3))
     with pytest.raises(ValueError, match="inlier_distance and score_distance must be > 0"):
         SupportFitConfig(inlier_distance=0.0)
 

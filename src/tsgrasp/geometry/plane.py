@@ -1,4 +1,5 @@
-"""The support plane (a table top) from one depth frame's points, by RANSAC, with no pose or height given.
+"""The support plane (a table top) from one depth frame's points, by RANSAC, with no height given (the
+camera pose, where known, only says which way is up).
 
 A plane is ``(4,)`` ``[n_x, n_y, n_z, d]`` with unit ``n``: a point ``x`` lies ``n · x + d`` above it. Planes
 fitted here are oriented towards the camera (the origin of the points' frame is above them, ``d > 0``).
@@ -104,6 +105,14 @@ def refit(points: np.ndarray) -> np.ndarray:
     return plane if d >= 0 else -plane
 
 
+@dataclass(frozen=True)
+class Probe:
+    """Points with their local unit normals ``(M, 3)`` each, for the test of what lies beyond a plane."""
+
+    points: np.ndarray
+    normals: np.ndarray
+
+
 def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConfig(),
                       up: np.ndarray | None = None) -> np.ndarray | None:
     """The support plane of ``points (N, 3)`` (one frame, camera at the origin), ``(4,)``, or None where no
@@ -121,7 +130,10 @@ def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConf
     sample = points[rng.integers(0, len(points), cfg.sample)] if len(points) > cfg.sample else points
     planes, ok = plane_through(sample[rng.integers(0, len(sample), (cfg.iterations, 3))])
     if up is not None:
-        up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+        up = np.asarray(up, dtype=np.float64)
+        if up.shape != (3,) or not np.linalg.norm(up) > 1e-9:
+            raise ValueError(f"up must be a non-zero (3,) direction, got {up!r}")
+        up = up / np.linalg.norm(up)
         ok &= np.abs(planes[:, :3] @ up) > np.cos(np.radians(cfg.max_tilt_deg))
     probe = Probe(sample[: cfg.probe], local_normals(sample[: cfg.probe], sample))
     best = best_plane(sample, planes[ok], probe, cfg)
@@ -154,14 +166,6 @@ def score(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: SupportFitC
     parallel = np.abs(planes[:, :3] @ probe.normals.T) > np.cos(np.radians(30.0))
     below = ((hp < -3 * cfg.inlier_distance) & (hp > -cfg.below_reach) & parallel).mean(axis=1)
     return (inliers >= cfg.min_inlier_fraction) & (below <= cfg.max_below_fraction), cost
-
-
-@dataclass(frozen=True)
-class Probe:
-    """Points with their local unit normals ``(M, 3)`` each, for the test of what lies beyond a plane."""
-
-    points: np.ndarray
-    normals: np.ndarray
 
 
 def local_normals(points: np.ndarray, cloud: np.ndarray, k: int = 10) -> np.ndarray:

@@ -42,11 +42,12 @@ class SelectionConfig:
     """Screen a large cloud on every n-th point before testing the survivors on all points
     (``data.grasps.gripper_collides``; exact, 1 turns it off)."""
     fit_support: bool = True
-    """Fit the support plane (the table top) to the frame's points (``geometry.plane``: the largest plane with
-    almost nothing seen beyond it) and drop grasps whose open hand reaches below it. On by default: the hand
-    check cannot see the table under or behind an object, and on the 400 test scenes this drops exactly the
-    grasps that the known table height does (the same executed grasp on every frame, none in the table;
-    ``benchmarks/stream.py`` section 6 for its cost). Where no such plane is seen, nothing is dropped."""
+    """Fit the support plane (the table top) to the frame's points (``geometry.plane``: the best-fitting
+    near-horizontal plane with almost nothing seen on a parallel surface within reach beyond it) and drop
+    grasps whose open hand reaches below it. On by default: the hand check cannot see the table under or
+    behind an object, and on the 400 test scenes the fitted plane does what the known table height does (the
+    same trial outcome on every frame, no hand in the table; ``benchmarks/stream.py`` section 6 for its
+    cost). Where no such plane is seen, nothing is dropped."""
     support_z: float | None = None
     """World-frame height of the surface the objects stand on (a table top), metres, where it is known: used
     instead of the fitted plane (needs the camera pose; ``GraspDetector`` passes it). None: fitted
