@@ -124,3 +124,40 @@ def test_the_physics_ranking_fits_the_table_by_default_and_uses_the_known_one_wh
     assert physics_ranking(PhysicsEvalConfig(table_check=True)).support_z == 0.0
     off = physics_ranking(PhysicsEvalConfig(collision_check=False, fit_table=False))
     assert not (off.collision_check or off.fit_support or RANKING.collision_check or RANKING.fit_support)
+
+
+def test_leaving_points_below_the_support_out_of_the_hand_check_is_exact():
+    """With the support known, the hand check skips the points below it; the selection must equal the table
+    check followed by the hand check against every point."""
+    from tsgrasp.stream.selection import collides, select_on_support
+
+    rng = np.random.default_rng(5)
+    T_world_cam = np.array([[1.0, 0, 0, 0.0], [0, -1, 0, 0.0], [0, 0, -1, 0.6], [0, 0, 0, 1]])  # looking down
+    table = np.c_[rng.uniform(-0.15, 0.15, (20000, 2)), rng.normal(0, 0.0015, 20000)]  # noisy depth
+    box = np.c_[rng.uniform(-0.03, 0.03, (3000, 2)), rng.uniform(0.0, 0.08, 3000)]
+    cloud_world = np.concatenate([table, box])
+    cloud = torch.from_numpy((cloud_world - T_world_cam[:3, 3]) @ T_world_cam[:3, :3]).float()
+    n = 400
+    T_world_grasp = np.tile(np.eye(4), (n, 1, 1))
+    yaw = rng.uniform(0, np.pi, n)
+    T_world_grasp[:, :3, :3] = [np.diag([1.0, -1.0, -1.0]) @ Rotation.from_euler("z", a).as_matrix() for a in yaw]
+    # finger tips from 3 mm into the table to 6 mm above it, among the noisy table points
+    tip_height = rng.uniform(-0.003, 0.006, n)
+    T_world_grasp[:, :3, 3] = np.c_[rng.uniform(-0.1, 0.1, (n, 2)), GRIPPER.finger_tip_z + tip_height]
+    poses = torch.from_numpy(invert(T_world_cam) @ T_world_grasp).float()
+    conf, widths = torch.rand(n, generator=torch.Generator().manual_seed(1)), torch.full((n,), 0.04)
+    cfg = SelectionConfig(threshold=0.0, top_k=None, max_grasps=n, fit_support=False)
+    plane = plane_from_height(T_world_cam, 0.0)
+    got = select_on_support(poses[:, :3, 3], conf, poses, widths, cloud, cfg, plane, GRIPPER)
+
+    def reference(points):
+        keep = ~reaches_below(poses.numpy(), widths.numpy(), plane, cfg, GRIPPER)
+        keep[keep] = ~collides(poses.numpy()[keep], widths.numpy()[keep], points, cfg, GRIPPER)
+        idx = torch.from_numpy(np.flatnonzero(keep))
+        return idx[conf[idx].argsort(descending=True)]
+
+    want = reference(cloud.numpy())
+    assert 0 < len(want) < n and got.tolist() == want.tolist()
+    # the test can tell: leaving out the points within 5 mm above the table as well changes the result
+    h = cloud.numpy() @ plane[:3] + plane[3]
+    assert reference(cloud.numpy()[h >= 0.005]).tolist() != want.tolist()

@@ -13,7 +13,7 @@ import torch
 
 from ..data.grasps import gripper_collides
 from ..geometry import PandaGripper
-from ..geometry.plane import fit_support_plane, plane_from_height
+from ..geometry.plane import fit_support_plane, heights, plane_from_height
 from ..model.point_ops import farthest_point_sample
 
 
@@ -89,7 +89,12 @@ def select_on_support(positions: torch.Tensor, conf: torch.Tensor, poses: torch.
     if plane is not None and len(idx):
         idx = idx[torch.from_numpy(~reaches_below(poses[idx].numpy(), widths[idx].numpy(), plane, cfg, gripper))]
     if cfg.collision_check and cloud is not None and len(idx) and len(cloud):
-        idx = idx[torch.from_numpy(~collides(poses[idx].numpy(), widths[idx].numpy(), cloud.numpy(), cfg, gripper))]
+        points = cloud.numpy()
+        if plane is not None:
+            # exact: a hand holding a point below the support has a box corner below it (a linear height is
+            # lowest at a corner), and those hands were just dropped; this leaves about half the table out
+            points = points[heights(points, plane[None])[0] >= 0]
+        idx = idx[torch.from_numpy(~collides(poses[idx].numpy(), widths[idx].numpy(), points, cfg, gripper))]
     if len(idx) > cfg.max_grasps:
         picks = farthest_point_sample(positions[idx][None].float(), cfg.max_grasps)[0]
         idx = idx[picks]
