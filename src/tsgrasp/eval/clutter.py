@@ -7,7 +7,7 @@ table is clear, two attempts in a row have failed, or ``max_attempts`` were made
 1. the camera observes along a short orbit of ``frames`` views (the training distribution, Eqs. 7–9) of
    the current state; TSGrasp-4 gets the whole window, TSGrasp-1 and Contact-GraspNet the newest frame;
 2. the most confident grasp of the streaming selection is executed (``sim.trial``), ranked with the hand
-   check unless ``--physics.no-collision-check`` (``ClutterRun.ranking``);
+   and the fitted table check unless turned off (``ClutterRun.ranking``, ``physics.physics_ranking``);
 3. a held object is removed; every object stays where the attempt left it (pushed objects stay pushed),
    and objects that left the table are removed without counting as cleared.
 
@@ -134,7 +134,6 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
     attempt's record (``trials``: outcome, objects left, grasps the selection returned, the executed grasp's
     confidence and predicted width)."""
     total, attempts, successes, cleared, failures = len(pile.objects), 0, 0, 0, 0
-    outcomes: Counter[str] = Counter()
     trials: list[dict] = []
     while pile.objects and attempts < cfg.max_attempts and failures < cfg.max_failures:
         window, T_world_latest, poses = observe(pile, method.frames, cfg, dcfg, scene, attempts)
@@ -145,14 +144,12 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
         trials.append(trial)
         if len(pred.selected) == 0:
             failures += 1
-            outcomes["no_grasp"] += 1
             trial["outcome"] = "no_grasp"
             continue
         best = int(pred.selected[0])
         T_world_grasp = T_world_latest @ pred.poses[best].double().numpy()
         sim = GraspSimulator(pile.sim_objects(), sim_cfg)
         res = sim.trial(T_world_grasp, seed=cfg.seed, index=1000 * scene + attempts)
-        outcomes[res.outcome] += 1
         trial.update(outcome=res.outcome, conf=float(pred.grasp_conf[best]), width=float(pred.widths[best]))
         poses = sim.object_poses()
         keep = on_table(poses, sim_cfg.table_size)
@@ -163,7 +160,7 @@ def clear_scene(method: Method, pile: Pile, cfg: ClutterConfig, dcfg: DatasetCon
             failures += 1
         pile.keep(keep, poses)
     return {"objects": total, "attempts": attempts, "successes": successes, "cleared": cleared,
-            "outcomes": dict(sorted(outcomes.items())), "trials": trials}
+            "outcomes": dict(sorted(Counter(t["outcome"] for t in trials).items())), "trials": trials}
 
 
 #: Confidence bins of the executed grasps in the clutter summary (fixed, so methods compare bin by bin).

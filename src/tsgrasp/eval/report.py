@@ -379,7 +379,7 @@ def plot_clutter(results: dict, path: Path) -> Path:
 def confidence_table(clutter: dict) -> list[str]:
     """Clutter attempts held / executed per confidence bin of the executed grasp (``clutter.by_confidence``),
     which says whether a method's failures are the grasps it was unsure of; empty for runs without it."""
-    if not all("by_confidence" in r for r in clutter.values()) or not clutter:
+    if not clutter or not all("by_confidence" in r for r in clutter.values()):
         return []
     bins = next(iter(clutter.values()))["by_confidence"]
     head = " | ".join(f"conf {b['low']:.2f}–{b['high']:.2f}" for b in bins)
