@@ -9,10 +9,14 @@
 # ratio gets a paired interval: the 147-object set with the physics judge, the deciding 400-scene set AP only.
 # ARMS (preset:shipped-name pairs) picks which shipped models continue: clean6 continued Contact-GraspNet alone
 # for the same 85 minutes, so that all three shipped models have the same training budget (issue 13, item 7).
+# An arm may name its export (preset:shipped-name:export-name), e.g. when two arms start from one model:
+# clean7 continued tsgrasp-1 as TSGrasp-1 and as coarse fusion, ARMS="tsgrasp-1-cpu:tsgrasp-1
+# tsgrasp-4-coarse-cpu:tsgrasp-1:tsgrasp-4-coarse".
 # A rerun resumes each run (and gives it MINUTES more); TRAIN=0 skips training and only exports and evaluates.
+# UNDERWATER=0 skips the two underwater-stereo evaluations.
 # LARGE_PHYSICS=1 adds the physics judge (top-1) to the deciding set's clean evaluation (clean6 did; cache the
 # objects' convex parts first with scripts/decompose_objects.py, 18 min of CoACD for its 286 objects).
-#   [TRAIN=0] [LARGE_PHYSICS=1] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
+#   [TRAIN=0] [LARGE_PHYSICS=1] [UNDERWATER=0] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
 minutes=${2:-85}
@@ -31,13 +35,14 @@ common=(--data "$root/big-train" --checkpoint-every 100 --val-examples 32 --lr 0
         --num-workers 0 --max-minutes "$minutes" --init-weights-dir "$init")
 exports=() continued=""
 for arm in $arms; do
-    preset=${arm%:*} from=${arm#*:}
+    preset=${arm%%:*} rest=${arm#*:}
+    from=${rest%%:*} name=${rest#*:}  # without a third field, name is from
     run=runs/$tag-$preset
     flags=("${common[@]}" --preset "$preset" --init-from "$from" --out "$run")
     [ -d "$run/checkpoints" ] && flags+=(--resume)
     [ "${TRAIN:-1}" = 0 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
-    exports+=(--run "$tag-$from=$run")
-    continued+=,$tag-$from
+    exports+=(--run "$tag-$name=$run")
+    continued+=,$tag-$name
 done
 wait
 weights=runs/$tag-weights
@@ -57,5 +62,6 @@ judge=(--physics.no-enabled)
 large=(--data "$root/large-test" --scenes 400 --consistency.no-enabled --weights-dir "$weights" --methods "$methods")
 tsgrasp evaluate "${many[@]}" --out "$out/many/clean"
 tsgrasp evaluate "${large[@]}" "${judge[@]}" --out "$out/large/clean"
+[ "${UNDERWATER:-1}" = 0 ] && exit 0
 tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/many/underwater"
 tsgrasp evaluate "${large[@]}" --physics.no-enabled --sensor underwater-stereo --out "$out/large/underwater"
