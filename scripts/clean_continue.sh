@@ -13,10 +13,11 @@
 # clean7 continued tsgrasp-1 as TSGrasp-1 and as coarse fusion, ARMS="tsgrasp-1-cpu:tsgrasp-1
 # tsgrasp-4-coarse-cpu:tsgrasp-1:tsgrasp-4-coarse".
 # A rerun resumes each run (and gives it MINUTES more); TRAIN=0 skips training and only exports and evaluates.
-# UNDERWATER=0 skips the two underwater-stereo evaluations.
+# UNDERWATER=0 skips the two underwater-stereo evaluations. SHIPPED lists the shipped models copied beside the
+# continued ones and evaluated with them (default: the three of issue 13).
 # LARGE_PHYSICS=1 adds the physics judge (top-1) to the deciding set's clean evaluation (clean6 did; cache the
 # objects' convex parts first with scripts/decompose_objects.py, 18 min of CoACD for its 286 objects).
-#   [TRAIN=0] [LARGE_PHYSICS=1] [UNDERWATER=0] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
+#   [TRAIN=0] [LARGE_PHYSICS=1] [UNDERWATER=0] [SHIPPED="..."] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
 minutes=${2:-85}
@@ -25,7 +26,8 @@ arms=${4:-tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-cpu:tsgrasp-4}
 init=runs/$tag-init
 mkdir -p "$init"
 # the shipped weights as committed, so editing src/tsgrasp/weights later cannot change what a rerun starts from
-for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
+shipped=${SHIPPED:-tsgrasp-1 tsgrasp-4 contact-graspnet}
+for m in $shipped; do
     for ext in json safetensors md; do
         [ -f "$init/$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$init/$m.$ext"
     done
@@ -49,11 +51,13 @@ weights=runs/$tag-weights
 mkdir -p "$weights"
 python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
     --made-by '`scripts/clean_continue.sh` makes it' "${exports[@]}"
-for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
+methods=""
+for m in $shipped; do
     for ext in json safetensors md; do cp "$init/$m.$ext" "$weights/shipped-$m.$ext"; done
+    methods+=,shipped-$m
 done
 export OMP_NUM_THREADS=2
-methods=shipped-tsgrasp-1,shipped-tsgrasp-4,shipped-contact-graspnet$continued
+methods=${methods#,}$continued
 out=reports/clean-continued/$tag
 many=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.top-k 1 --weights-dir "$weights"
       --methods "$methods")
