@@ -17,9 +17,13 @@ filling) are warm-up. Sections:
    adds per push and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps
    checked), and the selection stage without it, with it unscreened and screened (the default).
 5. The heads' eval path (batch norm folded, ``model.heads.Head``) vs the same heads layer by layer, per push.
+6. The table check: the table top fitted to each frame vs given, beside the hand check, per push.
+7. Arithmetic per push (GFLOP of the dense products, the sparse convolutions' included) beside the push time:
+   how much of a ratio of times is a ratio of work.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads,support] [--bf16 | --no-bf16]
+                                [--sections precision,busy,train,handcheck,heads,support,work]
+                                [--bf16 | --no-bf16]
 
 bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
 elsewhere torch emulates it, ~20x slower than fp32, which measures nothing a user would run.
@@ -31,6 +35,7 @@ vs newest-frame-restricted decoder comparison (``SparseUNet.forward_rows``).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
@@ -257,6 +262,34 @@ def support_section(models, rec, args) -> None:
                   f"| {n / max(len(below), 1):.0f} | {sum(int(b.sum()) for b in below)} of {n} |")
 
 
+def work_section(models, rec, args) -> None:
+    """Arithmetic per push: floating-point operations of every dense product a push runs (the sparse
+    convolutions' per-offset products included, their CSR scatter-adds not), counted by
+    ``torch.utils.flop_counter`` on one push after warm-up, beside the median push time of the same
+    detector, so a ratio of times can be read against the ratio of work."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    print(f"\n## 7. arithmetic per push, fp32, {args.threads} threads (GFLOP counted on one push; median ms)\n")
+    print("| model | GFLOP per push | / TSGrasp-1 | / CGN | median ms | GFLOP/s |\n|---|---|---|---|---|---|")
+    flops, ms = {}, {}
+    for name, model in models.items():
+        cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
+        t, _, det = stream(model, rec, cfg)
+        det.reset()
+        for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+            torch.manual_seed(i)
+            counter = FlopCounterMode(display=False)
+            with counter if i == WARMUP else contextlib.nullcontext():
+                det.push(depth, K, T, stamp)
+            if i == WARMUP:
+                break
+        flops[name], ms[name] = counter.get_total_flops() / 1e9, 1e3 * stats(t)[0]
+    for name in models:
+        rel = [f"{flops[name] / flops[ref]:.2f}" if ref in flops else "–" for ref in ("tsgrasp-1", "contact-graspnet")]
+        rate = flops[name] / ms[name] * 1e3
+        print(f"| {name} | {flops[name]:.2f} | {rel[0]} | {rel[1]} | {ms[name]:.0f} | {rate:.1f} |")
+
+
 def heads_section(models, rec, args) -> None:
     """A push with the heads' eval path (batch norm folded into the last layer, ``(in, out)`` weights) vs the
     same heads layer by layer: two detectors on the same frames, alternating frame by frame, so a drift in
@@ -372,7 +405,7 @@ def main() -> None:
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work",
                     help="comma-separated subset to run")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                     help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
@@ -403,6 +436,8 @@ def main() -> None:
         support_section(models, rec, args)
     if "heads" in sections:
         heads_section(models, rec, args)
+    if "work" in sections:
+        work_section(models, rec, args)
     if args.decoder:
         decoder_section(rec, args.points)
 
