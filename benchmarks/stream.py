@@ -276,9 +276,9 @@ def work_section(models, rec, args) -> None:
         cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
         t, _, det = stream(model, rec, cfg)
         det.reset()
+        counter = FlopCounterMode(display=False)
         for i, (depth, K, T, stamp) in enumerate(rec.frames()):
             torch.manual_seed(i)
-            counter = FlopCounterMode(display=False)
             with counter if i == WARMUP else contextlib.nullcontext():
                 det.push(depth, K, T, stamp)
             if i == WARMUP:
