@@ -111,6 +111,7 @@ def test_two_process_gloo_run(tmp_path, data_dir):
     """torchrun with 2 CPU processes (gloo) trains a few steps and rank 0 writes the checkpoint."""
     script = tmp_path / "ddp.py"
     script.write_text(
+        "import os\n"
         "import sys\n"
         "from pathlib import Path\n"
         "from tsgrasp.train import presets\n"
@@ -119,7 +120,9 @@ def test_two_process_gloo_run(tmp_path, data_dir):
         "presets.PRESETS['tiny'] = tiny_preset\n"
         "s = train(TrainConfig(data=Path(sys.argv[1]), preset='tiny', out=Path(sys.argv[2]), max_steps=2,\n"
         "                      val_examples=0, device='cpu'))\n"
-        "print('WORLD', s['world_size'], 'STEPS', s['steps'])\n"
+        # one file per rank: two processes printing to one pipe interleave their characters
+        "Path(sys.argv[2]).mkdir(parents=True, exist_ok=True)\n"
+        "Path(sys.argv[2], 'rank' + os.environ['RANK']).write_text(f\"WORLD {s['world_size']} STEPS {s['steps']}\")\n"
     )
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(Path(__file__).parents[2])}
     with socket.socket() as sock:  # a free port: a fixed one fails while an earlier run's socket lingers
@@ -129,7 +132,7 @@ def test_two_process_gloo_run(tmp_path, data_dir):
            f"--master_port={port}", str(script), str(data_dir), str(tmp_path / "ddp")]
     res = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=240)
     assert res.returncode == 0, res.stderr[-3000:]
-    assert "WORLD 2 STEPS 2" in res.stdout
+    assert [(tmp_path / "ddp" / f"rank{r}").read_text() for r in (0, 1)] == ["WORLD 2 STEPS 2"] * 2
     assert (tmp_path / "ddp" / "checkpoints" / "step-0000002.safetensors").exists()
 
 
