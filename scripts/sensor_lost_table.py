@@ -15,7 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from tsgrasp.eval.metrics import average_precision_from_curve, bootstrap_ap_lost, precision_recall
+from tsgrasp.eval.metrics import bootstrap_ap_lost, pooled_ap
 from tsgrasp.eval.report import read_frame_counts
 
 
@@ -41,16 +41,12 @@ def collect(noisy_dir: Path, clean_specs: list[str]) -> tuple[dict, dict]:
     return clean, noisy
 
 
-def ap(counts) -> float:
-    return average_precision_from_curve(*precision_recall(counts.sum(0)))
-
-
 def table(clean: dict, noisy: dict, pairs: list[tuple[str, str]]) -> list[str]:
     lost = bootstrap_ap_lost(clean, noisy)
     lines = ["| model | AP clean | AP through the sensor | AP lost (95 %) |", "|---|---|---|---|"]
     for n in clean:
         lo, hi = lost["lost_ci95"][n]
-        lines.append(f"| {n} | {ap(clean[n]):.3f} | {ap(noisy[n]):.3f} | {100 * lost['lost'][n]:.1f} % "
+        lines.append(f"| {n} | {pooled_ap(clean[n]):.3f} | {pooled_ap(noisy[n]):.3f} | {100 * lost['lost'][n]:.1f} % "
                      f"({100 * lo:.1f}–{100 * hi:.1f}) |")
     if pairs:
         lines += ["", "| pair | lost share, first minus second (points, paired 95 %) |", "|---|---|"]

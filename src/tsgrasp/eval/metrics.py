@@ -153,6 +153,11 @@ def frame_weights(n_frames: int, n_boot: int, seed: int) -> np.ndarray:
     return rng.multinomial(n_frames, np.full(n_frames, 1.0 / n_frames), size=n_boot)
 
 
+def pooled_ap(counts: np.ndarray) -> float:
+    """The AP of per-frame ``pr_counts`` ``(F, T, 3)`` summed over the frames (the report's micro average)."""
+    return average_precision_from_curve(*precision_recall(counts.sum(0)))
+
+
 def resampled_ap(counts: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """``(B,)``: the AP of each resample ``weights`` ``(B, F)`` of per-frame ``pr_counts`` ``(F, T, 3)``."""
     summed = np.einsum("bf,ftk->btk", weights, counts.astype(np.float64))
@@ -233,7 +238,6 @@ def bootstrap_ap_lost(clean: dict[str, np.ndarray], noisy: dict[str, np.ndarray]
     weights = frame_weights(n_frames.pop(), n_boot, seed)
     with np.errstate(invalid="ignore", divide="ignore"):
         lost = {n: 1.0 - resampled_ap(noisy[n], weights) / resampled_ap(clean[n], weights) for n in names}
-    point = {n: 1.0 - average_precision_from_curve(*precision_recall(noisy[n].sum(0)))
-             / average_precision_from_curve(*precision_recall(clean[n].sum(0))) for n in names}
+    point = {n: 1.0 - pooled_ap(noisy[n]) / pooled_ap(clean[n]) for n in names}
     return {"n_boot": n_boot, "lost": point, "lost_ci95": {n: interval(lost[n]) for n in names},
             "diff_ci95": {f"{a}-{b}": interval(lost[a] - lost[b]) for a in names for b in names if a != b}}
