@@ -4,7 +4,7 @@ from .dataset import DatasetConfig, GraspDataset, collate
 from .generate import GenerateConfig, generate
 from .grasps import ObjectGrasps, read_acronym, sample_object_grasps, write_acronym
 from .labels import label_points
-from .sensors import StructuredLightSensor, UnderwaterStereoSensor
+from .sensors import StructuredLightSensor, UnderwaterStereoSensor, WristFingersSensor
 
 __all__ = [
     "DatasetConfig",
@@ -13,6 +13,7 @@ __all__ = [
     "ObjectGrasps",
     "StructuredLightSensor",
     "UnderwaterStereoSensor",
+    "WristFingersSensor",
     "collate",
     "generate",
     "label_points",

@@ -40,7 +40,7 @@ from ..geometry import (
 from .labels import label_points
 from .mix import view_target
 from .render import RenderConfig, render_trajectory, sample_points
-from .sensors import SENSORS
+from .sensors import NOISE_SENSORS, SENSORS
 from .shards import list_examples, open_h5, read_trajectory
 
 
@@ -58,9 +58,10 @@ class DatasetConfig:
     """Render a new random orbit of the stored scene in every epoch (seeded by seed, epoch and index)."""
     seed: int = 0
     """Seed of point sampling and of fresh trajectories."""
-    sensor: Literal["none", "structured-light", "underwater-stereo", "random"] = "none"
+    sensor: Literal["none", "structured-light", "underwater-stereo", "wrist-fingers", "random"] = "none"
     """Augment with a sensor model (``sensors.py``): applied to the clean render with fresh trajectories,
-    else on top of the stored depth; ``random`` draws none or one of the models per example (equal odds)."""
+    else on top of the stored depth; ``random`` draws none or one of the noisy models per example (equal
+    odds)."""
     workspace: tuple[float, float, float, float, float, float] | None = None
     """Keep only points inside this world box (x_min, y_min, z_min, x_max, y_max, z_max) before sampling."""
 
@@ -153,9 +154,9 @@ class GraspDataset(Dataset):
 
 
 def pick_sensor(name: str, rng: np.random.Generator):
-    """The sensor model of ``DatasetConfig.sensor`` for one example (``random``: none or one of them)."""
+    """The sensor model of ``DatasetConfig.sensor`` for one example (``random``: none or a noisy one)."""
     if name == "random":
-        name = (["none", *sorted(SENSORS)])[int(rng.integers(len(SENSORS) + 1))]
+        name = (["none", *NOISE_SENSORS])[int(rng.integers(len(NOISE_SENSORS) + 1))]
     return SENSORS[name]() if name != "none" else None
 
 

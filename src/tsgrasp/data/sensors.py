@@ -9,11 +9,15 @@ the same format, so they serve the sensor-consistency evaluation (paper Table I)
   foreground and background at edges, edge bleed that dilates near surfaces over far ones, dropout blobs that
   move every frame (turbidity, low texture), per-frame flicker of the depth scale, and a smooth calibration
   warp (a fixed low-order polynomial depth bias across the image).
+- ``WristFingersSensor`` (a camera on the gripper, e.g. a D435 on a Franka hand): clean depth, but the two
+  fingers hide a fixed region at the bottom of every image. The camera moves, the fingers do not (in the
+  image), so the region the newest frame cannot see was seen by the older frames of an approach.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from scipy import ndimage
@@ -128,4 +132,57 @@ class UnderwaterStereoSensor:
         return mask
 
 
-SENSORS = {"structured-light": StructuredLightSensor, "underwater-stereo": UnderwaterStereoSensor}
+@dataclass(frozen=True)
+class WristFingersSensor:
+    """Clean depth seen past the gripper's two fingers, which hang into the bottom of every image.
+
+    The fingers sit closer than the camera's minimum range (~0.1 m from a D4xx on a Franka hand, minimum
+    range ~0.2 m), so they return no depth: their pixels are empty, not near. Sizes are fractions of the image.
+    """
+
+    finger_width: float = 0.14
+    """Width of one finger's silhouette, fraction of the image width."""
+    finger_height: float = 0.4
+    """How far up from the bottom edge a finger reaches, fraction of the image height."""
+    gap: float = 0.22
+    """Gap between the fingers' inner edges at the bottom (an open gripper), fraction of the image width."""
+    taper: float = 0.3
+    """A finger narrows by this fraction of its width towards its tip (perspective of a finger pointing
+    away from the camera)."""
+
+    def __post_init__(self) -> None:
+        for name in ("finger_width", "finger_height", "gap"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be a fraction of the image in [0, 1], got {getattr(self, name)}")
+        if 2 * self.finger_width + self.gap > 1:
+            raise ValueError(f"two fingers of width {self.finger_width} and a gap of {self.gap} do not fit in "
+                             "the image width (2 * finger_width + gap must be <= 1)")
+        if not 0 <= self.taper < 1:
+            raise ValueError(f"taper must be in [0, 1), got {self.taper}")
+
+    def mask(self, shape: tuple[int, int]) -> np.ndarray:
+        """Pixels ``(H, W)`` the fingers hide."""
+        h, w = shape
+        v, u = np.mgrid[0:h, 0:w]
+        up = (h - 1 - v) / max(h - 1, 1)  # 0 at the bottom edge, 1 at the top
+        narrow = 1 - self.taper * np.clip(up / max(self.finger_height, 1e-9), 0, 1)
+        half = 0.5 * self.finger_width * narrow * w
+        out = np.zeros(shape, dtype=bool)
+        for side in (-1, 1):
+            centre = w / 2 + side * (self.gap / 2 + self.finger_width / 2) * w
+            out |= (np.abs(u + 0.5 - centre) <= half) & (up <= self.finger_height)
+        return out
+
+    def apply(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        out = depth.astype(np.float32).copy()
+        out[self.mask(out.shape)] = 0
+        return out
+
+
+SENSORS = {"structured-light": StructuredLightSensor, "underwater-stereo": UnderwaterStereoSensor,
+           "wrist-fingers": WristFingersSensor}
+SensorName = Literal["none", "structured-light", "underwater-stereo", "wrist-fingers"]
+"""What a user can pass as ``--sensor`` (``none``: the stored or rendered depth as it is)."""
+NOISE_SENSORS = ("structured-light", "underwater-stereo")
+"""The noisy sensors that ``--sensor random`` trains on (the noisy-sensor ablation); an occlusion is a
+separate question, chosen by name."""

@@ -31,6 +31,7 @@ from scipy.spatial import cKDTree
 
 from ..data.dataset import DatasetConfig, GraspDataset, poses_of
 from ..data.library import LibraryConfig
+from ..data.sensors import SensorName
 from ..data.shards import read_scene_objects
 from ..precision import Precision, check_precision, resolve_precision
 from ..sim import SceneObjects
@@ -66,9 +67,10 @@ class EvaluateConfig:
     weights_dir: Path | None = None
     """Load the methods from this directory of model records (``<name>.json`` + ``.safetensors``, as
     ``export_pretrained`` writes them) instead of the shipped weights."""
-    sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
+    sensor: SensorName = "none"
     """Sensor model applied to the stored depth of every test frame before the methods see it
-    (``data.sensors``, seeded by --seed): ``underwater-stereo`` tests robustness to a noisy sensor."""
+    (``data.sensors``, seeded by --seed): ``underwater-stereo`` tests robustness to a noisy sensor,
+    ``wrist-fingers`` to the gripper hiding part of every frame."""
     objects: Path | None = None
     """Evaluate on scenes generated on the fly from this directory of meshes instead of --data."""
     library: LibraryConfig = field(default_factory=LibraryConfig)

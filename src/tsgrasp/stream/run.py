@@ -14,6 +14,7 @@ import numpy as np
 import tyro
 
 from ..atomic import atomic_path
+from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
@@ -79,7 +80,7 @@ class DemoSceneConfig:
     yaw_step_deg: float = 2.0
     """Azimuth step per frame, degrees (a steady sweep, so the window sees the scene from several views)."""
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
-    sensor: Literal["none", "structured-light", "underwater-stereo"] = "none"
+    sensor: SensorName = "none"
     """Depth-sensor model applied to the rendered frames (tsgrasp.data.sensors); try underwater-stereo with
     --model tsgrasp-4-noisy, the model trained on noisy depth."""
 

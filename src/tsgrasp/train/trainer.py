@@ -61,9 +61,10 @@ class TrainConfig:
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
     TSGrasp-1's test AP from 0.409 to 0.378 within 50 steps at lr 1e-4 (reports/viewpoint)."""
-    sensor: Literal["none", "structured-light", "underwater-stereo", "random"] | None = None
+    sensor: Literal["none", "structured-light", "underwater-stereo", "wrist-fingers", "random"] | None = None
     """Override the preset's sensor augmentation (``data.sensors``): ``random`` trains on clean,
-    structured-light and underwater-stereo depth in equal shares (the noisy-sensor ablation)."""
+    structured-light and underwater-stereo depth in equal shares (the noisy-sensor ablation); ``wrist-fingers``
+    hides the gripper's fingers in every frame."""
     checkpoint_every: int = 200
     """Steps between checkpoints (one is always written at the end)."""
     log_every: int = 10
