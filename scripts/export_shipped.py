@@ -133,8 +133,11 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
     dcfg = config_from_dict(DatasetConfig, run_cfg["preset"]["data"])
     n_train = len(GraspDataset(data, "train", dcfg))
     n_val = len(GraspDataset(data, "val", dcfg))  # the run validated on its own windows
+    # a model trained for one named camera (e.g. wrist-fingers) is calibrated on what that camera sees; the
+    # noisy-sensor mix (random) on clean frames, as before
+    sensor = dcfg.sensor if dcfg.sensor != "random" else "none"
     val = GraspDataset(data, "val", DatasetConfig(frames=4, points_per_frame=dcfg.points_per_frame,
-                                                  workspace=dcfg.workspace, seed=1))
+                                                  workspace=dcfg.workspace, seed=1, sensor=sensor))
     record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
               "lineage": lineage, "calibration": {"temperature": 1.0}}
     previous = weights_dir / f"{name}.json"
