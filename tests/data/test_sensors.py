@@ -69,3 +69,16 @@ def test_random_sensor_draws_only_the_noisy_models():
     drawn = {type(pick_sensor("random", np.random.default_rng(i))).__name__ for i in range(60)}
     assert drawn == {"NoneType", "StructuredLightSensor", "UnderwaterStereoSensor"}
     assert set(NOISE_SENSORS) == {"structured-light", "underwater-stereo"}
+
+
+def test_every_sensor_can_be_named_on_the_command_lines():
+    from typing import get_args, get_type_hints
+
+    from tsgrasp.data.dataset import DatasetConfig
+    from tsgrasp.data.sensors import SENSORS, SensorName
+    from tsgrasp.train.trainer import TrainConfig
+
+    assert set(get_args(SensorName)) == {"none", *SENSORS}
+    assert set(get_args(get_type_hints(DatasetConfig)["sensor"])) == {"none", "random", *SENSORS}
+    trainer_names = {a for arg in get_args(get_type_hints(TrainConfig)["sensor"]) for a in get_args(arg)}
+    assert trainer_names == {"none", "random", *SENSORS}
