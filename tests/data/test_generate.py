@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from tsgrasp.data import shards
-from tsgrasp.data.dataset import DatasetConfig, GraspDataset, collate
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset, collate, view_ranges
 from tsgrasp.data.generate import generate, shard_path, write_preview
 from tsgrasp.data.grasps import gripper_collides
 from tsgrasp.data.library import load_library
@@ -62,6 +62,15 @@ def test_dataset_example(tiny_dataset):
     assert torch.equal(ex["points"], again["points"])
     batch = collate([ds[0], ds[1]])
     assert batch["points"].shape == (2, 2, 2000, 3) and isinstance(batch["grasps"], list)
+
+
+def test_view_ranges_span_the_orbit_distances(tiny_dataset):
+    ds = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=500))
+    lo, hi = view_ranges(ds, 3)
+    medians = sorted(float(ds[i]["points"][-1].norm(dim=1).median()) for i in range(3))
+    assert medians[0] <= lo <= hi <= medians[-1]
+    d_lo, d_hi = tiny_dataset.orbit.distance_range  # the camera looks at the table centre from these distances
+    assert 0.5 * d_lo < lo and hi < 1.5 * d_hi
 
 
 def test_single_frame_windows(tiny_dataset):

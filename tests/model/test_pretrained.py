@@ -70,6 +70,8 @@ def edit_record(path, change) -> None:
         (lambda m: m.update(model_type="PointNet"), r"tsgrasp-1.json: model_type 'PointNet' is not one of"),
         (lambda m: m.pop("model_config"), r"tsgrasp-1.json: expected a model record .*missing keys"),
         (lambda m: m["model_config"]["unet"].update(init_dim=99), r"tsgrasp-1.safetensors: does not match"),
+        (lambda m: m.update(views={"median_range_m": [2.5, 1.5]}), r"tsgrasp-1.json: views.median_range_m: expected"),
+        (lambda m: m.update(views={"median_range_m": "far"}), r"tsgrasp-1.json: views.median_range_m: expected"),
     ],
 )
 def test_wrong_model_records_name_the_file(tmp_path, change, message):
@@ -109,3 +111,11 @@ def test_export_names_a_missing_checkpoint(tmp_path):
         export_pretrained(tmp_path / "run", "x", "", {}, tmp_path / "w", checkpoint="step-0000600")
     with pytest.raises(ValueError, match=r"no checkpoint in .*run"):
         export_pretrained(tmp_path / "run", "x", "", {}, tmp_path / "w")
+
+
+def test_a_record_s_training_views_reach_the_model(tmp_path):
+    path = copy_shipped(tmp_path)
+    edit_record(path, lambda m: m.pop("views", None))
+    assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_views is None
+    edit_record(path, lambda m: m.update(views={"median_range_m": [1.4, 2.6], "examples": 64}))
+    assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_views == (1.4, 2.6)

@@ -74,3 +74,15 @@ def test_integer_depth_in_another_unit_warns_naming_the_unit():
     metres, warning = depth_in_metres(tenth_mm, 1e-4, (0.05, 6.0))
     assert warning is None and np.allclose(metres, 0.8)
     assert depth_in_metres(np.zeros((4, 4), np.uint16), 0.001, (0.05, 6.0))[1] is None  # no returns: no guess
+
+
+def test_range_warning_names_the_frame_and_the_training_span():
+    from tsgrasp.stream.checks import RANGE_SLACK, range_warning
+
+    points = np.array([[0.0, 0.0, 0.4], [0.0, 0.1, 0.5], [0.1, 0.0, 0.45]])
+    message = range_warning(points, (1.4, 2.6), "tsgrasp-1")
+    assert "median 0.46 m" in message and "1.40-2.60 m" in message and "tsgrasp-1" in message
+    assert range_warning(points, (0.3, 0.8), "m") is None
+    assert range_warning(points, (0.46 * RANGE_SLACK * 0.99, 1.0), "m") is None  # inside the slack
+    assert range_warning(points, None, "m") is None  # a record without views: no check
+    assert range_warning(np.zeros((0, 3)), (1.4, 2.6), "m") is None

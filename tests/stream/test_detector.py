@@ -314,6 +314,23 @@ def test_wrong_unit_or_resolution_is_warned_once(caplog):
     assert "is K for a 32x24 image" in caplog.text
 
 
+def test_views_outside_the_training_range_are_warned_once(caplog):
+    depths, poses = clip(3)  # the clip's camera is ~0.78 m from the scene
+    model = tiny_model(1)
+    model.pretrained_name = "far-model"
+    model.training_views = (1.5, 2.5)
+    det = GraspDetector(model)
+    with caplog.at_level(logging.WARNING):
+        for i in range(3):
+            det.push(depths[i], CAM.K, poses[i], float(i))
+    assert caplog.text.count("outside the 1.50-2.50 m that far-model's training views had") == 1
+    model.training_views = (0.6, 1.0)  # these views: no warning
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        run(GraspDetector(model), depths, poses)
+    assert "training views" not in caplog.text
+
+
 # ---- precision and threads -----------------------------------------------------------------------------------
 
 BF16_CONF_TOL = 0.02

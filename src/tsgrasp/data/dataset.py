@@ -187,6 +187,24 @@ def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dic
     }
 
 
+def view_ranges(ds: GraspDataset, examples: int, quantiles: tuple[float, float] = (0.02, 0.98)) -> tuple[float, float]:
+    """The span of the newest frames' median point ranges (metres from the camera) over the first ``examples``
+    examples of ``ds``, as the ``quantiles`` across frames: the views a model trained on ``ds`` has seen (a
+    model record's ``views``, checked by the streaming detector)."""
+    if len(ds) == 0:
+        raise ValueError("view_ranges: the data set split is empty")
+    medians = []
+    for i in range(min(examples, len(ds))):
+        ex = ds[i]
+        newest = ex["points"][-1][ex["point_valid"][-1]]
+        if len(newest):  # the newest frame is the origin of the points' frame: range = norm
+            medians.append(float(newest.norm(dim=1).median()))
+    if not medians:
+        raise ValueError("view_ranges: no example has a valid point in its newest frame")
+    lo, hi = np.quantile(medians, quantiles)
+    return float(lo), float(hi)
+
+
 def poses_of(example: dict) -> list[np.ndarray]:
     """``T_latest_i = inv(T_world_latest) @ T_world_i (4, 4)`` of every frame of an example, float64."""
     T_world = example["T_world_cams"].double().numpy()

@@ -65,6 +65,20 @@ def available() -> list[str]:
     return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
 
 
+def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
+    """The span ``(lo, hi)`` of the training frames' median point ranges, metres, from a record's ``views``
+    (absent in records written before it was measured: no range check then)."""
+    views = meta.get("views")
+    if views is None:
+        return None
+    span = views.get("median_range_m") if isinstance(views, dict) else None
+    if not (isinstance(span, list) and len(span) == 2 and all(isinstance(v, int | float) for v in span)
+            and 0 < span[0] <= span[1]):
+        raise ValueError(f"{meta_path}: views.median_range_m: expected [lo, hi] metres with 0 < lo <= hi, "
+                         f"got {span!r}")
+    return float(span[0]), float(span[1])
+
+
 def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
                     weights_dir: Path | None = None) -> nn.Module:
     """A shipped model in eval mode, one of :func:`available`: ``"tsgrasp-4"``, ``"tsgrasp-1"``,
@@ -94,6 +108,7 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     model.pretrained_record = meta  # its training record and lineage, for a run that starts from it
     model.heads.temperature = read_temperature(meta, meta_path)
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
+    model.training_views = read_views(meta, meta_path)
     return model.to(device).eval()
 
 

@@ -20,6 +20,9 @@ MAX_PLAUSIBLE_MEDIAN_M = 50.0
 # A principal point further than this fraction of the image size from its centre suggests a K calibrated
 # for another resolution (cropped images can be off-centre too, hence a warning, not an error).
 OFF_CENTRE_FRACTION = 0.2
+# How far beyond the span of its training views' median ranges a frame may lie before a model is warned to
+# be out of its depth (a factor, both ways).
+RANGE_SLACK = 1.25
 
 
 def is_number(v: object) -> bool:
@@ -131,3 +134,19 @@ def unit_warning(metres: np.ndarray, unit: float, z_range: tuple[float, float]) 
                     f"z_range {tuple(z_range)}; depth_unit {unit * 10.0**power:g} would put {100 * fits:.0f}% there. "
                     "If that is the camera's unit, set DetectorConfig.depth_unit (--detector.depth-unit)")
     return None
+
+
+def range_warning(points: np.ndarray, trained: Sequence[float] | None, model: str) -> str | None:
+    """A warning when the median range of a frame's camera-frame points ``(P, 3)`` lies outside the span of
+    median ranges ``trained`` = (lo, hi) metres the model's training frames had (its record's ``views``),
+    widened by ``RANGE_SLACK``. Nothing fails: the model still runs, but one trained on views 2 m away is
+    not a model of views 0.4 m away (reports/wrist-fingers: AP 0.03 there against 0.57 on its own views)."""
+    if trained is None or len(points) == 0:
+        return None
+    lo, hi = trained
+    median = float(np.median(np.linalg.norm(points, axis=1)))
+    if lo / RANGE_SLACK <= median <= hi * RANGE_SLACK:
+        return None
+    return (f"the frame's points lie at a median {median:.2f} m from the camera, outside the {lo:.2f}-{hi:.2f} m "
+            f"that {model}'s training views had: expect fewer and worse grasps (a model trained on views at this "
+            "range, e.g. `scripts/wrist_fingers.sh` for wrist cameras, fits better)")

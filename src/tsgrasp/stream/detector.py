@@ -33,7 +33,7 @@ from ..model.fusion import FrameCode, encode_frame, predict_cached
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
-from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres
+from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres, range_warning
 from .selection import SelectionConfig, select_on_support, support_plane
 
 log = logging.getLogger(__name__)
@@ -135,6 +135,7 @@ class GraspDetector:
         # one push at a time: the window, the RNG and the result must all belong to the same frame
         self._lock = threading.RLock()
         self._warned: set[str] = set()
+        self._range_warned = False
         self._dropped_window = 0
 
     def reset(self) -> None:
@@ -218,6 +219,12 @@ class GraspDetector:
             world = transform_points(T_world_cam, points.astype(np.float64))
             box = np.asarray(self.cfg.workspace)
             points = points[((world >= box[:3]) & (world <= box[3:])).all(1)]
+        if not self._range_warned:
+            message = range_warning(points, getattr(self.model, "training_views", None),
+                                    getattr(self.model, "pretrained_name", "the model"))
+            if message is not None:
+                self._range_warned = True  # once per detector, not once per distinct median
+                log.warning("%s", message)
         if len(points) > self.cfg.max_points_per_frame:
             points = points[self.rng.choice(len(points), self.cfg.max_points_per_frame, replace=False)]
         self.window.append(_Frame(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)), T_world_cam,
