@@ -39,3 +39,35 @@ def test_cgn_selection_rule():
 def test_resample_pads_small_clouds():
     idx = resample(torch.zeros(10, 3), 25, torch.Generator().manual_seed(0))
     assert len(idx) == 25 and set(range(10)) <= set(idx.tolist())
+
+
+def training_batch(empty: list[bool], P: int = 600) -> dict:
+    """A (B, 1, P) training batch; an example marked empty has no valid point in its newest frame."""
+    g = torch.Generator().manual_seed(2)
+    B = len(empty)
+    points = torch.rand(B, 1, P, 3, generator=g) * torch.tensor([0.3, 0.3, 0.1]) + torch.tensor([0, 0, 1.5])
+    valid = torch.ones(B, 1, P, dtype=torch.bool)
+    valid[torch.tensor(empty)] = False
+    labels = torch.zeros(B, 1, P, dtype=torch.bool)
+    labels[:, :, :50] = True
+    grasps = [torch.eye(4)[None].repeat(2, 1, 1) for _ in range(B)]
+    return {"points": points, "point_valid": valid, "labels": labels,
+            "grasp_index": torch.zeros(B, 1, P, dtype=torch.long), "width": torch.full((B, 1, P), 0.04),
+            "grasps": grasps}
+
+
+def test_training_skips_examples_with_an_empty_newest_frame():
+    from tsgrasp.model.cgn import CGNTask
+    from tsgrasp.model.losses import LossConfig
+
+    task = CGNTask(tiny_cgn().cfg, LossConfig())
+    points, labels = task.gather_inputs(training_batch([False, True, False]))
+    assert points.shape == (2, 512, 3) and labels["labels"].shape == (2, 512) and len(labels["grasps"]) == 2
+    losses = task(training_batch([False, True]))
+    assert torch.isfinite(losses["total"]) and losses["total"] > 0
+    nothing = task(training_batch([True, True]))  # a batch with nothing to learn from: zero, not a crash
+    assert float(nothing["total"].detach()) == 0.0
+    nothing["total"].backward()
+    assert all(p.grad is not None and not p.grad.any() for p in task.parameters() if p.requires_grad)
+    conf, lab = task.point_scores(training_batch([True]))
+    assert conf.shape == lab.shape == (0,)

@@ -141,23 +141,40 @@ class CGNTask(nn.Module):
         """bf16: the network runs in a bf16 autocast region (mixed precision; the trainer sets it)."""
 
     def gather_inputs(self, batch: dict) -> tuple[Tensor, dict]:
-        """Resampled clouds ``(B, N, 3)`` (the newest frame of each example) and their labels."""
-        pts, lab, gidx, width = [], [], [], []
+        """Resampled clouds ``(B', N, 3)`` (the newest frame of each example) and their labels.
+
+        An example whose newest frame has no point within ``z_range`` (a wrist view of a bin wall after the
+        workspace crop) is left out, so ``B' <= B``; resampling it would have drawn from nothing.
+        """
+        pts, lab, gidx, width, grasps = [], [], [], [], []
         for b in range(len(batch["points"])):
             cloud = batch["points"][b, -1][batch["point_valid"][b, -1]]
             z = cloud[:, 2]
             keep = torch.nonzero((z > self.net.cfg.z_range[0]) & (z < self.net.cfg.z_range[1]))[:, 0]
+            if len(keep) == 0:
+                continue
             idx = keep[resample(cloud[keep], self.net.cfg.backbone.num_points)]
             valid = torch.nonzero(batch["point_valid"][b, -1])[:, 0][idx]
             pts.append(cloud[idx])
             lab.append(batch["labels"][b, -1, valid])
             gidx.append(batch["grasp_index"][b, -1, valid])
             width.append(batch["width"][b, -1, valid])
+            grasps.append(batch["grasps"][b])
+        if not pts:
+            n = self.net.cfg.backbone.num_points
+            dev = batch["points"].device
+            return batch["points"].new_zeros(0, n, 3), {
+                "labels": torch.zeros(0, n, dtype=torch.bool, device=dev),
+                "grasp_index": torch.zeros(0, n, dtype=torch.long, device=dev),
+                "width": batch["points"].new_zeros(0, n), "grasps": []}
         return torch.stack(pts), {"labels": torch.stack(lab), "grasp_index": torch.stack(gidx),
-                                  "width": torch.stack(width), "grasps": batch["grasps"]}
+                                  "width": torch.stack(width), "grasps": grasps}
 
-    def _predict_with_labels(self, batch: dict) -> tuple[Tensor, dict, dict]:
+    def _predict_with_labels(self, batch: dict) -> tuple[Tensor, dict, dict] | None:
+        """Prediction points, outputs and the labels at those points; None if no example has a point."""
         points, labels = self.gather_inputs(batch)
+        if len(points) == 0:
+            return None
         with autocast(self.dtype, points.device):
             xyz, out = self.net(points)
         # prediction points are FPS picks of the input cloud: find which input row each one is
@@ -167,7 +184,13 @@ class CGNTask(nn.Module):
         return xyz, out, sub
 
     def forward(self, batch: dict) -> dict[str, Tensor]:
-        xyz, out, sub = self._predict_with_labels(batch)
+        predicted = self._predict_with_labels(batch)
+        if predicted is None:
+            # nothing to learn from: a zero loss that still reaches every parameter, so the optimiser step and
+            # a distributed all-reduce see the same parameters as on any other batch
+            zero = sum(p.sum() for p in self.parameters()) * 0.0
+            return {"total": zero, "bce": zero.detach(), "adds": zero.detach(), "width": zero.detach()}
+        xyz, out, sub = predicted
         # the shared loss expects (B, T, P, ...): CGN has T = 1
         out = {k: v[:, None] for k, v in out.items()}
         sub = {k: v if k == "grasps" else v[:, None] for k, v in sub.items()}
@@ -175,5 +198,8 @@ class CGNTask(nn.Module):
 
     @torch.no_grad()
     def point_scores(self, batch: dict) -> tuple[Tensor, Tensor]:
-        _, out, sub = self._predict_with_labels(batch)
+        predicted = self._predict_with_labels(batch)
+        if predicted is None:
+            return torch.zeros(0), torch.zeros(0, dtype=torch.bool)
+        _, out, sub = predicted
         return torch.sigmoid(out["logit"]).reshape(-1), sub["labels"].reshape(-1)
