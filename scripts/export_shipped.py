@@ -2,6 +2,7 @@
 the validation split and, when given, the held-out test numbers of a `tsgrasp evaluate` report.
 
     python scripts/export_shipped.py --data DIR [--run tsgrasp-4=runs/t4-inflated ...] [--report reports/cpu-models]
+    python scripts/export_shipped.py --data DIR --add-views tsgrasp-1,tsgrasp-4   # records exported before views
 
 A run started from a shipped model (`tsgrasp train --init-from`) records that model's lineage in
 `init_record.json`; the card lists every stage and the total training budget.
@@ -14,13 +15,16 @@ import json
 import platform
 from pathlib import Path
 
-from tsgrasp.data.dataset import DatasetConfig, GraspDataset
+from tsgrasp.atomic import atomic_path
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset, view_ranges
 from tsgrasp.eval.calibration import calibrate
 from tsgrasp.eval.methods import Method
 from tsgrasp.model.pretrained import WEIGHTS_DIR, config_from_dict, export_pretrained, load_pretrained
 from tsgrasp.train.checkpoint import latest_checkpoint
 
 MADE_BY = "`scripts/train_shipped.sh` makes all three"
+VIEW_EXAMPLES = 64
+"""Training examples whose newest frames measure a model's training views (a record's ``views``)."""
 RUNS = {"tsgrasp-4": "runs/tsgrasp-4-cpu", "tsgrasp-1": "runs/tsgrasp-1-cpu", "contact-graspnet": "runs/cgn-cpu"}
 
 
@@ -139,7 +143,7 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
     val = GraspDataset(data, "val", DatasetConfig(frames=4, points_per_frame=dcfg.points_per_frame,
                                                   workspace=dcfg.workspace, seed=1, sensor=sensor))
     record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
-              "lineage": lineage, "calibration": {"temperature": 1.0}}
+              "lineage": lineage, "calibration": {"temperature": 1.0}, "views": measure_views(data, dcfg)}
     previous = weights_dir / f"{name}.json"
     if reuse_calibration and previous.exists() and "calibration" in json.loads(previous.read_text()):
         record["calibration"] = json.loads(previous.read_text())["calibration"]  # same run, same weights
@@ -149,9 +153,44 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
         record["calibration"] = calibrate(method, val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
                 record["calibration"], reports, made_by, report_method)
+    text = text.rstrip("\n") + "\n\n" + views_line(record["views"])
     if reuse_calibration:  # the same weights again: what was evaluated on them since still holds
         text += carried_sections(previous_card)
     return export_pretrained(run, name, text, record, weights_dir)
+
+
+def measure_views(data: Path, dcfg: DatasetConfig) -> dict:
+    """A record's ``views``: the span of median point ranges of the training frames (the streaming detector
+    warns when a camera's frames lie outside it)."""
+    lo, hi = view_ranges(GraspDataset(data, "train", dcfg), VIEW_EXAMPLES)
+    return {"median_range_m": [round(lo, 3), round(hi, 3)], "examples": VIEW_EXAMPLES, "data": data.name}
+
+
+def views_line(views: dict) -> str:
+    """The card's paragraph on the training views (generated text: no ``## `` heading, see carried_sections)."""
+    lo, hi = views["median_range_m"]
+    return (f"Training views: the newest frames of {views['examples']} training examples (`{views['data']}`) "
+            f"have median point ranges {lo:.2f}-{hi:.2f} m (2nd-98th percentile); a stream whose frames lie "
+            "well outside this span is warned once (`stream.checks.range_warning`).\n")
+
+
+def add_views(name: str, data: Path, weights_dir: Path) -> Path:
+    """Measure and add ``views`` to an exported record (and its card) without touching its weights."""
+    path = weights_dir / f"{name}.json"
+    record = json.loads(path.read_text())
+    record["views"] = measure_views(data, config_from_dict(DatasetConfig, record["data_config"]))
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(record, indent=2))
+    card_path = path.with_suffix(".md")
+    lines = [line for line in card_path.read_text().splitlines(keepends=True)
+             if not line.startswith("Training views: ")]
+    end = next((i for i, line in enumerate(lines) if line.startswith("## ")), len(lines))
+    while end > 0 and lines[end - 1].strip() == "":  # the paragraph goes after the generated text's last one
+        end -= 1
+    lines[end:end] = ["\n", views_line(record["views"])]
+    with atomic_path(card_path) as tmp:
+        tmp.write_text("".join(lines))
+    return path
 
 
 def main() -> None:
@@ -169,7 +208,13 @@ def main() -> None:
                     help="keep the temperature already in the exported record and the card's hand-written "
                          "'## ' sections (re-exporting a card of the same weights)")
     ap.add_argument("--made-by", default=MADE_BY, help="the card's line on which script made the weights")
+    ap.add_argument("--add-views", default=None, metavar="NAME,...",
+                    help="only measure the training views of these exported records on --data and add them")
     args = ap.parse_args()
+    if args.add_views:
+        for name in args.add_views.split(","):
+            print("views added to", add_views(name, args.data, args.weights_dir))
+        return
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
     scored_as = dict(r.split("=", 1) for r in args.report_method)
     data_meta = json.loads((args.data / "meta.json").read_text())

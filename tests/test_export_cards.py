@@ -31,3 +31,24 @@ def test_the_shipped_cards_generated_part_has_no_second_level_heading(export_shi
     assert carried.startswith("\n## Physics on the deciding set")
     generated = text[: len(text) - len(carried) + 1]
     assert not any(line.startswith("## ") for line in generated.splitlines())
+
+
+def test_add_views_measures_the_training_frames_and_keeps_the_card_s_sections(export_shipped, tmp_path,
+                                                                                 tiny_dataset):
+    import json
+    import shutil
+
+    for ext in ("json", "safetensors", "md"):
+        shutil.copy(WEIGHTS_DIR / f"tsgrasp-1.{ext}", tmp_path / f"tsgrasp-1.{ext}")
+    before = (tmp_path / "tsgrasp-1.md").read_text()
+    for _ in range(2):  # a second run replaces the paragraph instead of adding another
+        export_shipped.add_views("tsgrasp-1", tiny_dataset.out, tmp_path)
+    views = json.loads((tmp_path / "tsgrasp-1.json").read_text())["views"]
+    lo, hi = views["median_range_m"]
+    d_lo, d_hi = tiny_dataset.orbit.distance_range
+    assert 0.5 * d_lo < lo <= hi < 1.5 * d_hi and views["data"] == tiny_dataset.out.name
+    card = (tmp_path / "tsgrasp-1.md").read_text()
+    assert card.count("Training views: ") == 1
+    assert export_shipped.carried_sections(card) == export_shipped.carried_sections(before)
+    assert card.index("Training views: ") < card.index("\n## ")
+    assert (tmp_path / "tsgrasp-1.safetensors").read_bytes() == (WEIGHTS_DIR / "tsgrasp-1.safetensors").read_bytes()
