@@ -143,8 +143,8 @@ class CGNTask(nn.Module):
     def gather_inputs(self, batch: dict) -> tuple[Tensor, dict]:
         """Resampled clouds ``(B', N, 3)`` (the newest frame of each example) and their labels.
 
-        An example whose newest frame has no point within ``z_range`` (a wrist view of a bin wall after the
-        workspace crop) is left out, so ``B' <= B``; resampling it would have drawn from nothing.
+        An example whose newest frame has no point within ``z_range`` (e.g. a close wrist view that the
+        workspace crop emptied) is left out, so ``B' <= B``; resampling it would have drawn from nothing.
         """
         pts, lab, gidx, width, grasps = [], [], [], [], []
         for b in range(len(batch["points"])):

@@ -140,7 +140,8 @@ def range_warning(points: np.ndarray, trained: Sequence[float] | None, model: st
     """A warning when the median range of a frame's camera-frame points ``(P, 3)`` lies outside the span of
     median ranges ``trained`` = (lo, hi) metres the model's training frames had (its record's ``views``),
     widened by ``RANGE_SLACK``. Nothing fails: the model still runs, but one trained on views 2 m away is
-    not a model of views 0.4 m away (reports/wrist-fingers: AP 0.03 there against 0.57 on its own views)."""
+    not a model of views 0.4 m away (reports/wrist-fingers: the shipped models' AP on wrist views is
+    0.02-0.10 against 0.58-0.68 on their own)."""
     if trained is None or len(points) == 0:
         return None
     lo, hi = trained
