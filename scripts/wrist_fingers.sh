@@ -12,27 +12,35 @@
 # DATA_ROOT holds robot-train (`tsgrasp generate --distribution robot --scenes 1000 --seed 61 --library.seed 5
 # --library.n-objects 2000`, big-train's objects) and robot-test (`--distribution robot --scenes 100
 # --trajectories-per-scene 1 --split-fractions 0 0 1 --library.n-objects 1500 --seed 51`). A rerun resumes.
+# ARMS (preset:from[:export-name], default the three shipped models) and FROM_DIR (where the `from` records are,
+# default the shipped weights) start arms elsewhere: wrist2 started TSGrasp-1 and an inflated TSGrasp-4 from
+# wrist1's TSGrasp-1, ARMS="tsgrasp-1-cpu:wrist1-tsgrasp-1:tsgrasp-1 tsgrasp-4-cpu:wrist1-tsgrasp-1:tsgrasp-4"
+# FROM_DIR=runs/wrist1-weights.
 set -euo pipefail
 root=${1:-data}
 minutes=${2:-55}
 tag=${3:-wrist1}
-arms="tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-cpu:tsgrasp-4 cgn-cpu:contact-graspnet"
+arms=${ARMS:-tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-cpu:tsgrasp-4 cgn-cpu:contact-graspnet}
+from_dir=${FROM_DIR:-src/tsgrasp/weights}
 init=runs/$tag-init
 mkdir -p "$init"
-for arm in $arms; do  # the shipped weights as committed, so a rerun starts from the same files
-    for ext in json safetensors md; do [ -f "$init/${arm#*:}.$ext" ] || cp "src/tsgrasp/weights/${arm#*:}.$ext" "$init/"; done
+for arm in $arms; do  # the starting weights as they are now, so a rerun starts from the same files
+    rest=${arm#*:} from=${rest%%:*}
+    for ext in json safetensors md; do [ -f "$init/$from.$ext" ] || cp "$from_dir/$from.$ext" "$init/"; done
 done
 export OMP_NUM_THREADS=1
 exports=() methods=""
 for arm in $arms; do
-    preset=${arm%%:*} from=${arm#*:} run=runs/$tag-$preset
+    preset=${arm%%:*} rest=${arm#*:}
+    from=${rest%%:*} name=${rest#*:}  # without a third field, name is from
+    run=runs/$tag-$preset
     flags=(--data "$root/robot-train" --sensor wrist-fingers --preset "$preset" --init-from "$from"
            --init-weights-dir "$init" --out "$run" --checkpoint-every 100 --val-examples 32 --lr 0.0001
            --warmup-steps 50 --num-workers 0 --max-minutes "$minutes")
     [ -d "$run/checkpoints" ] && flags+=(--resume)
     [ "${TRAIN:-1}" = 0 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
-    exports+=(--run "$tag-$from=$run")
-    methods+=,$tag-$from
+    exports+=(--run "$tag-$name=$run")
+    methods+=,$tag-$name
 done
 wait
 weights=runs/$tag-weights
