@@ -135,7 +135,8 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
     init = run / "init_record.json"
     lineage = json.loads(init.read_text())["lineage"] if init.exists() else []
     dcfg = config_from_dict(DatasetConfig, run_cfg["preset"]["data"])
-    n_train = len(GraspDataset(data, "train", dcfg))
+    train = GraspDataset(data, "train", dcfg)
+    n_train = len(train)
     n_val = len(GraspDataset(data, "val", dcfg))  # the run validated on its own windows
     # a model trained for one named camera (e.g. wrist-fingers) is calibrated on what that camera sees; the
     # noisy-sensor mix (random) on clean frames, as before
@@ -143,7 +144,7 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
     val = GraspDataset(data, "val", DatasetConfig(frames=4, points_per_frame=dcfg.points_per_frame,
                                                   workspace=dcfg.workspace, seed=1, sensor=sensor))
     record = {"training": extra, "n_train_examples": n_train, "data_seed": data_meta["config"]["seed"],
-              "lineage": lineage, "calibration": {"temperature": 1.0}, "views": measure_views(data, dcfg)}
+              "lineage": lineage, "calibration": {"temperature": 1.0}, "views": measure_views(train)}
     previous = weights_dir / f"{name}.json"
     if reuse_calibration and previous.exists() and "calibration" in json.loads(previous.read_text()):
         record["calibration"] = json.loads(previous.read_text())["calibration"]  # same run, same weights
@@ -159,11 +160,11 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
     return export_pretrained(run, name, text, record, weights_dir)
 
 
-def measure_views(data: Path, dcfg: DatasetConfig) -> dict:
+def measure_views(train: GraspDataset) -> dict:
     """A record's ``views``: the span of median point ranges of the training frames (the streaming detector
     warns when a camera's frames lie outside it)."""
-    lo, hi = view_ranges(GraspDataset(data, "train", dcfg), VIEW_EXAMPLES)
-    return {"median_range_m": [round(lo, 3), round(hi, 3)], "examples": VIEW_EXAMPLES, "data": data.name}
+    lo, hi = view_ranges(train, VIEW_EXAMPLES)
+    return {"median_range_m": [round(lo, 3), round(hi, 3)], "examples": VIEW_EXAMPLES, "data": train.root.name}
 
 
 def views_line(views: dict) -> str:
@@ -178,7 +179,7 @@ def add_views(name: str, data: Path, weights_dir: Path) -> Path:
     """Measure and add ``views`` to an exported record (and its card) without touching its weights."""
     path = weights_dir / f"{name}.json"
     record = json.loads(path.read_text())
-    record["views"] = measure_views(data, config_from_dict(DatasetConfig, record["data_config"]))
+    record["views"] = measure_views(GraspDataset(data, "train", config_from_dict(DatasetConfig, record["data_config"])))
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(record, indent=2))
     card_path = path.with_suffix(".md")

@@ -145,7 +145,9 @@ def range_warning(points: np.ndarray, trained: Sequence[float] | None, model: st
     if trained is None or len(points) == 0:
         return None
     lo, hi = trained
-    median = float(np.median(np.linalg.norm(points, axis=1)))
+    # it runs on every push: a strided sample of ~2 000 points gives the median to well under a centimetre
+    sample = points[:: max(1, len(points) // 2000)]
+    median = float(np.median(np.linalg.norm(sample, axis=1)))
     if lo / RANGE_SLACK <= median <= hi * RANGE_SLACK:
         return None
     return (f"the frame's points lie at a median {median:.2f} m from the camera, outside the {lo:.2f}-{hi:.2f} m "

@@ -135,7 +135,6 @@ class GraspDetector:
         # one push at a time: the window, the RNG and the result must all belong to the same frame
         self._lock = threading.RLock()
         self._warned: set[str] = set()
-        self._range_warned = False
         self._dropped_window = 0
 
     def reset(self) -> None:
@@ -219,11 +218,11 @@ class GraspDetector:
             world = transform_points(T_world_cam, points.astype(np.float64))
             box = np.asarray(self.cfg.workspace)
             points = points[((world >= box[:3]) & (world <= box[3:])).all(1)]
-        if not self._range_warned:
+        if "range" not in self._warned:  # once per detector, whatever the median of the offending frame
             message = range_warning(points, getattr(self.model, "training_views", None),
                                     getattr(self.model, "pretrained_name", "the model"))
             if message is not None:
-                self._range_warned = True  # once per detector, not once per distinct median
+                self._warned.add("range")
                 log.warning("%s", message)
         if len(points) > self.cfg.max_points_per_frame:
             points = points[self.rng.choice(len(points), self.cfg.max_points_per_frame, replace=False)]
