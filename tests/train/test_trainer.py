@@ -258,3 +258,24 @@ def test_warmup_is_part_of_an_identical_resume(tmp_path, data_dir, tiny):
 def test_warmup_steps_must_not_be_negative(data_dir, tiny):
     with pytest.raises(ValueError, match="warmup_steps"):
         TrainConfig(data=data_dir, preset=tiny, warmup_steps=-1)
+
+
+def test_loss_overrides_reach_the_preset_and_bad_values_are_refused():
+    from tsgrasp.train.trainer import resolve_preset
+
+    base = resolve_preset(TrainConfig(preset="tsgrasp-1-cpu"))
+    tuned = resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", bce_top_fraction=0.25, adds_weight=3.0))
+    assert (base.loss.bce_top_fraction, base.loss.adds_weight) == (1.0, 10.0)
+    assert (tuned.loss.bce_top_fraction, tuned.loss.adds_weight) == (0.25, 3.0)
+    assert tuned.loss.width_weight == base.loss.width_weight and tuned.model == base.model
+    with pytest.raises(ValueError, match="bce_top_fraction"):
+        resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", bce_top_fraction=1.5))
+    with pytest.raises(ValueError, match="adds_weight"):
+        resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", adds_weight=-1.0))
+
+
+def test_resume_refuses_a_changed_loss(tmp_path, data_dir, tiny):
+    cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1, val_examples=0)
+    train(cfg)
+    with pytest.raises(ValueError, match="another preset"):
+        train(replace(cfg, resume=True, max_steps=2, bce_top_fraction=0.25))

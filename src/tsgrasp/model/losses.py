@@ -36,6 +36,9 @@ class LossConfig:
     "positives" ADD-S outweighs BCE ~50x at a 2 % positive rate and drives every confidence down."""
 
     def __post_init__(self) -> None:
+        for name in ("bce_weight", "adds_weight", "width_weight"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.bce_top_fraction <= 1:
             raise ValueError(f"bce_top_fraction must be in (0, 1], got {self.bce_top_fraction}")
         if self.adds_normalize not in ("positives", "points"):

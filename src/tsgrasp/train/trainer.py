@@ -57,6 +57,11 @@ class TrainConfig:
     """Override the preset's batch size (per process)."""
     lr: float | None = None
     """Override the preset's learning rate."""
+    bce_top_fraction: float | None = None
+    """Override the preset's share of hardest BCE terms kept (``LossConfig.bce_top_fraction``): Contact-GraspNet's
+    preset keeps 0.25, TSGrasp's all (1.0); reports/loss-balance trains TSGrasp with CGN's."""
+    adds_weight: float | None = None
+    """Override the preset's ADD-S weight β (``LossConfig.adds_weight``, 10 in the paper)."""
     warmup_steps: int = 0
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
@@ -131,6 +136,9 @@ def resolve_preset(cfg: TrainConfig) -> Preset:
     changes = {k: getattr(cfg, k) for k in ("epochs", "batch_size", "lr") if getattr(cfg, k) is not None}
     if cfg.sensor is not None:
         changes["data"] = dataclasses.replace(p.data, sensor=cfg.sensor)
+    loss = {k: getattr(cfg, k) for k in ("bce_top_fraction", "adds_weight") if getattr(cfg, k) is not None}
+    if loss:
+        changes["loss"] = dataclasses.replace(p.loss, **loss)  # LossConfig validates the values
     return dataclasses.replace(p, **changes)
 
 
