@@ -38,6 +38,15 @@ def cpu_name() -> str:
     return platform.processor() or "unknown CPU"
 
 
+def loss_text(loss: dict) -> str:
+    """The loss weights of a preset record (``LossConfig``), as the card states them."""
+    if not loss:
+        return "the preset's"
+    hard = loss.get("bce_top_fraction", 1.0)
+    kept = f" (hardest {hard:.0%} of terms)" if hard < 1 else ""
+    return f"BCE {loss.get('bce_weight')}{kept} + ADD-S {loss.get('adds_weight')} + width {loss.get('width_weight')}"
+
+
 def stage_rows(lineage: list[dict], preset: str, run_cfg: dict, extra: dict) -> tuple[list[str], float]:
     """One table row per training stage and the total wall time in minutes."""
     stages = [*lineage, {"name": "this run", "preset": preset, "training": extra,
@@ -98,7 +107,7 @@ workspace crop {p['data']['workspace']}, sensor augmentation {p['data'].get('sen
 {chr(10).join(stages)}
 | total training budget | {total:.1f} min wall time |
 | this stage | {extra.get('steps')} steps / {extra.get('epochs')} epochs, batch {p['batch_size']}, Adam lr {p['lr']}, \
-decay {p['lr_decay']} per epoch |
+decay {p['lr_decay']} per epoch; loss {loss_text(p.get('loss', {}))} |
 | hardware | {cpu_name()}, 1 thread per run, runs side by side on a 2-core machine |
 | validation loss | {extra.get('val_total', float('nan')):.4f} (BCE {extra.get('val_bce', float('nan')):.4f}, \
 ADD-S {extra.get('val_adds', float('nan')):.4f}, width {extra.get('val_width', float('nan')):.4f}) |

@@ -1,5 +1,6 @@
 """scripts/export_shipped.py keeps a card's hand-written sections when the same weights are re-exported."""
 
+import dataclasses
 import importlib.util
 from pathlib import Path
 
@@ -52,3 +53,14 @@ def test_add_views_measures_the_training_frames_and_keeps_the_card_s_sections(ex
     assert export_shipped.carried_sections(card) == export_shipped.carried_sections(before)
     assert card.index("Training views: ") < card.index("\n## ")
     assert (tmp_path / "tsgrasp-1.safetensors").read_bytes() == (WEIGHTS_DIR / "tsgrasp-1.safetensors").read_bytes()
+
+
+def test_the_card_states_the_loss_and_marks_hard_negative_bce(export_shipped):
+    from tsgrasp.model.losses import LossConfig
+    from tsgrasp.train.presets import get_preset
+
+    paper = export_shipped.loss_text(dataclasses.asdict(get_preset("tsgrasp-1-cpu").loss))
+    cgn = export_shipped.loss_text(dataclasses.asdict(LossConfig(bce_top_fraction=0.25, adds_weight=3.0)))
+    assert paper == "BCE 1.0 + ADD-S 10.0 + width 1.0"
+    assert cgn == "BCE 1.0 (hardest 25% of terms) + ADD-S 3.0 + width 1.0"
+    assert export_shipped.loss_text({}) == "the preset's"  # a run record without a loss entry
