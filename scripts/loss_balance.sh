@@ -6,17 +6,23 @@
 # side, same wall time) and differs only in its loss flags. Selection is on big-train's validation split (held-out
 # objects, never a test set); the test sets are read once, after the choice is written down in notes.md.
 #   bash scripts/loss_balance.sh [DATA_ROOT] [MINUTES] [TAG]
-# ARMS: name=flag,flag,... (flags joined by commas), default the control, CGN's BCE and a lighter ADD-S.
-# TRAIN=0 skips training (export and evaluate what the runs hold); a rerun resumes every arm.
+# ARMS: name=flag,flag,... (flags joined by commas, later ones win, so `--preset,tsgrasp-4-cpu` trains the 4-D
+# inflation), default the control, CGN's BCE and a lighter ADD-S. FROM (default tsgrasp-1) is the record every arm
+# starts from, read from FROM_DIR (default the shipped weights): loss2 started from loss1's winner,
+# ARMS="t1=--bce-top-fraction,0.25 t4=--preset,tsgrasp-4-cpu,--bce-top-fraction,0.25" FROM=loss1-hard
+# FROM_DIR=runs/loss1-weights.
+# TRAIN=0 skips training (export and evaluate what the runs hold); a rerun resumes every arm. TEST=1, once the
+# choice is written down, evaluates the exported arms on many-test beside the shipped TSGrasp-1 and CGN.
 set -euo pipefail
 root=${1:-data}
 minutes=${2:-50}
 tag=${3:-loss1}
 arms=${ARMS:-control= hard=--bce-top-fraction,0.25 adds3=--adds-weight,3}
 from=${FROM:-tsgrasp-1}
+from_dir=${FROM_DIR:-src/tsgrasp/weights}
 init=runs/$tag-init
 mkdir -p "$init"
-for ext in json safetensors md; do [ -f "$init/$from.$ext" ] || cp "src/tsgrasp/weights/$from.$ext" "$init/"; done
+for ext in json safetensors md; do [ -f "$init/$from.$ext" ] || cp "$from_dir/$from.$ext" "$init/"; done
 export OMP_NUM_THREADS=1
 exports=() methods=""
 for arm in $arms; do
@@ -27,12 +33,21 @@ for arm in $arms; do
            --max-minutes "$minutes")
     [ -n "$extra" ] && IFS=, read -r -a more <<< "$extra" && flags+=("${more[@]}")
     [ -d "$run/checkpoints" ] && flags+=(--resume)
-    [ "${TRAIN:-1}" = 0 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+    [ "${TRAIN:-1}" = 0 ] || [ "${TEST:-0}" = 1 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
     exports+=(--run "$tag-$name=$run")
     methods+=,$tag-$name
 done
 wait
 weights=runs/$tag-weights
+if [ "${TEST:-0}" = 1 ]; then
+    for m in tsgrasp-1 contact-graspnet; do
+        for ext in json safetensors md; do cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"; done
+    done
+    OMP_NUM_THREADS=2 tsgrasp evaluate --data "$root/many-test" --scenes 100 --consistency.no-enabled \
+        --physics.top-k 1 --weights-dir "$weights" --methods "${methods#,},shipped-tsgrasp-1,shipped-contact-graspnet" \
+        --out "reports/loss-balance/$tag/many"
+    exit
+fi
 mkdir -p "$weights"
 python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
     --made-by '`scripts/loss_balance.sh` makes it' "${exports[@]}"
