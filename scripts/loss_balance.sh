@@ -11,8 +11,8 @@
 # starts from, read from FROM_DIR (default the shipped weights): loss2 started from loss1's winner,
 # ARMS="t1=--bce-top-fraction,0.25 t4=--preset,tsgrasp-4-cpu,--bce-top-fraction,0.25" FROM=loss1-hard
 # FROM_DIR=runs/loss1-weights.
-# TRAIN=0 skips training (export and evaluate what the runs hold); a rerun resumes every arm. TEST=1, once the
-# choice is written down, evaluates the exported arms on many-test beside the shipped TSGrasp-1 and CGN.
+# TRAIN=0 skips training (export and evaluate what the runs hold); a rerun resumes every arm. The test sets are
+# read by scripts/loss_balance_test.sh, once the choice is written down.
 set -euo pipefail
 root=${1:-data}
 minutes=${2:-50}
@@ -33,21 +33,12 @@ for arm in $arms; do
            --max-minutes "$minutes")
     [ -n "$extra" ] && IFS=, read -r -a more <<< "$extra" && flags+=("${more[@]}")
     [ -d "$run/checkpoints" ] && flags+=(--resume)
-    [ "${TRAIN:-1}" = 0 ] || [ "${TEST:-0}" = 1 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+    [ "${TRAIN:-1}" = 0 ] || tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
     exports+=(--run "$tag-$name=$run")
     methods+=,$tag-$name
 done
 wait
 weights=runs/$tag-weights
-if [ "${TEST:-0}" = 1 ]; then
-    for m in tsgrasp-1 contact-graspnet; do
-        for ext in json safetensors md; do cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"; done
-    done
-    OMP_NUM_THREADS=2 tsgrasp evaluate --data "$root/many-test" --scenes 100 --consistency.no-enabled \
-        --physics.top-k 1 --weights-dir "$weights" --methods "${methods#,},shipped-tsgrasp-1,shipped-contact-graspnet" \
-        --out "reports/loss-balance/$tag/many"
-    exit
-fi
 mkdir -p "$weights"
 python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
     --made-by '`scripts/loss_balance.sh` makes it' "${exports[@]}"
