@@ -90,6 +90,7 @@ def test_report_builds_on_two_scenes(tmp_path, test_set):
     for m in results["methods"].values():
         assert np.asarray(m["reliability"]).shape == (10, 3)
     prov = results["provenance"]
+    assert 1 <= min(prov["threads_used"]) <= max(prov["threads_used"]) <= prov["threads"]
     assert len(prov["data_sha256"]) == 64 and prov["command"].startswith("tsgrasp evaluate --data ")
     # deterministic for a seed
     again = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
@@ -175,3 +176,14 @@ def test_matched_section_appears_only_when_a_method_sees_another_share_of_positi
     empty["ap_bootstrap"]["matched_ratio_ci95"]["tsgrasp-4/contact-graspnet"] = [float("nan")] * 2
     text = "\n".join(matched_section(empty))
     assert "nan" not in text and "n/a (no positives at its scored points)" in text
+
+
+def test_the_timing_sentence_names_the_threads_each_prediction_ran_with():
+    from tsgrasp.eval.report import threads_clause
+
+    assert threads_clause({"threads": 2}) == " with 2 torch thread(s)"  # reports from before threads_used
+    assert threads_clause({"threads": 2, "threads_used": [1]}) == " with 1 torch thread(s)"
+    assert threads_clause({"threads": 2, "threads_used": [1, 2]}).startswith(" with 1–2 torch threads (threads=auto")
+    assert threads_clause({}) == ""
+    with pytest.raises(ValueError, match="threads"):
+        EvaluateConfig(threads=0)

@@ -35,6 +35,7 @@ from ..data.sensors import SensorName
 from ..data.shards import read_scene_objects
 from ..precision import Precision, check_precision, resolve_precision
 from ..sim import SceneObjects
+from ..threads import ThreadPolicy
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
@@ -102,9 +103,13 @@ class EvaluateConfig:
     precision: Precision = "fp32"
     """fp32, bf16 or auto (tsgrasp.precision) for every method's network; the report's timings and scores
     are for this precision."""
+    threads: int | Literal["auto"] = "auto"
+    """Torch threads per prediction: a count, or auto: the cores other processes leave free (tsgrasp.threads),
+    at most torch's own setting. Beside two 1-thread trainings on 2 cores, 2 fixed threads ran ~10x slower."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "EvaluateConfig.precision")
+        ThreadPolicy(self.threads)  # validates the value
         # accept the comma form too: --methods tsgrasp-4,tsgrasp-1,contact-graspnet
         names = tuple(n for m in self.methods for n in m.split(",") if n)
         object.__setattr__(self, "methods", names)
@@ -307,6 +312,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     n_points = n_pos = 0
     test_objects: set[str] = set()
     ranking = physics_ranking(cfg.physics)
+    policy, threads_used = ThreadPolicy(cfg.threads), set()
     for i in range(n):
         ex = ds[i]
         window = window_of(ex)
@@ -325,7 +331,9 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
             scene = None
         poses = poses_of(ex)
         for m in methods:
-            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking, T_world_latest)
+            with policy.applied() as k:
+                pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking, T_world_latest)
+            threads_used.add(k)
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)
@@ -349,7 +357,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
                              "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
-                             "threads": torch.get_num_threads(), "load_average": os.getloadavg()[0]}
+                             "threads": torch.get_num_threads(), "threads_used": sorted(threads_used),
+                             "load_average": os.getloadavg()[0]}
     if cfg.consistency.enabled:
         table: dict = {}
         for done, total, table in consistency_rmse(ds, methods, min(cfg.consistency.scenes, n), cfg):  # noqa: B007

@@ -201,8 +201,7 @@ def write_report(results: dict, out: Path) -> Path:
         "streaming API's selection; for CGN its resampling, not its own FPS selection; the nn-spread entry adds "
         "the separately timed spreading of CGN's confidences to every point), mean ± std over the frames after "
         f"{cfg['warmup']} warm-up frames, in one process on this machine"
-        + (f" with {results['provenance']['threads']} torch thread(s)" if "threads" in results.get("provenance", {})
-           else "")
+        + threads_clause(results.get("provenance", {}))
         + (f" (1-minute load average {results['provenance']['load_average']:.1f} at the end of the run: with other "
            "processes running, these times are not representative; `benchmarks/` measures speed on an idle machine)"
            if results.get("provenance", {}).get("load_average", 0) > 1.0 else "")
@@ -312,6 +311,17 @@ def matched_section(results: dict) -> list[str]:
             ratio = number(ap_a / ap_b if ap_b else float("nan"), 3, "an AP is undefined or zero")
             lines.append(f"| {a} / {b} | {ratio} | {interval_cell(ratios[f'{a}/{b}'])} |")
     return lines
+
+
+def threads_clause(prov: dict) -> str:
+    """The timing sentence's thread count: one number, or a range where threads=auto changed it."""
+    used = prov.get("threads_used") or ([prov["threads"]] if "threads" in prov else [])
+    if not used:
+        return ""
+    if len(used) == 1:
+        return f" with {used[0]} torch thread(s)"
+    return (f" with {used[0]}–{used[-1]} torch threads (threads=auto: the cores other processes left free, "
+            "re-checked during the run)")
 
 
 def min_timed(results: dict) -> int:
