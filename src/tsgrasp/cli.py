@@ -242,7 +242,7 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
 
     prepare_output(cfg.out, directory=True)
     loader = None if cfg.weights_dir is None else functools.partial(load_pretrained, weights_dir=cfg.weights_dir)
-    methods = load_methods(cfg.methods, loader=loader, precision=cfg.precision)
+    methods = load_methods(cfg.methods, loader=loader, precision=cfg.precision, threads=cfg.threads)
     if cfg.objects is not None:  # import the meshes and build the scenes with progress bars; evaluation reuses them
         console.print(f"building {cfg.scenes} scenes from the meshes in {cfg.objects}")
         generate_with_progress(objects_generate_config(cfg))

@@ -104,8 +104,9 @@ class EvaluateConfig:
     """fp32, bf16 or auto (tsgrasp.precision) for every method's network; the report's timings and scores
     are for this precision."""
     threads: int | Literal["auto"] = "auto"
-    """Torch threads per prediction: a count, or auto: the cores other processes leave free (tsgrasp.threads),
-    at most torch's own setting. Beside two 1-thread trainings on 2 cores, 2 fixed threads ran ~10x slower."""
+    """Torch threads per prediction of every protocol (``Method.threads``): a count, or auto: the cores other
+    processes leave free (tsgrasp.threads), at most torch's own setting. Beside two 1-thread trainings on 2 cores,
+    2 fixed threads ran ~10x slower."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "EvaluateConfig.precision")
@@ -172,12 +173,13 @@ def spread_name(name: str) -> str:
 
 
 def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module] | None = None,
-                 precision: Precision = "fp32") -> list[Method]:
+                 precision: Precision = "fp32", threads: int | str = "auto") -> list[Method]:
     from ..model.pretrained import load_pretrained
 
     loader = loader or load_pretrained
     models = [(n, loader(n)) for n in names]
-    return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device)) for n, m in models]
+    return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device), threads=threads)
+            for n, m in models]
 
 
 def dataset_for(cfg: EvaluateConfig) -> GraspDataset:
@@ -312,7 +314,6 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     n_points = n_pos = 0
     test_objects: set[str] = set()
     ranking = physics_ranking(cfg.physics)
-    policy, threads_used = ThreadPolicy(cfg.threads), set()
     for i in range(n):
         ex = ds[i]
         window = window_of(ex)
@@ -331,9 +332,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
             scene = None
         poses = poses_of(ex)
         for m in methods:
-            with policy.applied() as k:
-                pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking, T_world_latest)
-            threads_used.add(k)
+            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking, T_world_latest)
             conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
             own_labels = labels if m.dense else labels_at(pts, contacts)
             stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)
@@ -357,7 +356,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
                              "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
-                             "threads": torch.get_num_threads(), "threads_used": sorted(threads_used),
+                             "threads": torch.get_num_threads(),
+                             "threads_used": sorted(set().union(*(m.threads_used for m in methods))),
                              "load_average": os.getloadavg()[0]}
     if cfg.consistency.enabled:
         table: dict = {}

@@ -19,6 +19,7 @@ import torch
 from ..model.cgn import ContactGraspNet, nearest_index
 from ..model.net import predict_newest
 from ..stream.selection import SelectionConfig, select_grasps
+from ..threads import ThreadPolicy
 
 #: Ranking for the physics columns: the streaming selection without a confidence threshold, so every
 #: method is judged on its best grasps whatever its calibration, and without the hand and table checks,
@@ -50,11 +51,14 @@ class Method:
     """A named model with the window length it consumes."""
 
     def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING,
-                 dtype: torch.dtype = torch.float32) -> None:
+                 dtype: torch.dtype = torch.float32, threads: int | str = "auto") -> None:
         self.name, self.model, self.selection = name, model.eval(), selection
         self.frames = model.cfg.frames
         self.dtype = dtype
         """bf16: the network runs in a bf16 autocast region (``tsgrasp.precision``)."""
+        self.threads = ThreadPolicy(threads)
+        """Torch threads per prediction (``tsgrasp.threads``): auto takes the cores other processes leave free."""
+        self.threads_used: set[int] = set()
 
     @property
     def dense(self) -> bool:
@@ -68,6 +72,12 @@ class Method:
         """``window``: per-frame clouds ``(P_i, 3)`` in the newest camera frame, oldest first (newest last);
         ``poses``: their ``T_latest_i (4, 4)``, which coarse-fusion models need; ``selection`` overrides the
         method's own; ``T_world_cam``: the newest camera's pose, which a selection with ``support_z`` needs."""
+        with self.threads.applied() as k:
+            self.threads_used.add(k)
+            return self._predict(window, generator, poses, selection, T_world_cam)
+
+    def _predict(self, window: list[torch.Tensor], generator: torch.Generator | None, poses: list | None,
+                 selection: SelectionConfig | None, T_world_cam: np.ndarray | None) -> Prediction:
         t0 = time.perf_counter()
         if self.dense:
             pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
