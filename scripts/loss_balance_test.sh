@@ -5,6 +5,7 @@
 # with all arms, then the deciding set (large-test, 400 scenes) and many-test through the underwater-stereo model with
 # the chosen arms (CHOSEN, default loss2's two) and the shipped three. Physics top-1 with the default checks.
 #   bash scripts/loss_balance_test.sh [DATA_ROOT] [TAGS]
+# OUT (default reports/loss-balance/test) is where the three reports go.
 set -euo pipefail
 root=${1:-data}
 tags=${2:-loss1 loss2}
@@ -25,7 +26,7 @@ for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do
 done
 export OMP_NUM_THREADS=2
 common=(--consistency.no-enabled --physics.top-k 1 --weights-dir "$weights")
-out=reports/loss-balance/test
+out=${OUT:-reports/loss-balance/test}
 tsgrasp evaluate "${common[@]}" --data "$root/many-test" --scenes 100 --methods "${all#,},$shipped" --out "$out/many"
 tsgrasp evaluate "${common[@]}" --data "$root/large-test" --scenes 400 --methods "$chosen,$shipped" --out "$out/large"
 tsgrasp evaluate "${common[@]}" --data "$root/many-test" --scenes 100 --methods "$chosen,$shipped" \
