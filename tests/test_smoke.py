@@ -1,7 +1,9 @@
-"""End to end on a fresh directory: generate 2 scenes → train a few steps → export → evaluate → plot."""
+"""End to end on a fresh directory: generate 2 scenes → train a few steps → export → evaluate → plot.
+
+Under a minute on an idle 2-core machine; pytest's ``--durations`` (pyproject addopts) prints its time instead of
+a timed assertion, which failed whenever other work shared the machine."""
 
 import json
-import time
 
 from tsgrasp.data.generate import generate, write_preview
 from tsgrasp.eval.consistency import ConsistencyConfig
@@ -17,7 +19,6 @@ from .train.test_trainer import tiny_preset
 
 
 def test_generate_train_evaluate_plot(tmp_path, monkeypatch):
-    t0 = time.perf_counter()
     gen = tiny_config(tmp_path / "data", scenes=2, frames=4, split_fractions=(0.5, 0.0, 0.5))
     for _ in generate(gen):
         pass
@@ -40,4 +41,3 @@ def test_generate_train_evaluate_plot(tmp_path, monkeypatch):
     assert "tsgrasp-4" in report.read_text()
     metrics = json.loads((cfg.out / "metrics.json").read_text())
     assert metrics["frames"] >= 1 and metrics["methods"]["tsgrasp-4"]["physics"]["trials"] > 0
-    assert time.perf_counter() - t0 < 180  # < 1 min on an idle 2-core machine; headroom for a loaded CI box

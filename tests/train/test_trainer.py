@@ -264,9 +264,9 @@ def test_loss_overrides_reach_the_preset_and_bad_values_are_refused():
     from tsgrasp.train.trainer import resolve_preset
 
     base = resolve_preset(TrainConfig(preset="tsgrasp-1-cpu"))
-    tuned = resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", bce_top_fraction=0.25, adds_weight=3.0))
-    assert (base.loss.bce_top_fraction, base.loss.adds_weight) == (1.0, 10.0)
-    assert (tuned.loss.bce_top_fraction, tuned.loss.adds_weight) == (0.25, 3.0)
+    tuned = resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", bce_top_fraction=1.0, adds_weight=3.0))
+    assert (base.loss.bce_top_fraction, base.loss.adds_weight) == (0.25, 10.0)  # the CPU presets' hard BCE
+    assert (tuned.loss.bce_top_fraction, tuned.loss.adds_weight) == (1.0, 3.0)
     assert tuned.loss.width_weight == base.loss.width_weight and tuned.model == base.model
     with pytest.raises(ValueError, match="bce_top_fraction"):
         resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", bce_top_fraction=1.5))

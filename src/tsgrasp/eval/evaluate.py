@@ -229,15 +229,17 @@ def generate_test_set(cfg: EvaluateConfig) -> Path:
     return out
 
 
-def command_for(cfg, prefix: str = "") -> list[str]:
-    """The ``tsgrasp evaluate`` flags that reproduce ``cfg`` (fields that differ from their defaults)."""
+def command_for(cfg, prefix: str = "", defaults=None) -> list[str]:
+    """The CLI flags that reproduce ``cfg`` (fields that differ from ``defaults``, by default the
+    ``tsgrasp evaluate`` defaults; nested configs against their own defaults)."""
     out: list[str] = []
-    defaults = type(cfg)() if prefix else EvaluateConfig(data=cfg.data)
+    if defaults is None:
+        defaults = type(cfg)() if prefix else EvaluateConfig(data=cfg.data)
     for f in dataclasses.fields(cfg):
         value, default = getattr(cfg, f.name), getattr(defaults, f.name)
         flag = f"--{prefix}{f.name.replace('_', '-')}"
         if dataclasses.is_dataclass(value):
-            out += command_for(value, f"{prefix}{f.name}.")
+            out += command_for(value, f"{prefix}{f.name}.", default)
         elif value != default or (not prefix and f.name == "data" and value is not None):
             if isinstance(value, bool):
                 out.append(flag if value else f"--{prefix}no-{f.name.replace('_', '-')}")
@@ -248,18 +250,26 @@ def command_for(cfg, prefix: str = "") -> list[str]:
     return out
 
 
+#: GenerateConfig fields that say how a data set is made, not what it holds (its shards are the same bytes).
+HOW_NOT_WHAT = ("out", "workers", "backend", "ray_address", "preview")
+
+
 def generate_command(root: Path) -> str | None:
-    """The ``tsgrasp generate`` command that made a data set with default settings, from its meta.json
-    (None when the set used settings the short form cannot state, e.g. a mesh directory)."""
+    """The ``tsgrasp generate`` command that remakes a data set, from its meta.json: every setting that differs
+    from the defaults, the library's included (None when meta.json is unreadable or names a mesh directory,
+    which the command cannot carry)."""
+    from ..data.generate import GenerateConfig
+    from ..model.pretrained import config_from_dict
+
     try:
         c = json.loads((Path(root) / "meta.json").read_text())["config"]
-    except (OSError, ValueError, KeyError):
+        cfg = config_from_dict(GenerateConfig, {k: v for k, v in c.items() if k not in HOW_NOT_WHAT})
+    except (OSError, ValueError, KeyError, TypeError):
         return None
-    if c.get("library", {}).get("mesh_dir") or c.get("library", {}).get("acronym_dir"):
+    if cfg.library.mesh_dir or cfg.library.acronym_dir:
         return None
-    split = " ".join(str(f) for f in c["split_fractions"])
-    return (f"tsgrasp generate --out DIR --scenes {c['scenes']} --frames {c['frames']} "
-            f"--trajectories-per-scene {c['trajectories_per_scene']} --split-fractions {split} --seed {c['seed']}")
+    cfg = dataclasses.replace(cfg, library=dataclasses.replace(cfg.library, cache=None))  # a cache is a shortcut
+    return " ".join(["tsgrasp generate --out DIR", *command_for(cfg, defaults=GenerateConfig())])
 
 
 def data_format(root: Path) -> int:

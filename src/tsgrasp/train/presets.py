@@ -5,7 +5,9 @@
 narrower U-Net, a 3^D stem (see ``benchmarks/model.py`` for the 5 vs 3 stem timing), 12 000 points per frame
 and a crop to the tabletop workspace, which doubles the share of points that lie on objects (~1 % → ~2 %
 positives), and Adam at 1e-3 instead of the paper's 2.5e-4: the paper's rate is tuned for 100 GPU epochs,
-an hour on a CPU is a few epochs.
+an hour on a CPU is a few epochs. Their loss keeps the hardest quarter of the BCE terms, as Contact-GraspNet's
+(chosen by experiment: +5-7 % AP over the paper's average of every term at the same budget,
+``reports/loss-balance``); ``--bce-top-fraction 1`` trains with the paper's.
 """
 
 from __future__ import annotations
@@ -39,6 +41,10 @@ class Preset:
     epochs: int = 100
 
 
+#: The CPU presets' loss: BCE over the hardest 25 % of points (hard-negative mining), ADD-S and width as the paper's.
+HARD_BCE = LossConfig(bce_top_fraction=0.25)
+
+
 def cpu_unet(D: int) -> UNetConfig:
     return UNetConfig(widths=(16, 32, 64, 64, 64, 48, 32, 32), init_dim=16, out_dim=64, stem_kernel=3, D=D)
 
@@ -46,7 +52,8 @@ def cpu_unet(D: int) -> UNetConfig:
 def tsgrasp_cpu(frames: int) -> Preset:
     model = TSGraspConfig(frames=frames, unet=cpu_unet(4 if frames > 1 else 3), heads=HeadConfig(in_dim=64, hidden=64))
     data = DatasetConfig(frames=frames, points_per_frame=12000, workspace=TABLETOP_WORKSPACE)
-    return Preset(f"tsgrasp-{frames}-cpu", model, data, batch_size=2 if frames > 1 else 8, lr=1e-3, epochs=1000)
+    return Preset(f"tsgrasp-{frames}-cpu", model, data, HARD_BCE, batch_size=2 if frames > 1 else 8, lr=1e-3,
+                  epochs=1000)
 
 
 def tsgrasp_coarse_cpu(frames: int, level: int = 2) -> Preset:
@@ -56,7 +63,7 @@ def tsgrasp_coarse_cpu(frames: int, level: int = 2) -> Preset:
     model = dataclasses.replace(base.model, frames=frames, fusion="coarse", fusion_level=level)
     data = dataclasses.replace(base.data, frames=frames)
     name = f"tsgrasp-{frames}-coarse-cpu" if level == 2 else f"tsgrasp-{frames}-coarse-l{level}-cpu"
-    return Preset(name, model, data, batch_size=4, lr=1e-3, epochs=1000)
+    return Preset(name, model, data, base.loss, batch_size=4, lr=1e-3, epochs=1000)
 
 
 def tsgrasp_paper(frames: int) -> Preset:
@@ -68,7 +75,7 @@ def cgn_cpu() -> Preset:
     from ..model.cgn import CGNConfig
 
     data = DatasetConfig(frames=1, points_per_frame=12000, workspace=TABLETOP_WORKSPACE)
-    loss = LossConfig(bce_top_fraction=0.25)  # CGN keeps the hardest 512 of 2048 BCE terms
+    loss = HARD_BCE  # CGN keeps the hardest 512 of 2048 BCE terms
     return Preset("cgn-cpu", CGNConfig.cpu(), data, loss, batch_size=4, lr=1e-3, epochs=1000)
 
 
