@@ -59,8 +59,10 @@ def test_the_card_states_the_loss_and_marks_hard_negative_bce(export_shipped):
     from tsgrasp.model.losses import LossConfig
     from tsgrasp.train.presets import get_preset
 
-    paper = export_shipped.loss_text(dataclasses.asdict(get_preset("tsgrasp-1-cpu").loss))
-    cgn = export_shipped.loss_text(dataclasses.asdict(LossConfig(bce_top_fraction=0.25, adds_weight=3.0)))
+    paper = export_shipped.loss_text(dataclasses.asdict(get_preset("tsgrasp-1-paper").loss))
+    cpu = export_shipped.loss_text(dataclasses.asdict(get_preset("tsgrasp-1-cpu").loss))
+    tuned = export_shipped.loss_text(dataclasses.asdict(LossConfig(bce_top_fraction=0.25, adds_weight=3.0)))
     assert paper == "BCE 1.0 + ADD-S 10.0 + width 1.0"
-    assert cgn == "BCE 1.0 (hardest 25% of terms) + ADD-S 3.0 + width 1.0"
+    assert cpu == "BCE 1.0 (hardest 25% of terms) + ADD-S 10.0 + width 1.0"
+    assert tuned == "BCE 1.0 (hardest 25% of terms) + ADD-S 3.0 + width 1.0"
     assert export_shipped.loss_text({}) == "the preset's"  # a run record without a loss entry
