@@ -26,10 +26,10 @@ def test_carried_sections_are_the_hand_written_tail(export_shipped):
 
 def test_the_shipped_cards_generated_part_has_no_second_level_heading(export_shipped):
     """What the carry-over relies on: ``card()`` writes no ``## `` line, so every one in a shipped card was
-    added by hand (the deciding set's physics) and survives a same-weights re-export."""
+    added by hand (evaluations after the export) and survives a same-weights re-export."""
     text = (WEIGHTS_DIR / "tsgrasp-4.md").read_text()
     carried = export_shipped.carried_sections(text)
-    assert carried.startswith("\n## Physics on the deciding set")
+    assert carried.startswith("\n## Against the model it replaced")
     generated = text[: len(text) - len(carried) + 1]
     assert not any(line.startswith("## ") for line in generated.splitlines())
 
