@@ -22,16 +22,25 @@ def test_evaluate_config_names_a_bad_precision():
         EvaluateConfig(precision="fp16")
 
 
+def observed_box_on_table() -> tuple[torch.Tensor, torch.Tensor]:
+    """Camera-frame points of a 6 cm box on a table 1 m below a downward camera: the box's top face and the table
+    around its footprint (a cloud filled through the box's volume leaves no hand free of points)."""
+    table = torch.rand(6000, 2) * 0.4 - 0.2
+    table = table[(table.abs() > 0.03).any(1)]
+    box = torch.cat([torch.rand(3000, 2) * 0.06 - 0.03, torch.full((3000, 1), 0.94)], 1)
+    return torch.cat([table, torch.ones(len(table), 1)], 1), box
+
+
 def test_the_physics_ranking_with_the_hand_check_ranks_only_hands_free_of_the_cloud():
 
     from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
     from tsgrasp.stream.selection import collides
 
     torch.manual_seed(0)
-    # a table at 1 m in front of the camera with a box on it: shipped TSGrasp-1 puts some hands into the table
-    table = torch.rand(6000, 2) * 0.4 - 0.2
-    box = torch.rand(3000, 3) * 0.06 + torch.tensor([-0.03, -0.03, 0.94])
-    window = [torch.cat([torch.cat([table, torch.full((6000, 1), 1.0)], 1), box])]
+    # a table at 1 m in front of the camera with a box on it, as a camera sees them: shipped TSGrasp-1 puts some
+    # hands into the table
+    table, box = observed_box_on_table()
+    window = [torch.cat([table, box])]
     (method,) = load_methods(("tsgrasp-1",))
     ranking = physics_ranking(PhysicsEvalConfig(collision_check=True))
     assert ranking.collision_check and ranking.collision_opening == "max" and ranking.threshold == 0.0
@@ -59,8 +68,7 @@ def test_the_physics_ranking_with_the_table_check_ranks_only_hands_above_the_tab
     torch.manual_seed(0)
     # the camera 1 m above the table top (world z = 0), looking straight down
     T_world_cam = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 1.0], [0, 0, 0, 1]])
-    table = torch.cat([torch.rand(6000, 2) * 0.4 - 0.2, torch.full((6000, 1), 1.0)], 1)
-    box = torch.rand(3000, 3) * 0.06 + torch.tensor([-0.03, -0.03, 0.94])
+    table, box = observed_box_on_table()
     window = [torch.cat([table, box])]
     (method,) = load_methods(("tsgrasp-1",))
     plain = method.predict(window)
