@@ -11,7 +11,8 @@
 # starts from, read from FROM_DIR (default the shipped weights): loss2 started from loss1's winner,
 # ARMS="t1=--bce-top-fraction,0.25 t4=--preset,tsgrasp-4-cpu,--bce-top-fraction,0.25" FROM=loss1-hard
 # FROM_DIR=runs/loss1-weights.
-# VAL_OUT (default reports/loss-balance/TAG/val) is where the validation report goes.
+# VAL_OUT (default reports/loss-balance/TAG/val) is where the validation report goes. EXTRA ("name=dir ...") adds
+# exported models to it (copied into the arms' weights directory), so every ratio to them gets a paired interval.
 # TRAIN=0 skips training (export and evaluate what the runs hold); a rerun resumes every arm. The test sets are
 # read by scripts/loss_balance_test.sh, once the choice is written down.
 set -euo pipefail
@@ -43,6 +44,11 @@ weights=runs/$tag-weights
 mkdir -p "$weights"
 python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
     --made-by '`scripts/loss_balance.sh` makes it' "${exports[@]}"
+for extra in ${EXTRA:-}; do
+    name=${extra%%=*}
+    for ext in json safetensors md; do cp "${extra#*=}/$name.$ext" "$weights/"; done
+    methods+=,$name
+done
 export OMP_NUM_THREADS=2
 tsgrasp evaluate --data "$root/big-train" --split val --scenes 100 --consistency.no-enabled --physics.no-enabled \
     --weights-dir "$weights" --methods "${methods#,}" --out "${VAL_OUT:-reports/loss-balance/$tag/val}"

@@ -279,3 +279,35 @@ def test_resume_refuses_a_changed_loss(tmp_path, data_dir, tiny):
     train(cfg)
     with pytest.raises(ValueError, match="another preset"):
         train(replace(cfg, resume=True, max_steps=2, bce_top_fraction=0.25))
+
+
+def test_the_time_tap_scale_multiplies_only_the_time_taps_update_in_a_run(tmp_path, data_dir, tiny):
+    """One step at scales 1, 2 and 3 from the same start: the time taps move by equal increments, the
+    rest of the weights identically."""
+    from tsgrasp.train.tasks import build_task
+    from tsgrasp.train.updates import time_taps
+
+    p = tiny_preset()
+    step1 = {}
+    for s in (1.0, 2.0, 3.0):
+        cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / f"s{s}", max_steps=1, val_examples=0,
+                          time_tap_lr_scale=s)
+        train(cfg)
+        step1[s] = load_file(str(tmp_path / f"s{s}" / "checkpoints" / "step-0000001.safetensors"))
+    task = build_task(p.model, p.loss)
+    names = {id(w): n for n, w in task.named_parameters()}
+    taps = {f"model.{names[id(w)]}": rows for w, rows in time_taps(task)}
+    assert taps
+    moved = 0
+    for k in (k for k in step1[1.0] if k.startswith("model.")):
+        a, b, c = step1[1.0][k], step1[2.0][k], step1[3.0][k]
+        if k not in taps:
+            assert torch.equal(a, b) and torch.equal(a, c), k
+            continue
+        rows = taps[k]
+        others = torch.ones(a.shape[0], dtype=torch.bool)
+        others[rows] = False
+        assert torch.equal(a[others], b[others]) and torch.equal(a[others], c[others])
+        moved += not torch.equal(a[rows], b[rows])  # levels with one time slice read no other frame
+        torch.testing.assert_close(c[rows] - b[rows], b[rows] - a[rows])
+    assert moved > 0

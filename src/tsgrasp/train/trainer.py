@@ -8,7 +8,6 @@ the optimizer, scheduler and torch RNG state, so a resumed run takes the same ne
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import dataclasses
 import json
@@ -16,7 +15,7 @@ import logging
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -33,6 +32,7 @@ from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from .loading import EpochBatches, WaitClock, make_loader
 from .presets import Preset, PresetName, get_preset
 from .tasks import build_task
+from .updates import scaled_time_taps, time_taps, warmed_up, warmup_factor
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +62,10 @@ class TrainConfig:
     preset keeps 0.25, TSGrasp's all (1.0); reports/loss-balance trains TSGrasp with CGN's."""
     adds_weight: float | None = None
     """Override the preset's ADD-S weight β (``LossConfig.adds_weight``, 10 in the paper)."""
+    time_tap_lr_scale: float = 1.0
+    """Multiply the update of a 4-D net's time taps (the submanifold kernel offsets reading another frame) by
+    this factor (``train.updates``): an inflated net starts with those taps at zero, and at a fine-tune's rate
+    they barely move. 1: every weight at ``lr``."""
     warmup_steps: int = 0
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
@@ -109,6 +113,8 @@ class TrainConfig:
                 raise ValueError(f"{name} must be >= 1, got {v}")
         if self.warmup_steps < 0:
             raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
+        if not (math.isfinite(self.time_tap_lr_scale) and self.time_tap_lr_scale > 0):
+            raise ValueError(f"time_tap_lr_scale must be a finite number > 0, got {self.time_tap_lr_scale}")
         if self.checkpoint_every < 1 or self.log_every < 1 or self.val_every < 1:
             raise ValueError("checkpoint_every, log_every and val_every must be >= 1")
         if self.num_workers < 0 or self.prefetch_factor < 1:
@@ -271,30 +277,6 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
     log.info("initialised from %s (%d frames)", name, frames)
 
 
-def warmup_factor(step: int, warmup_steps: int) -> float:
-    """The learning-rate factor of optimizer step ``step`` (0-based) under a linear warm-up."""
-    return 1.0 if step >= warmup_steps else (step + 1) / warmup_steps
-
-
-@contextlib.contextmanager
-def warmed_up(optimizer: torch.optim.Optimizer, step: int, warmup_steps: int) -> Iterator[None]:
-    """Scale every group's learning rate by ``(step + 1) / warmup_steps`` while ``step < warmup_steps``,
-    restoring the scheduled rate after, so the per-epoch scheduler keeps its own state (and a resumed run,
-    which restores ``step``, takes the same rate)."""
-    factor = warmup_factor(step, warmup_steps)
-    if factor == 1.0:
-        yield
-        return
-    scheduled = [g["lr"] for g in optimizer.param_groups]
-    for g, lr in zip(optimizer.param_groups, scheduled, strict=True):
-        g["lr"] = lr * factor
-    try:
-        yield
-    finally:
-        for g, lr in zip(optimizer.param_groups, scheduled, strict=True):
-            g["lr"] = lr
-
-
 def resumed_wall_s(meta: dict) -> float:
     """Training wall time (s) up to a checkpoint: its ``wall_s``, or for checkpoints written before that field
     existed the last session's time its final save recorded (``extra.wall_s``; earlier sessions are lost)."""
@@ -342,13 +324,17 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     loader = make_loader(train_ds, sampler, collate, cfg.num_workers, cfg.prefetch_factor, cfg.seed,
                          pin_memory=device.type == "cuda")
     clock = WaitClock()
+    taps = time_taps(task) if cfg.time_tap_lr_scale != 1.0 else []
+    if cfg.time_tap_lr_scale != 1.0 and not taps:
+        log.warning("time_tap_lr_scale %g has no effect: %s has no 4-D submanifold convolutions",
+                    cfg.time_tap_lr_scale, preset.name)
     while not done and epoch < preset.epochs:
         sampler.start(epoch, step - epoch * steps_per_epoch)  # first batch > 0 only when resuming mid-epoch
         for batch in clock.batches(loader):
             losses = model(to_device(batch, device))
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
-            with warmed_up(optimizer, step, cfg.warmup_steps):
+            with warmed_up(optimizer, step, cfg.warmup_steps), scaled_time_taps(taps, cfg.time_tap_lr_scale):
                 optimizer.step()
             step += 1
             clock.tick()
