@@ -119,3 +119,14 @@ def test_a_record_s_training_views_reach_the_model(tmp_path):
     assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_views is None
     edit_record(path, lambda m: m.update(views={"median_range_m": [1.4, 2.6], "examples": 64}))
     assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_views == (1.4, 2.6)
+
+
+def test_a_weights_dir_that_is_missing_or_holds_no_models_says_so(tmp_path):
+    with pytest.raises(ValueError, match="does not exist or is not a directory"):
+        tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path / "nope")
+    (tmp_path / "checkpoints").mkdir()  # a training run's directory
+    with pytest.raises(ValueError, match="holds no model 'tsgrasp-1'.*export it with scripts/export_shipped.py"):
+        tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+    copy_shipped(tmp_path)
+    with pytest.raises(ValueError, match=r"holds no model 'tsgrasp-4'.*available: \['tsgrasp-1'\]"):
+        tsgrasp.load_pretrained("tsgrasp-4", weights_dir=tmp_path)

@@ -409,3 +409,36 @@ def test_collision_check_matches_a_per_grasp_check_and_the_full_opening_sweeps_m
     assert (full >= got).all()
     with pytest.raises(ValueError, match="collision_opening must be 'predicted' or 'max', got 'wide'"):
         SelectionConfig(collision_opening="wide")
+
+
+@pytest.mark.parametrize("stamp", [None, "0.1", np.datetime64("2026-12-18T12:00"), float("nan"), [0.0]])
+def test_a_stamp_that_is_not_seconds_is_refused_by_name(stamp):
+    depths, poses = clip(1)
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL))
+    with pytest.raises(ValueError, match="stamp: expected a finite time in seconds"):
+        det.push(depths[0], CAM.K, poses[0], stamp)
+    assert len(det.window) == 0
+    assert det.push(depths[0], CAM.K, poses[0], np.float32(0.5)).stamp == 0.5
+
+
+def test_frames_emptied_by_range_or_workspace_are_warned_once_with_the_likely_cause(caplog):
+    """A frame in millimetres, or a pose in another world frame, gave 0 grasps and no word of why."""
+    depths, poses = clip(3)
+    points = CAM.depth_to_points(depths[0], 0.05, 6.0)
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL))
+    with caplog.at_level(logging.WARNING, logger="tsgrasp.stream.detector"):
+        for i in range(3):
+            assert len(det.push_points(points * 1000, poses[0], float(i))) == 0
+    far = [r.message for r in caplog.records if "beyond max_range" in r.message]
+    assert len(far) == 1 and "metres" in far[0]
+    caplog.clear()
+    box = DetectorConfig(selection=ALL, workspace=(-0.3, -0.3, -0.05, 0.3, 0.3, 0.3))
+    det = GraspDetector(tiny_model(1), box)
+    shifted = poses[0].copy()
+    shifted[:3, 3] += [1.0, 0.3, 0.75]  # a robot-base world frame
+    with caplog.at_level(logging.WARNING, logger="tsgrasp.stream.detector"):
+        assert len(det.push(depths[0], CAM.K, shifted, 0.0)) == 0
+        assert len(det.push(depths[0], CAM.K, shifted, 1.0)) == 0
+        assert len(det.push(depths[0], CAM.K, poses[0], 2.0)) > 0  # the true pose: its points are in the box
+    outside = [r.message for r in caplog.records if "removed all" in r.message]
+    assert len(outside) == 1 and "T_world_cam" in outside[0] and "workspace" in outside[0]

@@ -125,3 +125,36 @@ def test_frames_are_metres_in_the_clips_own_unit(tmp_path):
     for (a, *_), (b, *_) in zip(fine.frames(), rec.frames(), strict=True):
         assert a.dtype == np.float32
         np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_export_replaces_an_earlier_clip_but_never_a_directory_with_other_files(tmp_path):
+    rec = make_rec()
+    clip = tmp_path / "clip"
+    write_recording(rec, clip)
+    write_recording(rec, clip)  # an earlier clip: replaced
+    assert len(read_recording(clip)) == len(rec)
+    work = tmp_path / "mywork"
+    work.mkdir()
+    (work / "notes.txt").write_text("important")
+    with pytest.raises(ValueError, match="not a clip"):
+        write_recording(rec, work)
+    assert (work / "notes.txt").read_text() == "important"
+    (clip / "depth" / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="not a clip"):
+        write_recording(rec, clip)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(ValueError, match="is a file"):
+        write_recording(rec, afile)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert len(read_recording(write_recording(rec, empty))) == len(rec)
+
+
+def test_exporting_from_a_directory_that_is_not_a_data_set_says_so(tmp_path):
+    from tsgrasp.stream import recording_from_dataset
+
+    with pytest.raises(ValueError, match="expected a data set .*found no such directory"):
+        recording_from_dataset(tmp_path / "nope")
+    with pytest.raises(ValueError, match="expected a data set .*found no shards"):
+        recording_from_dataset(tmp_path)

@@ -31,6 +31,14 @@ def test_save_results_creates_parent_directories(tmp_path):
     assert np.load(save_results([], tmp_path / "empty.npz"))["support_planes_world"].shape == (0, 4)
 
 
+def test_save_results_writes_exactly_the_name_given_and_leaves_no_temp_file(tmp_path):
+    """np.savez appends .npz to a bare name, so `--out grasps` streamed the whole clip, then failed on the rename."""
+    for name in ("grasps", "grasps.h5"):
+        assert save_results([], tmp_path / name) == tmp_path / name
+        assert np.load(tmp_path / name)["frame"].shape == (0,)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["grasps", "grasps.h5"]
+
+
 def test_the_demo_scene_goes_through_the_sensor_model_it_names():
     from tsgrasp.stream.run import DemoSceneConfig, demo_recording
 

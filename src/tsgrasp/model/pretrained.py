@@ -60,9 +60,9 @@ def _convert(tp, value):
     return value
 
 
-def available() -> list[str]:
-    """Names of the shipped models."""
-    return sorted(p.stem for p in WEIGHTS_DIR.glob("*.safetensors"))
+def available(weights_dir: Path | None = None) -> list[str]:
+    """Names of the shipped models (or of the models exported to ``weights_dir``)."""
+    return sorted(p.stem for p in Path(weights_dir or WEIGHTS_DIR).glob("*.safetensors"))
 
 
 def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
@@ -86,8 +86,16 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     noisy depth, for stereo and underwater cameras)."""
     root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
     meta_path = resolve_inside(root, f"{name}.json", "model name")
+    if not root.is_dir():
+        raise ValueError(f"weights_dir {root}: does not exist or is not a directory; expected a directory of "
+                         "exported models (NAME.json + NAME.safetensors, written by "
+                         "tsgrasp.model.pretrained.export_pretrained or scripts/export_shipped.py)")
     if not meta_path.exists():
-        raise ValueError(f"no shipped model {name!r}; available: {available() if root == WEIGHTS_DIR else '?'}")
+        where = "no shipped model" if root == WEIGHTS_DIR else f"{root} holds no model"
+        hint = "" if root == WEIGHTS_DIR or available(root) else (
+            " (a training run directory is not one: export it with scripts/export_shipped.py --run NAME=RUN_DIR "
+            "--weights-dir DIR)")
+        raise ValueError(f"{where} {name!r} (expected {meta_path.name}); available: {available(root)}{hint}")
     meta = read_json_object(meta_path, "a model record with model_type and model_config",
                             ("model_type", "model_config"))
     if meta["model_type"] not in MODEL_TYPES:

@@ -153,3 +153,31 @@ def range_warning(points: np.ndarray, trained: Sequence[float] | None, model: st
     return (f"the frame's points lie at a median {median:.2f} m from the camera, outside the {lo:.2f}-{hi:.2f} m "
             f"that {model}'s training views had: expect fewer and worse grasps (a model trained on views at this "
             "range, e.g. `scripts/wrist_fingers.sh` for wrist cameras, fits better)")
+
+
+def check_stamp(stamp: object) -> float:
+    """A push's timestamp as a float; a clear error for anything that is not a finite number of seconds."""
+    try:
+        value = float(stamp)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        value = math.nan
+    if isinstance(stamp, str | bytes) or not math.isfinite(value):
+        raise ValueError(f"stamp: expected a finite time in seconds (a number), got {stamp!r}")
+    return value
+
+
+def all_far_warning(points: np.ndarray, max_range: float) -> str:
+    """Every point of a frame lay beyond ``max_range``: most often depth or points in millimetres."""
+    nearest = float(np.linalg.norm(points, axis=1).min())
+    return (f"all {len(points)} points of a frame lie beyond max_range {max_range:g} m (nearest at {nearest:.3g} m), "
+            "so it has no grasps: are the depth or points in metres? (integer depth: set DetectorConfig.depth_unit)")
+
+
+def all_outside_warning(world: np.ndarray, box: Sequence[float]) -> str:
+    """The workspace crop removed every point of a frame: most often a pose in another frame, inverted, or in mm."""
+    lo, hi = world.min(0), world.max(0)
+    span = ", ".join(f"{a:.2f}..{b:.2f}" for a, b in zip(lo, hi, strict=True))
+    return (f"the workspace {tuple(round(float(v), 3) for v in box)} removed all {len(world)} points of a frame "
+            f"(their world x, y, z span {span} m), so it has no grasps: is T_world_cam the camera's pose in the "
+            "workspace's frame (camera to world, not its inverse, in metres)? Set DetectorConfig.workspace to "
+            "your table's box in that frame, or None")

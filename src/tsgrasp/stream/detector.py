@@ -17,7 +17,7 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Literal
@@ -33,7 +33,17 @@ from ..model.fusion import FrameCode, encode_frame, predict_cached
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
-from .checks import check_box, check_intrinsics, check_positive, check_range, depth_in_metres, range_warning
+from .checks import (
+    all_far_warning,
+    all_outside_warning,
+    check_box,
+    check_intrinsics,
+    check_positive,
+    check_range,
+    check_stamp,
+    depth_in_metres,
+    range_warning,
+)
 from .selection import SelectionConfig, select_on_support, support_plane
 
 log = logging.getLogger(__name__)
@@ -155,6 +165,12 @@ class GraspDetector:
                 self.rng.bit_generator.state = rng_state
                 raise
 
+    def _warn_key(self, key: str, message: Callable[[], str]) -> None:
+        """Log ``message()`` the first time ``key`` is warned by this detector (its numbers vary per frame)."""
+        if key not in self._warned:
+            self._warned.add(key)
+            log.warning("%s", message())
+
     def _warn_once(self, message: str | None) -> None:
         if message is not None and message not in self._warned:
             self._warned.add(message)
@@ -203,8 +219,7 @@ class GraspDetector:
         if T_world_cam.shape != (4, 4):
             raise ValueError(f"T_world_cam: expected shape (4, 4), got {T_world_cam.shape}")
         check_rigid(T_world_cam, "T_world_cam")
-        if not np.isfinite(stamp):
-            raise ValueError(f"stamp: expected a finite time in seconds, got {stamp}")
+        stamp = check_stamp(stamp)
         reset = False
         if self.window and stamp <= self.window[-1].stamp:
             log.warning("timestamp %.6f is not after the previous %.6f: window reset", stamp, self.window[-1].stamp)
@@ -213,11 +228,16 @@ class GraspDetector:
         far = np.linalg.norm(points, axis=1) > self.cfg.max_range
         if far.any():
             log.debug("dropped %d points beyond max_range %.1f m", int(far.sum()), self.cfg.max_range)
+            if far.all():  # once per detector: a unit mistake repeats on every frame
+                self._warn_key("all-far", lambda: all_far_warning(points, self.cfg.max_range))
             points = points[~far]
         if self.cfg.workspace is not None and len(points):
             world = transform_points(T_world_cam, points.astype(np.float64))
             box = np.asarray(self.cfg.workspace)
-            points = points[((world >= box[:3]) & (world <= box[3:])).all(1)]
+            inside = ((world >= box[:3]) & (world <= box[3:])).all(1)
+            if not inside.any():
+                self._warn_key("all-outside", lambda: all_outside_warning(world, self.cfg.workspace))
+            points = points[inside]
         if "range" not in self._warned:  # once per detector, whatever the median of the offending frame
             message = range_warning(points, getattr(self.model, "training_views", None),
                                     getattr(self.model, "pretrained_name", "the model"))

@@ -73,9 +73,33 @@ class Recording:
                    stamps, depth_unit)
 
 
+def is_clip_directory(path: Path) -> bool:
+    """``path`` holds a PNG clip and nothing else (``cameras.json`` and ``depth/`` of PNGs), so replacing it
+    loses nothing that :func:`write_recording` did not write."""
+    entries = {p.name for p in path.iterdir()}
+    if not entries <= {"cameras.json", "depth"} or "cameras.json" not in entries:
+        return False
+    depth = path / "depth"
+    return not depth.exists() or (depth.is_dir() and all(f.suffix == ".png" and f.is_file() for f in depth.iterdir()))
+
+
+def check_clip_target(path: Path) -> None:
+    """Refuse a PNG-clip target that exists and is not a previous clip: replacing it would delete the user's files."""
+    if path.is_file() or path.is_symlink():
+        raise ValueError(f"{path}: exists and is a file; expected a new directory for the PNG clip "
+                         "(or a name ending in .npz for a single file)")
+    if path.is_dir() and any(path.iterdir()) and not is_clip_directory(path):
+        raise ValueError(f"{path}: exists and holds files that are not a clip (expected nothing, or only "
+                         "cameras.json and depth/*.png from an earlier export); choose a new directory, or remove it "
+                         "first: it would be replaced")
+
+
 def write_recording(rec: Recording, path: Path) -> Path:
-    """Write ``rec`` to ``path``: a ``.npz`` file if the name ends so, else a PNG directory."""
+    """Write ``rec`` to ``path``: a ``.npz`` file if the name ends so, else a PNG directory. An existing
+    directory is replaced only if it is empty or an earlier clip (:func:`check_clip_target`)."""
     path = Path(path)
+    if path.suffix != ".npz":
+        check_clip_target(path)
     if path.suffix == ".npz":
         with atomic_path(path) as tmp:
             np.savez_compressed(tmp, depth=rec.depth, K=rec.K, T_world_cams=rec.T_world_cams, stamps=rec.stamps,
@@ -205,12 +229,20 @@ def recording_from_dataset(data_dir: Path, index: int = 0, split: str | None = "
     """Export one generated trajectory (its stored noisy depth and poses) as a recording."""
     from ..data.shards import list_examples, open_h5, read_trajectory
 
-    for shard in sorted((Path(data_dir) / "shards").glob("shard-*.h5")):
+    shards = sorted((Path(data_dir) / "shards").glob("shard-*.h5"))
+    if not shards:
+        raise ValueError(f"{data_dir}: expected a data set (shards/shard-*.h5, written by tsgrasp generate), "
+                         f"found {'no such directory' if not Path(data_dir).is_dir() else 'no shards'}")
+    if index < 0:
+        raise ValueError(f"index: expected a trajectory number >= 0, got {index}")
+    total = 0
+    for shard in shards:
         examples = list_examples(shard, split)
-        if index < len(examples):
-            scene_key, traj_key, n = examples[index]
+        if index - total < len(examples):
+            scene_key, traj_key, n = examples[index - total]
             with open_h5(shard) as f:
                 rec = read_trajectory(f, scene_key, traj_key, slice(0, n))
             return Recording.from_metres(rec["depth"], rec["K"], rec["T_world_cams"])
-        index -= len(examples)
-    raise ValueError(f"{data_dir} has fewer trajectories than requested (split {split})")
+        total += len(examples)
+    raise ValueError(f"{data_dir}: index {index} is out of range: split {split} holds {total} trajectories "
+                     f"(indices 0..{total - 1})" if total else f"{data_dir}: split {split} holds no trajectories")

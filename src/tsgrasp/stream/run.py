@@ -57,8 +57,9 @@ def save_results(results: list[Grasps], path: Path) -> Path:
     def cat(attr: str, shape: tuple[int, ...]) -> np.ndarray:
         parts = [getattr(r, attr) for r in results]
         return np.concatenate(parts) if parts else np.zeros((0, *shape))
-    with atomic_path(path) as tmp:
-        np.savez_compressed(tmp, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
+    # through a file object: np.savez appends ".npz" to a bare name, which the rename would then miss
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        np.savez_compressed(f, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
                             poses_world=cat("poses_world", (4, 4)), widths=cat("widths", ()),
                             confidences=cat("confidences", ()), contacts_cam=cat("contacts_cam", (3,)),
                             stamps=np.array([r.stamp for r in results]),

@@ -6,9 +6,11 @@ submanifold kernel holds the 3-D kernel on its centre time tap and zeros on the 
 (``t = ±1``). Fine-tuning at the rate that keeps the spatial weights where the 1-frame net left them moves each of
 those zeros by at most ~lr per step (Adam's steps are about lr whatever the gradient's size), so 181 steps at
 lr 1e-4 left the time taps of the shipped TSGrasp-4 at 1.3–1.9 % of its centre taps' RMS (in the layers at
-strides 1 and 2, the only ones with several time slices): the 4-D net was still almost its parent. :func:`scaled_time_taps` multiplies those taps' update by a factor after each step
+strides 1 and 2, the only ones with several time slices): the 4-D net was still almost its parent.
+:func:`scaled_time_taps` multiplies those taps' update by a factor after each step
 (``w ← w_before + scale · (w_after − w_before)``), an exact per-weight learning-rate factor for any optimizer,
-where scaling their gradients would not be (Adam divides the scale out).
+where scaling their gradients would not be (Adam divides the scale out). Letting them learn 10× / 30× faster did
+not help (``reports/time-taps``).
 """
 
 from __future__ import annotations
