@@ -308,6 +308,9 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     step, epoch, wall_before = 0, 0, 0.0
     if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
         initialise_from(task, cfg.init_from, preset, cfg.init_weights_dir, run_dir=cfg.run_dir if rank == 0 else None)
+    if cfg.resume and latest_checkpoint(cfg.run_dir) is None:
+        log.warning("--resume: %s holds no checkpoint yet, so this starts a new run there (a typo in --out?)",
+                    cfg.run_dir)
     if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
         meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
         step, epoch, wall_before = meta["step"], meta["epoch"], resumed_wall_s(meta)
