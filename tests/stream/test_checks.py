@@ -76,6 +76,20 @@ def test_integer_depth_in_another_unit_warns_naming_the_unit():
     assert depth_in_metres(np.zeros((4, 4), np.uint16), 0.001, (0.05, 6.0))[1] is None  # no returns: no guess
 
 
+def test_8_bit_depth_is_refused_and_negative_depth_explained():
+    """A uint8 picture of depth read as millimetres, or an OpenGL -z buffer, gave 0 grasps and no word."""
+    for dtype in (np.uint8, np.int8):
+        with pytest.raises(ValueError, match="8-bit images are normalised pictures of depth"):
+            depth_in_metres(np.full((48, 64), 100, dtype), 0.001, (0.05, 6.0))
+    for depth in (np.full((48, 64), -0.8, np.float32), np.full((48, 64), -800, np.int16)):
+        metres, warning = depth_in_metres(depth, 0.001, (0.05, 6.0))
+        assert "negate an OpenGL-style -z depth buffer" in warning and (metres < 0).all()
+    mixed = np.full((48, 64), -0.8, np.float32)
+    mixed[0, 0] = 0.8  # some positive depth: no guess
+    assert depth_in_metres(mixed, 0.001, (0.05, 6.0))[1] is None
+    assert depth_in_metres(np.full((4, 4), np.nan, np.float32), 0.001, (0.05, 6.0))[1] is None
+
+
 def test_range_warning_names_the_frame_and_the_training_span():
     from tsgrasp.stream.checks import RANGE_SLACK, range_warning
 

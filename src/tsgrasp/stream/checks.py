@@ -98,13 +98,19 @@ def depth_in_metres(depth: np.ndarray, unit: float, z_range: tuple[float, float]
     depth = np.asarray(depth)
     if depth.dtype == np.bool_:
         raise ValueError("depth: expected float metres or integer counts of depth_unit, got a boolean mask")
+    if np.issubdtype(depth.dtype, np.integer) and depth.dtype.itemsize == 1:
+        raise ValueError(f"depth: expected float metres or 16/32-bit integer counts of depth_unit, got {depth.dtype} "
+                         "(8-bit images are normalised pictures of depth, not measurements; pass the camera's "
+                         "16-bit image or float metres)")
     if np.issubdtype(depth.dtype, np.integer):
         metres = depth.astype(np.float32) * np.float32(unit)
-        return metres, unit_warning(metres, unit, z_range)
+        return metres, negative_warning(metres) or unit_warning(metres, unit, z_range)
     if not np.issubdtype(depth.dtype, np.floating):
         raise ValueError(f"depth: expected float metres or integer counts of depth_unit, got dtype {depth.dtype}")
     metres = depth.astype(np.float32, copy=False)
     valid = np.isfinite(metres) & (metres > 0)
+    if not valid.any():
+        return metres, negative_warning(metres)
     # the median only when over half the valid pixels are implausibly far: the common case stays cheap
     if 2 * np.count_nonzero(valid & (metres > MAX_PLAUSIBLE_MEDIAN_M)) > np.count_nonzero(valid):
         median = float(np.median(metres[valid]))
@@ -113,6 +119,17 @@ def depth_in_metres(depth: np.ndarray, unit: float, z_range: tuple[float, float]
                              f"(that is {median / 1000:.3f} m if millimetres); divide it by 1000, or pass the "
                              "integer image with DetectorConfig.depth_unit")
     return metres, None
+
+
+def negative_warning(metres: np.ndarray) -> str | None:
+    """A hint when a frame has no positive depth but negative values: depth along -z (an OpenGL camera)."""
+    negative = np.count_nonzero(np.isfinite(metres) & (metres < 0))
+    if negative == 0 or np.count_nonzero(metres > 0) > 0:
+        return None
+    # no counts in the text: the detector warns each distinct message once, and a convention repeats every frame
+    return ("depth: no pixel of a frame is positive but some are negative, so it has no points; depth is the "
+            "distance along the camera's +z axis (looking into the scene): negate an OpenGL-style "
+            "-z depth buffer before pushing it")
 
 
 def unit_warning(metres: np.ndarray, unit: float, z_range: tuple[float, float]) -> str | None:
