@@ -65,7 +65,7 @@ class TrainConfig:
     time_tap_lr_scale: float = 1.0
     """Multiply the update of a 4-D net's time taps (the submanifold kernel offsets reading another frame) by
     this factor (``train.updates``): an inflated net starts with those taps at zero, and at a fine-tune's rate
-    they barely move. 1: every weight at ``lr``."""
+    they barely move. 1: every weight at ``lr`` (10 and 30 did not help the shipped recipe: reports/time-taps)."""
     warmup_steps: int = 0
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
