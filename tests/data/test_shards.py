@@ -50,3 +50,11 @@ def test_object_ids_outside_the_library_are_refused(tmp_path, tiny_dataset):
     with pytest.raises(ValueError, match="resolves outside"):
         ds[0]
     assert GraspDataset(root, None, DatasetConfig(frames=2, points_per_frame=500))[0]["points"].isfinite().all()
+
+
+def test_a_data_set_path_that_is_missing_or_its_shards_folder_says_so(tmp_path):
+    with pytest.raises(ValueError, match="no such directory"):
+        GraspDataset(tmp_path / "nope", "test", DatasetConfig())
+    (tmp_path / "shards").mkdir()
+    with pytest.raises(ValueError, match="is a shards folder: pass its parent"):
+        GraspDataset(tmp_path / "shards", "test", DatasetConfig())

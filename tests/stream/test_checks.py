@@ -39,6 +39,8 @@ def test_good_config_passes():
         (CAM.K + np.array([[0, 0, 0], [1.0, 0, 0], [0, 0, 0]]), r"K\[1, 0\] = 1"),
         (CAM.K * np.array([[-1, 1, 1], [1, 1, 1], [1, 1, 1]]), "positive focal lengths"),
         (CAM.K * np.array([[1, 1, 3], [1, 1, 1], [1, 1, 1]]), "mismatched sizes"),
+        (CAM.K * np.array([[np.nan, 1, 1], [1, 1, 1], [1, 1, 1]]), "non-finite entries"),
+        (CAM.K[:2], r"got shape \(2, 3\)"),
     ],
 )
 def test_malformed_intrinsics_raise(K, message):

@@ -311,3 +311,15 @@ def test_the_time_tap_scale_multiplies_only_the_time_taps_update_in_a_run(tmp_pa
         moved += not torch.equal(a[rows], b[rows])  # levels with one time slice read no other frame
         torch.testing.assert_close(c[rows] - b[rows], b[rows] - a[rows])
     assert moved > 0
+
+
+def test_an_out_path_that_is_a_file_is_refused_by_train_and_generate(tmp_path, data_dir, tiny):
+    from tsgrasp.data.generate import generate
+
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    with pytest.raises(ValueError, match="exists and is a file; expected a run directory"):
+        train(TrainConfig(data=data_dir, preset=tiny, out=afile, max_steps=1, val_examples=0))
+    with pytest.raises(ValueError, match="exists and is a file; expected a data set directory"):
+        next(iter(generate(tiny_config(afile, scenes=4, split_fractions=(1.0, 0.0, 0.0)))))
+    assert afile.read_text() == "x"

@@ -85,7 +85,12 @@ class GraspDataset(Dataset):
         self.wrist = wrist
         shards = sorted((self.root / "shards").glob("shard-*.h5"))
         if not shards:
-            raise ValueError(f"no shards under {self.root}/shards; run `tsgrasp generate --out {self.root}` first")
+            if not self.root.is_dir():
+                raise ValueError(f"data set {self.root}: no such directory (expected a directory made by "
+                                 f"`tsgrasp generate --out {self.root}`)")
+            hint = f" ({self.root} is a shards folder: pass its parent)" if self.root.name == "shards" else ""
+            raise ValueError(f"no shards under {self.root}/shards{hint}; run `tsgrasp generate --out {self.root}` "
+                             "first")
         self.index: list[tuple[Path, str, str, int]] = []
         self.tags: list[dict[str, str]] = []
         """Per example: its ``split``, ``scene_type`` and ``trajectory`` kind (to split results by them)."""

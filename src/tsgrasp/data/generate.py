@@ -430,6 +430,8 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     if (cfg.out / "meta.json").exists():
         check_meta(cfg)  # resuming: a changed config is the clearer refusal
     check_scene_splits(cfg)  # before a new set writes anything
+    if cfg.out.exists() and not cfg.out.is_dir():
+        raise ValueError(f"--out {cfg.out}: exists and is a file; expected a data set directory (new or resumed)")
     cfg.out.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(cfg.out)
     made_by = check_meta(cfg)

@@ -65,8 +65,10 @@ def check_intrinsics(K: np.ndarray, width: int, height: int) -> tuple[np.ndarray
     so far off-centre that K is probably for another resolution.
     """
     K = np.asarray(K, dtype=float)
-    if K.shape != (3, 3) or not np.isfinite(K).all():
+    if K.shape != (3, 3):
         raise ValueError(f"K: expected a finite (3, 3) intrinsic matrix, got shape {K.shape}")
+    if not np.isfinite(K).all():
+        raise ValueError(f"K: expected a finite (3, 3) intrinsic matrix, got non-finite entries {K.tolist()}")
     if not np.allclose(K[2], [0, 0, 1], atol=1e-9) or K[1, 0] != 0:
         hint = " K looks transposed: pass K.T" if K[0, 2] == 0 and K[1, 2] == 0 and K[2, 0] != 0 else ""
         raise ValueError("K: expected [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got bottom row "
@@ -149,7 +151,8 @@ def unit_warning(metres: np.ndarray, unit: float, z_range: tuple[float, float]) 
         if fits >= 0.9:
             return (f"depth_unit {unit:g} m per count puts only {100 * inside:.0f}% of the depth image inside "
                     f"z_range {tuple(z_range)}; depth_unit {unit * 10.0**power:g} would put {100 * fits:.0f}% there. "
-                    "If that is the camera's unit, set DetectorConfig.depth_unit (--detector.depth-unit)")
+                    "If that is the camera's unit, set DetectorConfig.depth_unit (tsgrasp demo: --detector.depth-unit; "
+                    "a recorded clip: fix its depth_unit or pass tsgrasp stream --depth-unit)")
     return None
 
 

@@ -180,6 +180,8 @@ def config_record(cfg: TrainConfig, preset: Preset) -> dict:
 
 def prepare_run_dir(cfg: TrainConfig, preset: Preset) -> None:
     run = cfg.run_dir
+    if run.exists() and not run.is_dir():
+        raise ValueError(f"--out {run}: exists and is a file; expected a run directory (new, or one to --resume)")
     record = config_record(cfg, preset)
     path = run / "config.json"
     if cfg.resume and path.exists():
