@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from tsgrasp.stream import DetectorConfig, GraspDetector, Recording, read_recording, write_recording
 from tsgrasp.stream.run import save_results, stream_recording
@@ -52,3 +53,13 @@ def test_the_demo_scene_goes_through_the_sensor_model_it_names():
     assert both.any()
     # stereo noise at the demo's 1.5-2.5 m orbit is 1-3 cm: far above the 1 mm depth unit
     assert np.median(np.abs(noisy.depth[both].astype(float) - clean.depth[both])) * clean.depth_unit > 0.003
+
+
+def test_a_bad_frame_deep_in_a_clip_is_named():
+    depths, poses = clip(3)
+    bad = poses[2].copy()
+    bad[:3, :3] *= 2.0  # not a rotation
+    rec = Recording.from_metres(np.stack(depths), CAM.K, np.stack([poses[0], poses[1], bad]))
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL))
+    with pytest.raises(ValueError, match="frame 2 of 3: T_world_cam"):
+        stream_recording(det, rec)

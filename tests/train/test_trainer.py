@@ -277,7 +277,7 @@ def test_loss_overrides_reach_the_preset_and_bad_values_are_refused():
 def test_resume_refuses_a_changed_loss(tmp_path, data_dir, tiny):
     cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1, val_examples=0)
     train(cfg)
-    with pytest.raises(ValueError, match="another preset"):
+    with pytest.raises(ValueError, match="another preset/config \\(differs in: loss;"):
         train(replace(cfg, resume=True, max_steps=2, bce_top_fraction=0.25))
 
 

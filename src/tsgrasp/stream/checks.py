@@ -118,8 +118,8 @@ def depth_in_metres(depth: np.ndarray, unit: float, z_range: tuple[float, float]
         median = float(np.median(metres[valid]))
         if z_range[0] < median / 1000 <= z_range[1]:
             raise ValueError(f"depth: float depth must be metres, but its median valid value is {median:.1f} "
-                             f"(that is {median / 1000:.3f} m if millimetres); divide it by 1000, or pass the "
-                             "integer image with DetectorConfig.depth_unit")
+                             f"(that is {median / 1000:.3f} m if millimetres, {median / 100:.2f} m if centimetres); "
+                             "divide it by 1000 (or 100), or pass the integer image with DetectorConfig.depth_unit")
     return metres, None
 
 

@@ -27,7 +27,10 @@ def stream_recording(detector: GraspDetector, rec: Recording,
     """Push every frame of ``rec`` through ``detector``; returns one result per frame."""
     results = []
     for i, (depth, K, T, stamp) in enumerate(rec.frames()):
-        res = detector.push(depth, K, T, stamp)
+        try:
+            res = detector.push(depth, K, T, stamp)
+        except ValueError as err:  # a bad pose or stamp deep in a clip: say which frame
+            raise ValueError(f"frame {i} of {len(rec)}: {err}") from err
         results.append(res)
         if on_frame is not None:
             on_frame(i, res)

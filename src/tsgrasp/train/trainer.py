@@ -187,7 +187,10 @@ def prepare_run_dir(cfg: TrainConfig, preset: Preset) -> None:
     if cfg.resume and path.exists():
         old = json.loads(path.read_text())
         if old["preset"] != record["preset"]:
-            raise ValueError(f"{run} was trained with another preset/config; resume refuses to mix them")
+            changed = sorted(k for k in {**old["preset"], **record["preset"]}
+                             if old["preset"].get(k) != record["preset"].get(k))
+            raise ValueError(f"{run} was trained with another preset/config (differs in: {', '.join(changed)}; "
+                             f"was preset {old['preset'].get('name')!r}); resume refuses to mix them")
         return
     if not cfg.resume and latest_checkpoint(run) is not None:
         raise ValueError(f"{run} already holds a run; pass --resume to continue it or --out for a new one")
