@@ -134,3 +134,32 @@ def test_package_is_typed():
     from importlib.resources import files
 
     assert files("tsgrasp").joinpath("py.typed").is_file()
+
+
+def test_a_refused_evaluate_leaves_no_report_directory(tmp_path, capsys):
+    out = tmp_path / "report"
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--data", str(tmp_path / "nope"), "--out", str(out), "--methods", "no-such-model"])
+    assert not out.exists() and "error" in capsys.readouterr().err
+    out.mkdir()  # a directory the user made is theirs: kept
+    with pytest.raises(SystemExit):
+        main(["evaluate", "--data", str(tmp_path / "nope"), "--out", str(out), "--methods", "no-such-model"])
+    assert out.is_dir()
+
+
+def test_demo_checks_the_rerun_extra_and_the_clip_target_before_building_the_scene(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    import tsgrasp.stream.run as run
+
+    monkeypatch.setattr(run, "demo_recording", lambda *a, **k: pytest.fail("built the scene before checking"))
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "rerun" else find_spec(name, *a))
+    with pytest.raises(SystemExit) as exit_info:
+        main(["demo", "--viz", "rerun", "--out", str(tmp_path / "demo.png")])
+    assert exit_info.value.code == 2 and "tsgrasp[viz]" in capsys.readouterr().err
+    (tmp_path / "mine").mkdir()
+    (tmp_path / "mine" / "notes.txt").write_text("x")
+    with pytest.raises(SystemExit):
+        main(["demo", "--out", str(tmp_path / "demo.png"), "--save-recording", str(tmp_path / "mine")])
+    assert "not a clip" in capsys.readouterr().err

@@ -59,6 +59,20 @@ def prepare_output(path: Path, directory: bool = False) -> Path:
     return path
 
 
+@contextmanager
+def removed_if_left_empty(directory: Path) -> Iterator[None]:
+    """Around a job that writes into ``directory``: if the job fails, remove the directory where the job created
+    it and left it empty, so a refused run leaves nothing that looks like output."""
+    directory = Path(directory)
+    existed = directory.exists()
+    try:
+        yield
+    except BaseException:
+        if not existed and directory.is_dir() and not any(directory.iterdir()):
+            directory.rmdir()
+        raise
+
+
 TEMP_NAME = re.compile(r"^\..+\.tmp(\d+)")
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import importlib
+import importlib.util
 import logging
 import platform
 import sys
@@ -172,6 +173,12 @@ def run_demo(cfg: DemoConfig) -> None:
     for path in (cfg.out, cfg.rerun_file if cfg.viz == "rerun" else None):
         if path is not None:
             prepare_output(path)
+    if cfg.viz == "rerun" and importlib.util.find_spec("rerun") is None:  # before the scene, not after
+        raise ValueError("--viz rerun needs the optional extra: pip install 'tsgrasp[viz]' (rerun-sdk)")
+    if cfg.save_recording is not None and cfg.save_recording.suffix != ".npz":
+        from tsgrasp.stream.recording import check_clip_target
+
+        check_clip_target(cfg.save_recording)
     with console.status("generating a cluttered scene and rendering an orbit"):
         rec, scene = demo_recording(cfg.scene)
     console.print(f"scene: {len(scene.object_ids)} objects, {len(scene.grasps)} ground-truth grasps, "
@@ -235,6 +242,13 @@ def run_export(cfg: ExportConfig) -> None:
 
 
 def run_evaluate(cfg: EvaluateConfig) -> None:
+    from tsgrasp.atomic import removed_if_left_empty
+
+    with removed_if_left_empty(cfg.out):
+        evaluate_and_report(cfg)
+
+
+def evaluate_and_report(cfg: EvaluateConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.eval.evaluate import load_methods, objects_generate_config, run_evaluation
     from tsgrasp.eval.report import number, summary_rows, timing, why_undefined, write_clutter_report, write_report
