@@ -41,7 +41,7 @@ from .labels import label_points
 from .mix import view_target
 from .render import RenderConfig, render_trajectory, sample_points
 from .sensors import NOISE_SENSORS, SENSORS
-from .shards import list_examples, open_h5, read_trajectory
+from .shards import data_set_shards, list_examples, open_h5, read_trajectory
 
 
 @dataclass(frozen=True)
@@ -83,14 +83,7 @@ class GraspDataset(Dataset):
                  wrist: ApproachConfig = ApproachConfig()) -> None:
         self.root, self.split, self.cfg, self.render, self.orbit = Path(root), split, cfg, render, orbit
         self.wrist = wrist
-        shards = sorted((self.root / "shards").glob("shard-*.h5"))
-        if not shards:
-            if not self.root.is_dir():
-                raise ValueError(f"data set {self.root}: no such directory (expected a directory made by "
-                                 f"`tsgrasp generate --out {self.root}`)")
-            hint = f" ({self.root} is a shards folder: pass its parent)" if self.root.name == "shards" else ""
-            raise ValueError(f"no shards under {self.root}/shards{hint}; run `tsgrasp generate --out {self.root}` "
-                             "first")
+        shards = data_set_shards(self.root)
         self.index: list[tuple[Path, str, str, int]] = []
         self.tags: list[dict[str, str]] = []
         """Per example: its ``split``, ``scene_type`` and ``trajectory`` kind (to split results by them)."""

@@ -76,6 +76,19 @@ def write_shard(path: Path, records: list[SceneRecord]) -> None:
                 t["K"] = tr.K
 
 
+def data_set_shards(root: Path) -> list[Path]:
+    """The shard files of data set ``root``, sorted; a clear error where ``root`` is missing, holds none, or is
+    the ``shards/`` folder itself."""
+    root = Path(root)
+    shards = sorted((root / "shards").glob("shard-*.h5"))
+    if not shards:
+        found = "no such directory" if not root.is_dir() else "no shards"
+        hint = f" ({root} is a shards folder: pass its parent)" if root.name == "shards" else ""
+        raise ValueError(f"{root}: expected a data set (shards/shard-*.h5, written by `tsgrasp generate --out "
+                         f"{root}`), found {found}{hint}")
+    return shards
+
+
 def open_h5(path: Path, what: str = f"a {FORMAT} file") -> h5py.File:
     """``h5py.File(path, "r")``; a file h5py cannot open (not HDF5, truncated) raises ``ValueError`` naming it."""
     try:

@@ -98,13 +98,12 @@ def write_recording(rec: Recording, path: Path) -> Path:
     """Write ``rec`` to ``path``: a ``.npz`` file if the name ends so, else a PNG directory. An existing
     directory is replaced only if it is empty or an earlier clip (:func:`check_clip_target`)."""
     path = Path(path)
-    if path.suffix != ".npz":
-        check_clip_target(path)
     if path.suffix == ".npz":
         with atomic_path(path) as tmp:
             np.savez_compressed(tmp, depth=rec.depth, K=rec.K, T_world_cams=rec.T_world_cams, stamps=rec.stamps,
                                 depth_unit=np.float64(rec.depth_unit))
         return path
+    check_clip_target(path)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     (tmp / "depth").mkdir(parents=True)
@@ -227,12 +226,9 @@ def read_depth_png(file: Path, intr: dict) -> np.ndarray:
 
 def recording_from_dataset(data_dir: Path, index: int = 0, split: str | None = "test") -> Recording:
     """Export one generated trajectory (its stored noisy depth and poses) as a recording."""
-    from ..data.shards import list_examples, open_h5, read_trajectory
+    from ..data.shards import data_set_shards, list_examples, open_h5, read_trajectory
 
-    shards = sorted((Path(data_dir) / "shards").glob("shard-*.h5"))
-    if not shards:
-        raise ValueError(f"{data_dir}: expected a data set (shards/shard-*.h5, written by tsgrasp generate), "
-                         f"found {'no such directory' if not Path(data_dir).is_dir() else 'no shards'}")
+    shards = data_set_shards(data_dir)
     if index < 0:
         raise ValueError(f"index: expected a trajectory number >= 0, got {index}")
     total = 0
