@@ -360,3 +360,14 @@ def test_a_test_only_set_builds_only_its_split_objects(tmp_path):
     assert all(procedural_family(i) == "mug" for i in set(library_indices(held)) - set(picked))
     # the id planned before building is the id the built object gets
     assert make_procedural(picked[0], test_only.library_seed)[0] == procedural_id(picked[0], test_only.library_seed)
+
+
+def test_a_folder_of_other_files_is_refused_not_written_into(tmp_path):
+    out = tmp_path / "notes"
+    out.mkdir()
+    (out / "todo.txt").write_text("keep me")
+    (out / ".hidden.tmp123").write_text("")  # a killed writer's temp alone would not count
+    with pytest.raises(ValueError, match=r"--out .*notes: expected a new or empty directory.*holds other files "
+                                         r"\(todo.txt\)"):
+        list(generate(tiny_config(out)))
+    assert sorted(p.name for p in out.iterdir()) == [".hidden.tmp123", "todo.txt"]

@@ -88,7 +88,6 @@ def test_training_can_start_from_an_inflated_shipped_model(monkeypatch):
 
 
 def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp_path):
-    import json
 
     import tsgrasp.model.pretrained as pretrained
     from tsgrasp.model.losses import LossConfig
@@ -100,8 +99,6 @@ def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp
     monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: net1)
     earlier = {"name": "base", "preset": "p0", "training": {"wall_s": 60.0}}
     net1.pretrained_record = {"preset": "p1", "training": {"wall_s": 120.0, "steps": 7}, "lineage": [earlier]}
-    initialise_from(build_task(net1.cfg, LossConfig()), "tsgrasp-1", Preset("tiny-1", net1.cfg),
-                    weights_dir=tmp_path, run_dir=tmp_path / "run")
-    rec = json.loads((tmp_path / "run" / "init_record.json").read_text())
-    assert rec["init_from"] == "tsgrasp-1"
-    assert rec["lineage"] == [earlier, {"name": "tsgrasp-1", "preset": "p1", "training": {"wall_s": 120.0, "steps": 7}}]
+    lineage = initialise_from(build_task(net1.cfg, LossConfig()), "tsgrasp-1", Preset("tiny-1", net1.cfg),
+                              weights_dir=tmp_path)
+    assert lineage == [earlier, {"name": "tsgrasp-1", "preset": "p1", "training": {"wall_s": 120.0, "steps": 7}}]

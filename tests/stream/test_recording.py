@@ -26,6 +26,26 @@ def test_round_trip(tmp_path, name):
     assert not list(tmp_path.glob(".*tmp*"))
 
 
+@pytest.mark.parametrize("name", ["clip", "clip.npz"])
+def test_a_skewed_camera_keeps_its_skew(tmp_path, name):
+    rec = make_rec()
+    K = rec.K.copy()
+    K[0, 1] = 0.7
+    back = read_recording(write_recording(Recording(rec.depth, K, rec.T_world_cams, rec.stamps, rec.depth_unit),
+                                          tmp_path / name))
+    np.testing.assert_allclose(back.K, K)
+
+
+def test_colour_png_is_named_as_colour_not_as_a_size_mismatch(tmp_path):
+    from PIL import Image
+
+    clip = write_recording(make_rec(), tmp_path / "clip")
+    Image.fromarray(np.zeros((24, 32, 3), np.uint8)).save(clip / "depth" / "000001.png")
+    with pytest.raises(ValueError, match=r"000001.png: expected a single-channel 16-bit depth PNG, got 3 channels "
+                                         r"\(RGB"):
+        read_recording(clip)
+
+
 def test_png_directory_is_plain_16_bit(tmp_path):
     from PIL import Image
 

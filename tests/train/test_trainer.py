@@ -172,6 +172,22 @@ def test_a_broken_val_split_stops_training_instead_of_dropping_validation(tmp_pa
     monkeypatch.setattr(trainer, "GraspDataset", dataset)
     with pytest.raises(ValueError, match="val shard unreadable"):
         train(TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1))
+    assert not (tmp_path / "run").exists()  # a refused run leaves no config.json that looks like a run
+
+
+def test_a_run_from_a_model_records_its_lineage_and_a_refused_init_leaves_no_run(tmp_path, data_dir, tiny):
+    from tsgrasp.model.pretrained import export_pretrained
+
+    base = TrainConfig(data=data_dir, preset=tiny, max_steps=1, val_examples=0)
+    train(replace(base, out=tmp_path / "first"))
+    weights = tmp_path / "weights"
+    export_pretrained(tmp_path / "first", "base", "card", {"training": {"wall_s": 5.0}}, weights_dir=weights)
+    with pytest.raises(ValueError, match="no-such-model"):
+        train(replace(base, out=tmp_path / "bad", init_from="no-such-model", init_weights_dir=weights))
+    assert not (tmp_path / "bad").exists()
+    train(replace(base, out=tmp_path / "run", init_from="base", init_weights_dir=weights))
+    rec = json.loads((tmp_path / "run" / "init_record.json").read_text())
+    assert rec["init_from"] == "base" and rec["lineage"][-1]["training"] == {"wall_s": 5.0}
 
 
 def test_an_empty_val_split_is_announced(tmp_path, data_dir, tiny, caplog):

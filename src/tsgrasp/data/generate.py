@@ -425,6 +425,19 @@ def worker_pool(ctx, workers: int, initializer=None, initargs: tuple = ()) -> mp
                 os.environ[k] = v
 
 
+def check_foreign_files(out: Path) -> None:
+    """Refuse to write a data set among files that are not one: shards, objects and meta.json would mix with
+    them, and a later ``rm -r`` of the data set would take them along."""
+    if not out.is_dir() or (out / "meta.json").exists():
+        return
+    ours = {"objects", "shards", "preview.png"}  # dot-files are killed writers' temps
+    foreign = sorted(p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in ours)
+    if foreign:
+        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
+        raise ValueError(f"--out {out}: expected a new or empty directory, or a data set to resume (with "
+                         f"meta.json); it holds other files ({shown}); choose another --out")
+
+
 def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     """Run generation, yielding a ``Progress`` after each object and shard (so callers can draw bars)."""
     if (cfg.out / "meta.json").exists():
@@ -432,6 +445,7 @@ def generate(cfg: GenerateConfig) -> Iterator[Progress]:
     check_scene_splits(cfg)  # before a new set writes anything
     if cfg.out.exists() and not cfg.out.is_dir():
         raise ValueError(f"--out {cfg.out}: exists and is a file; expected a data set directory (new or resumed)")
+    check_foreign_files(cfg.out)
     cfg.out.mkdir(parents=True, exist_ok=True)
     clean_stale_temps(cfg.out)
     made_by = check_meta(cfg)

@@ -4,7 +4,7 @@ Directory form (readable by any image tool; depth in millimetres, 0 = no return)
 
     clip/
       cameras.json   {"format": "tsgrasp-recording", "version": 1, "depth_unit": 0.001,
-                      "intrinsics": {"width", "height", "fx", "fy", "cx", "cy"},
+                      "intrinsics": {"width", "height", "fx", "fy", "cx", "cy"[, "skew"]},
                       "frames": [{"depth": "depth/000000.png", "stamp": 0.0, "T_world_cam": [[4x4]]}, ...]}
       depth/000000.png ...
 
@@ -114,8 +114,10 @@ def write_recording(rec: Recording, path: Path) -> Path:
         frames.append({"depth": name, "stamp": float(rec.stamps[i]), "T_world_cam": rec.T_world_cams[i].tolist()})
     h, w = rec.depth.shape[1:]
     K = rec.K
-    meta = {"format": FORMAT, "version": 1, "depth_unit": rec.depth_unit,
-            "intrinsics": {"width": w, "height": h, "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]},
+    intrinsics = {"width": w, "height": h, "fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}
+    if K[0, 1] != 0:  # optional key, so clips without skew stay readable by tools that know only the four
+        intrinsics["skew"] = K[0, 1]
+    meta = {"format": FORMAT, "version": 1, "depth_unit": rec.depth_unit, "intrinsics": intrinsics,
             "frames": frames}
     (tmp / "cameras.json").write_text(json.dumps(meta, indent=1))
     if path.exists():
@@ -178,7 +180,7 @@ def read_directory(path: Path) -> Recording:
         raise ValueError(f"{path}: expected a cameras.json beside the depth PNGs")
     meta = read_meta(meta_path)
     intr = meta["intrinsics"]
-    K = np.array([[intr["fx"], 0, intr["cx"]], [0, intr["fy"], intr["cy"]], [0, 0, 1.0]])
+    K = np.array([[intr["fx"], intr.get("skew", 0.0), intr["cx"]], [0, intr["fy"], intr["cy"]], [0, 0, 1.0]])
     depth = [read_depth_png(resolve_inside(path, f["depth"], meta_path), intr) for f in meta["frames"]]
     shape = (0, int(intr["height"]), int(intr["width"]))
     return build(meta_path, np.stack(depth) if depth else np.zeros(shape, np.uint16), K,
@@ -216,6 +218,9 @@ def read_depth_png(file: Path, intr: dict) -> np.ndarray:
         raise ValueError(f"{file}: listed in cameras.json but missing") from err
     except (OSError, Image.DecompressionBombError) as err:
         raise ValueError(f"{file}: expected a 16-bit depth PNG, could not read it ({err})") from err
+    if img.ndim != 2:
+        raise ValueError(f"{file}: expected a single-channel 16-bit depth PNG, got {img.shape[2]} channels "
+                         f"({Image.open(file).mode}, a colour or grey-alpha picture; save the raw depth instead)")
     if img.shape != (intr["height"], intr["width"]):
         raise ValueError(f"{file}: expected {intr['width']}x{intr['height']} like the intrinsics, "
                          f"got {img.shape[1] if img.ndim > 1 else '?'}x{img.shape[0] if img.ndim else '?'}")

@@ -178,7 +178,9 @@ def config_record(cfg: TrainConfig, preset: Preset) -> dict:
                                   "model_type": type(preset.model).__name__}, default=str))
 
 
-def prepare_run_dir(cfg: TrainConfig, preset: Preset) -> None:
+def check_run_dir(cfg: TrainConfig, preset: Preset) -> dict | None:
+    """Refuse an --out that cannot take this run; returns the config record to write once the run's inputs
+    have loaded (None when resuming a run that has one), so a refused run leaves no run directory behind."""
     run = cfg.run_dir
     if run.exists() and not run.is_dir():
         raise ValueError(f"--out {run}: exists and is a file; expected a run directory (new, or one to --resume)")
@@ -191,11 +193,17 @@ def prepare_run_dir(cfg: TrainConfig, preset: Preset) -> None:
                              if old["preset"].get(k) != record["preset"].get(k))
             raise ValueError(f"{run} was trained with another preset/config (differs in: {', '.join(changed)}; "
                              f"was preset {old['preset'].get('name')!r}); resume refuses to mix them")
-        return
+        return None
     if not cfg.resume and latest_checkpoint(run) is not None:
         raise ValueError(f"{run} already holds a run; pass --resume to continue it or --out for a new one")
+    return record
+
+
+def write_run_config(run: Path, record: dict | None) -> None:
     run.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(record, indent=2))
+    if record is not None:
+        with atomic_path(run / "config.json") as tmp:
+            tmp.write_text(json.dumps(record, indent=2))
 
 
 @torch.no_grad()
@@ -255,21 +263,17 @@ class RunLogger:
             self.tb.close()
 
 
-def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None,
-                    run_dir: Path | None = None) -> None:
-    """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames."""
+def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None) -> list[dict]:
+    """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames.
+    Returns the run's lineage (the stages before it, for a model card's budget)."""
     from ..model.fusion import from_single_frame
     from ..model.inflate import inflate
     from ..model.pretrained import load_pretrained
 
     net = load_pretrained(name, weights_dir=weights_dir)
-    if run_dir is not None:  # the run's lineage: a model card adds the budget of the stages before it
-        record = getattr(net, "pretrained_record", {})
-        lineage = [*record.get("lineage", []), {"name": name, "preset": record.get("preset"),
-                                                 "training": record.get("training", {})}]
-        Path(run_dir).mkdir(parents=True, exist_ok=True)
-        with atomic_path(Path(run_dir) / "init_record.json") as tmp:
-            tmp.write_text(json.dumps({"init_from": name, "lineage": lineage}, indent=2))
+    record = getattr(net, "pretrained_record", {})
+    lineage = [*record.get("lineage", []), {"name": name, "preset": record.get("preset"),
+                                             "training": record.get("training", {})}]
     frames = getattr(preset.model, "frames", 1)
     if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and getattr(preset.model, "coarse", False):
         net = from_single_frame(net, frames, preset.model.fusion_level)
@@ -280,6 +284,7 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
                          f"{preset.model}")
     task.net.load_state_dict(net.state_dict())
     log.info("initialised from %s (%d frames)", name, frames)
+    return lineage
 
 
 def resumed_wall_s(meta: dict) -> float:
@@ -294,8 +299,7 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     """Run (or resume) training; returns a summary with the final validation metrics."""
     preset = resolve_preset(cfg)
     rank, world, device = setup_distributed(cfg.device)
-    if rank == 0:
-        prepare_run_dir(cfg, preset)
+    record = check_run_dir(cfg, preset) if rank == 0 else None
     torch.manual_seed(cfg.seed)
     train_ds = GraspDataset(cfg.data, "train", preset.data)
     # a broken val split is an error like a broken train split, never a silent "no validation"
@@ -311,8 +315,14 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
     step, epoch, wall_before = 0, 0, 0.0
+    lineage = None
     if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
-        initialise_from(task, cfg.init_from, preset, cfg.init_weights_dir, run_dir=cfg.run_dir if rank == 0 else None)
+        lineage = initialise_from(task, cfg.init_from, preset, cfg.init_weights_dir)
+    if rank == 0:  # every input has loaded: only now does the run directory get its files
+        write_run_config(cfg.run_dir, record)
+        if lineage is not None:
+            with atomic_path(cfg.run_dir / "init_record.json") as tmp:
+                tmp.write_text(json.dumps({"init_from": cfg.init_from, "lineage": lineage}, indent=2))
     if cfg.resume and latest_checkpoint(cfg.run_dir) is None:
         log.warning("--resume: %s holds no checkpoint yet, so this starts a new run there (a typo in --out?)",
                     cfg.run_dir)
