@@ -23,6 +23,19 @@ def test_export_then_stream_a_clip(tmp_path, tiny_dataset):
     assert len(z["stamps"]) == 2 and z["poses_cam"].shape[1:] == (4, 4)
 
 
+def test_export_and_stream_a_point_cloud_clip(tmp_path, tiny_dataset, capsys):
+    clip = tmp_path / "cloud-clip"
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train", "--points"])
+    assert sorted(p.name for p in (clip / "points").iterdir()) == ["000000.ply", "000001.ply"]
+    main(["stream", str(clip), "--out", str(tmp_path / "grasps.npz"), "--model", "tsgrasp-1"])
+    assert len(np.load(tmp_path / "grasps.npz")["stamps"]) == 2
+    with pytest.raises(SystemExit) as exit_info:
+        main(["stream", str(clip), "--out", str(tmp_path / "g2.npz"), "--depth-unit", "0.001"])
+    assert exit_info.value.code == 2 and "point-cloud clip" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "c.npz"), "--points"])
+
+
 def test_atomic_path_leaves_no_partial_file(tmp_path):
     from tsgrasp.atomic import atomic_path
 

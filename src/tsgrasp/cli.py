@@ -150,6 +150,8 @@ def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.stream.run import detector_for, save_results, stream_recording
 
     rec = read_recording(cfg.input)
+    if cfg.depth_unit is not None and not hasattr(rec, "depth_unit"):
+        raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
     prepare_output(cfg.out)  # before minutes of streaming, not after
@@ -235,10 +237,13 @@ def rerun_logger(cfg: DemoConfig):
 
 
 def run_export(cfg: ExportConfig) -> None:
-    from tsgrasp.stream import recording_from_dataset, write_recording
+    from tsgrasp.stream import PointClip, recording_from_dataset, write_point_clip, write_recording
 
+    if cfg.points and cfg.out.suffix == ".npz":
+        raise ValueError(f"--out {cfg.out}: a point-cloud clip is a directory of PLY files; drop the .npz")
     rec = recording_from_dataset(cfg.data, cfg.index, cfg.split)
-    console.print(f"{len(rec)} frames written to {write_recording(rec, cfg.out)}")
+    written = write_point_clip(PointClip.from_recording(rec), cfg.out) if cfg.points else write_recording(rec, cfg.out)
+    console.print(f"{len(rec)} frames written to {written}")
 
 
 def run_evaluate(cfg: EvaluateConfig) -> None:

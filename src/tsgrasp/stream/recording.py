@@ -22,6 +22,7 @@ import zipfile
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from PIL import Image
@@ -30,6 +31,9 @@ from ..atomic import atomic_path
 from ..files import resolve_inside
 from ..geometry import depth_from_uint16, depth_to_uint16
 from .checks import check_intrinsics, check_positive
+
+if TYPE_CHECKING:
+    from .clouds import PointClip
 
 log = logging.getLogger(__name__)
 
@@ -74,24 +78,31 @@ class Recording:
 
 
 def is_clip_directory(path: Path) -> bool:
-    """``path`` holds a PNG clip and nothing else (``cameras.json`` and ``depth/`` of PNGs), so replacing it
-    loses nothing that :func:`write_recording` did not write."""
+    """``path`` holds a clip and nothing else (``cameras.json`` and ``depth/`` of PNGs or ``points/`` of clouds),
+    so replacing it loses nothing that a clip writer did not write."""
     entries = {p.name for p in path.iterdir()}
-    if not entries <= {"cameras.json", "depth"} or "cameras.json" not in entries:
+    if not entries <= {"cameras.json", "depth", "points"} or "cameras.json" not in entries:
         return False
-    depth = path / "depth"
-    return not depth.exists() or (depth.is_dir() and all(f.suffix == ".png" and f.is_file() for f in depth.iterdir()))
+    suffixes = {"depth": {".png"}, "points": {".ply", ".pcd", ".npy"}}
+    return all(holds_only(path / d, ok) for d, ok in suffixes.items())
+
+
+def holds_only(folder: Path, suffixes: set[str]) -> bool:
+    """``folder`` is absent, or a directory of plain files with these suffixes."""
+    return not folder.exists() or (folder.is_dir() and all(f.suffix in suffixes and f.is_file()
+                                                           for f in folder.iterdir()))
 
 
 def check_clip_target(path: Path) -> None:
-    """Refuse a PNG-clip target that exists and is not a previous clip: replacing it would delete the user's files."""
+    """Refuse a clip-directory target that exists and is not a previous clip: replacing it would delete the
+    user's files."""
     if path.is_file() or path.is_symlink():
-        raise ValueError(f"{path}: exists and is a file; expected a new directory for the PNG clip "
+        raise ValueError(f"{path}: exists and is a file; expected a new directory for the clip "
                          "(or a name ending in .npz for a single file)")
     if path.is_dir() and any(path.iterdir()) and not is_clip_directory(path):
         raise ValueError(f"{path}: exists and holds files that are not a clip (expected nothing, or only "
-                         "cameras.json and depth/*.png from an earlier export); choose a new directory, or remove it "
-                         "first: it would be replaced")
+                         "cameras.json and depth/*.png or points/*.ply from an earlier export); choose a new "
+                         "directory, or remove it first: it would be replaced")
 
 
 def write_recording(rec: Recording, path: Path) -> Path:
@@ -126,15 +137,22 @@ def write_recording(rec: Recording, path: Path) -> Path:
     return path
 
 
-def read_recording(path: Path) -> Recording:
-    """Read either form; every error names the file and what was expected there.
+def read_recording(path: Path) -> Recording | PointClip:
+    """Read any form (a depth clip directory or ``.npz``, or a point-cloud clip directory,
+    ``tsgrasp.stream.clouds``); every error names the file and what was expected there.
 
     Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.files``).
     """
     path = Path(path)
     if not path.exists():
         raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json or a .npz)")
-    rec = read_npz(path) if path.is_file() else read_directory(path)
+    if path.is_file():
+        rec = read_npz(path)
+    else:
+        from .clouds import is_point_clip_meta, read_point_clip
+
+        point_clip = (path / "cameras.json").exists() and is_point_clip_meta(read_json(path / "cameras.json"))
+        rec = read_point_clip(path) if point_clip else read_directory(path)
     if len(rec) == 0:
         raise ValueError(f"{path}: the recording holds no frames; expected at least one")
     return rec
@@ -176,8 +194,6 @@ def build(source: Path, depth, K, T_world_cams, stamps, depth_unit) -> Recording
 
 def read_directory(path: Path) -> Recording:
     meta_path = path / "cameras.json"
-    if not meta_path.exists():
-        raise ValueError(f"{path}: expected a cameras.json beside the depth PNGs")
     meta = read_meta(meta_path)
     intr = meta["intrinsics"]
     K = np.array([[intr["fx"], intr.get("skew", 0.0), intr["cx"]], [0, intr["fy"], intr["cy"]], [0, 0, 1.0]])
@@ -188,12 +204,24 @@ def read_directory(path: Path) -> Recording:
                  [f["stamp"] for f in meta["frames"]], default_unit(meta_path, meta.get("depth_unit")))
 
 
-def read_meta(meta_path: Path) -> dict:
-    """``cameras.json`` parsed and its structure checked, so later errors cannot be a bare ``KeyError``."""
+def read_json(meta_path: Path) -> dict:
+    """``cameras.json`` parsed, with a ``frames`` list (either clip kind)."""
+    if not meta_path.exists():
+        raise ValueError(f"{meta_path.parent}: expected a cameras.json beside the depth PNGs or point clouds")
     try:
         meta = json.loads(meta_path.read_text())
     except (UnicodeDecodeError, json.JSONDecodeError) as err:
         raise ValueError(f"{meta_path}: expected JSON ({err})") from err
+    if not isinstance(meta, dict) or not isinstance(meta.get("frames"), list):
+        raise ValueError(f'{meta_path}: expected {{"frames": [...], ...}} (tsgrasp.stream.recording, '
+                         "tsgrasp.stream.clouds); frames are missing")
+    return meta
+
+
+def read_meta(meta_path: Path) -> dict:
+    """``cameras.json`` of a depth clip parsed and its structure checked, so later errors cannot be a bare
+    ``KeyError``."""
+    meta = read_json(meta_path)
     expected = ('expected {"depth_unit": metres per count, "intrinsics": {"width", "height", "fx", "fy", "cx", '
                 '"cy"}, "frames": [{"depth": file, "stamp": seconds, "T_world_cam": 4x4}, ...]}')
     if not isinstance(meta, dict) or not isinstance(meta.get("intrinsics"), dict) or not isinstance(

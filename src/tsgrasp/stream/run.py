@@ -16,19 +16,21 @@ import tyro
 from ..atomic import atomic_path
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
+from .clouds import PointClip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
 
 log = logging.getLogger(__name__)
 
 
-def stream_recording(detector: GraspDetector, rec: Recording,
+def stream_recording(detector: GraspDetector, rec: Recording | PointClip,
                      on_frame: Callable[[int, Grasps], None] | None = None) -> list[Grasps]:
-    """Push every frame of ``rec`` through ``detector``; returns one result per frame."""
+    """Push every frame of ``rec`` (depth frames, or point clouds) through ``detector``; one result per frame."""
+    push = detector.push_points if isinstance(rec, PointClip) else detector.push
     results = []
-    for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+    for i, frame in enumerate(rec.frames()):
         try:
-            res = detector.push(depth, K, T, stamp)
+            res = push(*frame)
         except ValueError as err:  # a bad pose or stamp deep in a clip: say which frame
             raise ValueError(f"frame {i} of {len(rec)}: {err}") from err
         results.append(res)
@@ -148,7 +150,8 @@ class StreamConfig:
     """Run streaming grasp detection over a recorded depth video and save the grasps."""
 
     input: tyro.conf.Positional[Path]
-    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording)."""
+    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording), or a
+    directory with cameras.json + per-frame point clouds, PLY / PCD / .npy (tsgrasp.stream.clouds)."""
     out: Path = Path("grasps.npz")
     """Where to write every frame's grasps (parent directories are created; checked before streaming)."""
     model: ModelName = "tsgrasp-4"
@@ -187,7 +190,8 @@ class DemoConfig:
 
 @dataclass(frozen=True)
 class ExportConfig:
-    """Export a generated trajectory as a recorded clip (PNG directory or .npz) for `tsgrasp stream`."""
+    """Export a generated trajectory as a recorded clip (PNG directory or .npz; --points: PLY point clouds) for
+    `tsgrasp stream`."""
 
     data: Path
     """Data set directory from `tsgrasp generate`."""
@@ -197,3 +201,6 @@ class ExportConfig:
     """Which trajectory of the split."""
     split: Literal["train", "val", "test"] = "test"
     """Split the trajectory is taken from."""
+    points: bool = False
+    """Write a point-cloud clip instead (``points/*.ply`` in each camera's frame, metres), as a stereo or lidar
+    pipeline would deliver it; `tsgrasp stream` reads both kinds."""
