@@ -7,7 +7,7 @@
 # Rule, fixed before any number was read: a continued model replaces its shipped predecessor if its validation AP
 # under the underwater-stereo model (big-train's held-out objects, 100 frames) is at least the predecessor's; the
 # test sets are read once, after that choice, by the second half (TEST=1): many-test clean, underwater-stereo and
-# structured-light with physics top-1, and the deciding large-test (400 scenes) underwater-stereo.
+# structured-light with physics top-1, and the deciding large-test (400 scenes) underwater-stereo and clean.
 #   bash scripts/noisy_hard_bce.sh [DATA_ROOT] [MINUTES]        # train + validation (a rerun resumes)
 #   TRAIN=0 TEST=1 bash scripts/noisy_hard_bce.sh [DATA_ROOT]    # the one test evaluation
 set -euo pipefail
@@ -47,11 +47,12 @@ if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
 fi
 if [ "${TEST:-0}" = 1 ]; then
     # two streams side by side, one core each: many-test (physics top-1) clean, underwater and structured light;
-    # the deciding set (large-test, 400 scenes) through the underwater model without physics
+    # the deciding set (large-test, 400 scenes) through the underwater model, then clean, without physics
     export OMP_NUM_THREADS=1
     common=(--consistency.no-enabled --weights-dir "$weights" --methods "$methods")
-    tsgrasp evaluate "${common[@]}" --physics.no-enabled --data "$root/large-test" --scenes 400 \
-        --sensor underwater-stereo --out "$out/test-large-underwater" &
+    large=("${common[@]}" --physics.no-enabled --data "$root/large-test" --scenes 400)
+    (tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/test-large-underwater" &&
+     tsgrasp evaluate "${large[@]}" --out "$out/test-large-clean") &
     many=("${common[@]}" --physics.top-k 1 --data "$root/many-test" --scenes 100)
     tsgrasp evaluate "${many[@]}" --out "$out/test-clean"
     tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/test-underwater"
