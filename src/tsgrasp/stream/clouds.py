@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import resolve_inside
-from .recording import FORMAT, Recording, check_clip_target, read_json
+from .recording import FORMAT, Recording, check_clip_target, check_frames, read_json
 
 log = logging.getLogger(__name__)
 
@@ -152,13 +152,9 @@ def read_point_clip(path: Path) -> PointClip:
     meta = read_json(meta_path)
     expected = ('expected {"frames": [{"points": file, "stamp": seconds, "T_world_cam": 4x4}, ...]} for a '
                 "point-cloud clip")
+    check_frames(meta_path, meta["frames"], "points", expected)
     points, poses, stamps = [], [], []
-    for i, f in enumerate(meta["frames"]):
-        if not isinstance(f, dict) or not {"points", "stamp", "T_world_cam"} <= set(f):
-            raise ValueError(f"{meta_path}: frame {i} is {f!r}; {expected}")
-        if np.shape(f["T_world_cam"]) != (4, 4):
-            raise ValueError(f"{meta_path}: frame {i}'s T_world_cam has shape {np.shape(f['T_world_cam'])}, "
-                             "expected (4, 4)")
+    for f in meta["frames"]:
         points.append(read_cloud(resolve_inside(path, f["points"], meta_path)))
         poses.append(f["T_world_cam"])
         stamps.append(f["stamp"])

@@ -230,13 +230,18 @@ def read_meta(meta_path: Path) -> dict:
     missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if k not in meta["intrinsics"]]
     if missing:
         raise ValueError(f"{meta_path}: intrinsics lack {missing}; {expected}")
-    for i, f in enumerate(meta["frames"]):
-        if not isinstance(f, dict) or not {"depth", "stamp", "T_world_cam"} <= set(f):
+    check_frames(meta_path, meta["frames"], "depth", expected)
+    return meta
+
+
+def check_frames(meta_path: Path, frames: list, file_key: str, expected: str) -> None:
+    """Every frame of ``cameras.json`` names its ``file_key`` file, a stamp and a 4x4 pose."""
+    for i, f in enumerate(frames):
+        if not isinstance(f, dict) or not {file_key, "stamp", "T_world_cam"} <= set(f):
             raise ValueError(f"{meta_path}: frame {i} is {f!r}; {expected}")
         if np.shape(f["T_world_cam"]) != (4, 4):
             raise ValueError(f"{meta_path}: frame {i}'s T_world_cam has shape {np.shape(f['T_world_cam'])}, "
                              "expected (4, 4)")
-    return meta
 
 
 def read_depth_png(file: Path, intr: dict) -> np.ndarray:
