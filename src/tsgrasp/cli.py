@@ -146,11 +146,11 @@ def print_latency(results) -> None:
 
 def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.atomic import prepare_output
-    from tsgrasp.stream import read_recording
+    from tsgrasp.stream import PointClip, read_recording
     from tsgrasp.stream.run import detector_for, save_results, stream_recording
 
     rec = read_recording(cfg.input)
-    if cfg.depth_unit is not None and not hasattr(rec, "depth_unit"):
+    if cfg.depth_unit is not None and isinstance(rec, PointClip):
         raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)

@@ -146,10 +146,11 @@ def is_point_clip_meta(meta: dict) -> bool:
     return isinstance(frames, list) and bool(frames) and isinstance(frames[0], dict) and "points" in frames[0]
 
 
-def read_point_clip(path: Path) -> PointClip:
-    """A point-cloud clip directory; every error names the file and what was expected there."""
+def read_point_clip(path: Path, meta: dict | None = None) -> PointClip:
+    """A point-cloud clip directory (``meta``: its parsed ``cameras.json``, if already read); every error names
+    the file and what was expected there."""
     meta_path = Path(path) / "cameras.json"
-    meta = read_json(meta_path)
+    meta = read_json(meta_path) if meta is None else meta
     expected = ('expected {"frames": [{"points": file, "stamp": seconds, "T_world_cam": 4x4}, ...]} for a '
                 "point-cloud clip")
     check_frames(meta_path, meta["frames"], "points", expected)

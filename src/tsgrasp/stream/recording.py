@@ -151,8 +151,8 @@ def read_recording(path: Path) -> Recording | PointClip:
     else:
         from .clouds import is_point_clip_meta, read_point_clip
 
-        point_clip = (path / "cameras.json").exists() and is_point_clip_meta(read_json(path / "cameras.json"))
-        rec = read_point_clip(path) if point_clip else read_directory(path)
+        meta = read_json(path / "cameras.json")  # once: either reader checks the kind it expects
+        rec = read_point_clip(path, meta) if is_point_clip_meta(meta) else read_directory(path, meta)
     if len(rec) == 0:
         raise ValueError(f"{path}: the recording holds no frames; expected at least one")
     return rec
@@ -192,9 +192,10 @@ def build(source: Path, depth, K, T_world_cams, stamps, depth_unit) -> Recording
         raise ValueError(f"{source}: {err}") from err
 
 
-def read_directory(path: Path) -> Recording:
+def read_directory(path: Path, meta: dict) -> Recording:
+    """A depth clip directory, ``meta`` its parsed ``cameras.json`` (:func:`read_json`)."""
     meta_path = path / "cameras.json"
-    meta = read_meta(meta_path)
+    check_depth_meta(meta_path, meta)
     intr = meta["intrinsics"]
     K = np.array([[intr["fx"], intr.get("skew", 0.0), intr["cx"]], [0, intr["fy"], intr["cy"]], [0, 0, 1.0]])
     depth = [read_depth_png(resolve_inside(path, f["depth"], meta_path), intr) for f in meta["frames"]]
@@ -218,10 +219,8 @@ def read_json(meta_path: Path) -> dict:
     return meta
 
 
-def read_meta(meta_path: Path) -> dict:
-    """``cameras.json`` of a depth clip parsed and its structure checked, so later errors cannot be a bare
-    ``KeyError``."""
-    meta = read_json(meta_path)
+def check_depth_meta(meta_path: Path, meta: dict) -> None:
+    """The structure of a depth clip's ``cameras.json``, checked so later errors cannot be a bare ``KeyError``."""
     expected = ('expected {"depth_unit": metres per count, "intrinsics": {"width", "height", "fx", "fy", "cx", '
                 '"cy"}, "frames": [{"depth": file, "stamp": seconds, "T_world_cam": 4x4}, ...]}')
     if not isinstance(meta, dict) or not isinstance(meta.get("intrinsics"), dict) or not isinstance(
@@ -231,7 +230,6 @@ def read_meta(meta_path: Path) -> dict:
     if missing:
         raise ValueError(f"{meta_path}: intrinsics lack {missing}; {expected}")
     check_frames(meta_path, meta["frames"], "depth", expected)
-    return meta
 
 
 def check_frames(meta_path: Path, frames: list, file_key: str, expected: str) -> None:

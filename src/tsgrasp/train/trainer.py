@@ -316,17 +316,18 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
     step, epoch, wall_before = 0, 0, 0.0
     lineage = None
-    if cfg.init_from is not None and not (cfg.resume and latest_checkpoint(cfg.run_dir) is not None):
+    resuming = cfg.resume and latest_checkpoint(cfg.run_dir) is not None
+    if cfg.init_from is not None and not resuming:
         lineage = initialise_from(task, cfg.init_from, preset, cfg.init_weights_dir)
     if rank == 0:  # every input has loaded: only now does the run directory get its files
         write_run_config(cfg.run_dir, record)
         if lineage is not None:
             with atomic_path(cfg.run_dir / "init_record.json") as tmp:
                 tmp.write_text(json.dumps({"init_from": cfg.init_from, "lineage": lineage}, indent=2))
-    if cfg.resume and latest_checkpoint(cfg.run_dir) is None:
+    if cfg.resume and not resuming:
         log.warning("--resume: %s holds no checkpoint yet, so this starts a new run there (a typo in --out?)",
                     cfg.run_dir)
-    if cfg.resume and latest_checkpoint(cfg.run_dir) is not None:
+    if resuming:
         meta = load_checkpoint(cfg.run_dir, task, optimizer, scheduler)
         step, epoch, wall_before = meta["step"], meta["epoch"], resumed_wall_s(meta)
         log.info("resumed %s at step %d (epoch %d, %.1f min trained)", cfg.run_dir, step, epoch, wall_before / 60)
