@@ -27,13 +27,6 @@ if [ "${TEST:-0}" = 1 ]; then
     for m in tsgrasp-4-noisy tsgrasp-1-noisy contact-graspnet; do
         for ext in json safetensors md; do cp "src/tsgrasp/weights/$m.$ext" "$weights/"; done
     done
-    methods=tsgrasp-4-noisy,tsgrasp-1-noisy,contact-graspnet-noisy,contact-graspnet
-    common=(--consistency.no-enabled --weights-dir "$weights" --methods "$methods")
-    large=("${common[@]}" --physics.no-enabled --data "$root/large-test" --scenes 400)
-    (tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/test-large-underwater" &&
-     tsgrasp evaluate "${large[@]}" --out "$out/test-large-clean") &
-    many=("${common[@]}" --physics.top-k 1 --data "$root/many-test" --scenes 100)
-    tsgrasp evaluate "${many[@]}" --out "$out/test-clean"
-    tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/test-underwater"
-    wait
+    bash scripts/noisy_test_sets.sh "$root" "$weights" tsgrasp-4-noisy,tsgrasp-1-noisy,contact-graspnet-noisy,contact-graspnet \
+        "$out"
 fi

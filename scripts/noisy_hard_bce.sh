@@ -46,16 +46,5 @@ if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
     tsgrasp evaluate "${val[@]}" --out "$out/val-clean"
 fi
 if [ "${TEST:-0}" = 1 ]; then
-    # two streams side by side, one core each: many-test (physics top-1) clean, underwater and structured light;
-    # the deciding set (large-test, 400 scenes) through the underwater model, then clean, without physics
-    export OMP_NUM_THREADS=1
-    common=(--consistency.no-enabled --weights-dir "$weights" --methods "$methods")
-    large=("${common[@]}" --physics.no-enabled --data "$root/large-test" --scenes 400)
-    (tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/test-large-underwater" &&
-     tsgrasp evaluate "${large[@]}" --out "$out/test-large-clean") &
-    many=("${common[@]}" --physics.top-k 1 --data "$root/many-test" --scenes 100)
-    tsgrasp evaluate "${many[@]}" --out "$out/test-clean"
-    tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/test-underwater"
-    tsgrasp evaluate "${many[@]}" --sensor structured-light --out "$out/test-structured-light"
-    wait
+    bash scripts/noisy_test_sets.sh "$root" "$weights" "$methods" "$out" "none underwater-stereo structured-light"
 fi

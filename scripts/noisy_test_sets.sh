@@ -1,0 +1,21 @@
+#!/usr/bin/env bash
+# Issue 13: the one test evaluation of noisy-trained models (scripts/noisy_hard_bce.sh, scripts/noisy_cgn.sh), two
+# streams side by side, one core each: many-test (100 scenes, physics top-1) through each of SENSORS in turn, and
+# the deciding large-test (400 scenes, no physics) through the underwater-stereo model, then clean.
+#   bash scripts/noisy_test_sets.sh DATA_ROOT WEIGHTS_DIR METHODS OUT [SENSORS]
+# SENSORS (default "none underwater-stereo"): the sensor models of the many-test reports, written to OUT/test-clean,
+# OUT/test-underwater, OUT/test-structured-light.
+set -euo pipefail
+root=$1 weights=$2 methods=$3 out=$4
+sensors=${5:-none underwater-stereo}
+export OMP_NUM_THREADS=1
+common=(--consistency.no-enabled --weights-dir "$weights" --methods "$methods")
+large=("${common[@]}" --physics.no-enabled --data "$root/large-test" --scenes 400)
+(tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/test-large-underwater" &&
+ tsgrasp evaluate "${large[@]}" --out "$out/test-large-clean") &
+many=("${common[@]}" --physics.top-k 1 --data "$root/many-test" --scenes 100)
+for sensor in $sensors; do
+    case $sensor in none) name=clean ;; underwater-stereo) name=underwater ;; *) name=$sensor ;; esac
+    tsgrasp evaluate "${many[@]}" --sensor "$sensor" --out "$out/test-$name"
+done
+wait
