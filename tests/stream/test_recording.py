@@ -98,7 +98,7 @@ def test_a_symlink_out_of_the_clip_is_refused(tmp_path):
 @pytest.mark.parametrize(
     "damage, message",
     [
-        (lambda c: (c / "cameras.json").write_text("{not json"), r"cameras.json: expected JSON"),
+        (lambda c: (c / "cameras.json").write_text("{not json"), r"cameras.json: expected a clip .* does not parse"),
         (lambda c: edit_cameras(c, lambda m: m.pop("intrinsics")), r"cameras.json: expected \{"),
         (lambda c: edit_cameras(c, lambda m: m["intrinsics"].pop("fx")), r"cameras.json: intrinsics lack \['fx'\]"),
         (lambda c: edit_cameras(c, lambda m: m["frames"][1].pop("stamp")), r"cameras.json: frame 1 is"),

@@ -28,6 +28,7 @@ import numpy as np
 from PIL import Image
 
 from ..atomic import atomic_path
+from ..files import read_json as read_json_file
 from ..files import resolve_inside
 from ..geometry import depth_from_uint16, depth_to_uint16
 from .checks import check_intrinsics, check_positive
@@ -209,10 +210,7 @@ def read_json(meta_path: Path) -> dict:
     """``cameras.json`` parsed, with a ``frames`` list (either clip kind)."""
     if not meta_path.exists():
         raise ValueError(f"{meta_path.parent}: expected a cameras.json beside the depth PNGs or point clouds")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"{meta_path}: expected JSON ({err})") from err
+    meta = read_json_file(meta_path, "a clip description with a frames list")
     if not isinstance(meta, dict) or not isinstance(meta.get("frames"), list):
         raise ValueError(f'{meta_path}: expected {{"frames": [...], ...}} (tsgrasp.stream.recording, '
                          "tsgrasp.stream.clouds); frames are missing")
