@@ -9,7 +9,9 @@ this probe asks where the loss comes from by timing the same fixed one-thread wo
 - ``matmul``: ``(45000, 64) @ (64, 64)`` fp32, the engine's dense product (compute-bound, fits in L2);
 - ``gather+scatter``: ``index_select`` of 45 000 rows of 32 channels and ``index_add_`` back, the engine's
   memory-bound half;
-- ``push``: one ``GraspDetector.push`` of the shipped TSGrasp-1 at one thread (the whole pipeline).
+- ``push``: one ``GraspDetector.push`` of the shipped TSGrasp-1 at one thread (the whole pipeline), as shipped
+  (numpy's BLAS pool capped at the detector's thread count, ``tsgrasp.threads.blas_limited``) and with that cap
+  switched off (numpy's OpenBLAS then keeps one thread per core whatever torch's count).
 
 each idle, then beside one ``while True: pass`` process (the issue's competitor, which touches almost no
 memory), unpinned and with this process and the competitor pinned to different CPUs. If even pinned
@@ -24,14 +26,17 @@ the same from its side.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import subprocess
 import sys
 import time
+from unittest import mock
 
 import numpy as np
 import torch
 
+from tsgrasp import threads
 from tsgrasp.model.pretrained import load_pretrained
 from tsgrasp.stream import DetectorConfig, GraspDetector
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording
@@ -64,7 +69,11 @@ def kernels() -> dict:
         det.reset()
         det.push(*frame)
 
-    return {"matmul": matmul, "gather+scatter": gather_scatter, "push": push}
+    def push_uncapped():
+        with mock.patch.object(threads, "blas_limited", lambda n: contextlib.nullcontext()):
+            push()
+
+    return {"matmul": matmul, "gather+scatter": gather_scatter, "push": push, "push, BLAS pool uncapped": push_uncapped}
 
 
 def median_ms(fn, reps: int) -> float:

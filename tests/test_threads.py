@@ -61,6 +61,18 @@ def test_applied_sets_and_restores_torch_threads(monkeypatch):
     assert torch.get_num_threads() == before
 
 
+def test_applied_caps_numpy_blas_threads_and_restores_them(monkeypatch):
+    FakeClock(monkeypatch)
+    pools = threads.blas_controller()
+    before = [p["num_threads"] for p in pools.info()]
+    with pools.limit(limits=2):  # a pool of 2 whatever the test machine's cores, so the cap must act
+        with threads.ThreadPolicy(1).applied():
+            assert [p["num_threads"] for p in pools.info()] == [1] * len(before)
+        assert [p["num_threads"] for p in pools.info()] == [2] * len(before)
+    assert [p["num_threads"] for p in pools.info()] == before
+    assert before, "numpy's BLAS pool was not found: nothing here would be capped"
+
+
 @pytest.mark.parametrize("bad", [0, -1, 1.5, "all", True])
 def test_bad_thread_counts_are_named(bad):
     with pytest.raises(ValueError, match="threads: expected a positive int or 'auto'"):

@@ -18,6 +18,7 @@ the caller's thread count. CPU time of this process's other threads counts as fr
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import math
 import os
@@ -26,6 +27,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import torch
+from threadpoolctl import ThreadpoolController
 
 log = logging.getLogger(__name__)
 
@@ -123,17 +125,37 @@ class ThreadPolicy:
 
     @contextlib.contextmanager
     def applied(self) -> Iterator[int]:
-        """Run the body with :meth:`choose` threads (``torch.set_num_threads``), restoring the count after."""
+        """Run the body with :meth:`choose` threads, restoring the counts after: torch's
+        (``torch.set_num_threads``) and numpy's BLAS pool, capped at the same count (:func:`blas_limited`)."""
         before = torch.get_num_threads()
         n = self.choose(before)
         if n != self.chosen:
             log.debug("threads: %d of %d (others busy: %s cores)", n, before, self._others)
         self.chosen = n
-        if n == before:
-            yield n
-            return
-        torch.set_num_threads(n)
-        try:
-            yield n
-        finally:
-            torch.set_num_threads(before)
+        with blas_limited(n):
+            if n == before:
+                yield n
+                return
+            torch.set_num_threads(n)
+            try:
+                yield n
+            finally:
+                torch.set_num_threads(before)
+
+
+@functools.cache
+def blas_controller() -> ThreadpoolController:
+    """The thread pools of the BLAS libraries loaded when first asked (numpy's OpenBLAS: loaded on import)."""
+    return ThreadpoolController().select(user_api="blas")
+
+
+def blas_limited(n: int) -> contextlib.AbstractContextManager:
+    """Cap numpy's BLAS pool at ``n`` threads for a block. Why: torch's count does not reach it, and numpy's
+    OpenBLAS keeps one thread per core; a push's few float64 products then run two BLAS threads beside a
+    competing process, a second oversubscription (measured with ``OPENBLAS_NUM_THREADS``: a one-thread
+    TSGrasp-1 push beside one busy loop took 1.06x its idle time with the pool at 2, 0.99x at 1;
+    ``benchmarks/contention.py`` times both). Costs ~30 us per block."""
+    pools = blas_controller()
+    if all(p["num_threads"] <= n for p in pools.info()):
+        return contextlib.nullcontext()
+    return pools.limit(limits=n)
