@@ -150,3 +150,17 @@ def test_the_coarse_preset_trains_its_fusion():
     assert task.net.fusion.mix[2].weight.grad.abs().sum() > 0  # the zero-initialised layer gets a gradient
     conf, lab = task.point_scores(batch)
     assert conf.shape == lab.shape == (3000,)  # the newest frame only
+
+
+def test_coarse_prediction_with_min_conf_keeps_every_grasp_above_it():
+    net = randomised(from_single_frame(single_frame_net(), 4))
+    window = scene_window()
+    with torch.no_grad():
+        _, poses_all, conf, width = predict_newest(net, window, poses=poses(4))
+        threshold = float(conf.median())
+        _, poses_some, conf2, width2 = predict_newest(net, window, poses=poses(4), min_conf=threshold)
+    kept = conf >= threshold
+    torch.testing.assert_close(conf2, conf)
+    torch.testing.assert_close(poses_some[kept], poses_all[kept])
+    torch.testing.assert_close(width2[kept], width[kept])
+    assert torch.isnan(width2[~kept]).all() and bool(kept.any())

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from tsgrasp.model.heads import GraspHeads, Head, HeadConfig
+from tsgrasp.model.heads import GraspHeads, Head, HeadConfig, heads_where_confident
 from tsgrasp.model.inflate import inflate
 from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest, stamp_window
 from tsgrasp.model.unet import UNetConfig
@@ -74,3 +74,39 @@ def test_predict_newest_runs_heads_per_voxel_with_per_point_results(D):
     torch.testing.assert_close(conf, torch.sigmoid(full["logit"][newest]), atol=1e-5, rtol=1e-4)
     torch.testing.assert_close(width, full["width"][newest])
     assert conf.std() > 1e-3
+
+
+@pytest.mark.parametrize("width_mode", ["binned", "regression"])
+def test_geometry_heads_run_only_where_confident_and_equal_the_full_heads_there(width_mode):
+    torch.manual_seed(0)
+    heads = GraspHeads(HeadConfig(in_dim=8, hidden=8, width_mode=width_mode))
+    randomise_batch_norms(heads)
+    heads.eval()
+    feats = torch.randn(500, 8)
+    with torch.no_grad():
+        full = heads(feats)
+        part = heads_where_confident(heads, feats, 0.5)
+        everything = heads_where_confident(heads, feats, None)
+    kept = torch.sigmoid(full["logit"]) >= 0.5
+    assert 0 < int(kept.sum()) < len(feats)  # the test separates the two kinds of rows
+    assert part.keys() == full.keys() == everything.keys()
+    torch.testing.assert_close(part["logit"], full["logit"])
+    for k in full:
+        torch.testing.assert_close(everything[k], full[k])
+        if k != "logit":
+            torch.testing.assert_close(part[k][kept], full[k][kept])
+            assert torch.isnan(part[k][~kept]).all(), k
+
+
+def test_predict_newest_with_min_conf_keeps_every_grasp_above_it():
+    net = small_net(4)
+    frames = [cloud(1500, seed) for seed in range(net.cfg.frames)]
+    with torch.no_grad():
+        pts, poses, conf, width = predict_newest(net, frames)
+        threshold = float(conf.median())
+        pts2, poses2, conf2, width2 = predict_newest(net, frames, min_conf=threshold)
+    kept = conf >= threshold
+    torch.testing.assert_close(conf2, conf)
+    torch.testing.assert_close(poses2[kept], poses[kept])
+    torch.testing.assert_close(width2[kept], width[kept])
+    assert torch.isnan(poses2[~kept]).all() and torch.isnan(width2[~kept]).all()

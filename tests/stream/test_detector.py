@@ -442,3 +442,23 @@ def test_frames_emptied_by_range_or_workspace_are_warned_once_with_the_likely_ca
         assert len(det.push(depths[0], CAM.K, poses[0], 2.0)) > 0  # the true pose: its points are in the box
     outside = [r.message for r in caplog.records if "removed all" in r.message]
     assert len(outside) == 1 and "T_world_cam" in outside[0] and "workspace" in outside[0]
+
+
+@pytest.mark.parametrize("frames", [1, 4])
+def test_geometry_heads_below_the_threshold_are_skipped_without_changing_the_grasps(monkeypatch, frames):
+    model = tiny_model(frames)
+    depths, poses = clip()
+    with torch.no_grad():  # a threshold inside the confidences' spread, so that some rows are skipped
+        probe = run(GraspDetector(model, DetectorConfig(selection=ALL, threads=1), keep_dense=True), depths, poses)
+    threshold = float(np.median(probe[-1].all_confidences))
+    # no hand or table check: this untrained net's hands would all be dropped, leaving nothing to compare
+    sel = SelectionConfig(threshold=threshold, top_k=None, max_grasps=10_000, collision_check=False, fit_support=False)
+    cfg = DetectorConfig(selection=sel, threads=1)
+    skipped = run(GraspDetector(model, cfg), depths, poses)
+    monkeypatch.setattr(GraspDetector, "min_conf", property(lambda self: None))  # every row's geometry
+    full = run(GraspDetector(model, cfg), depths, poses)
+    assert len(skipped[-1].confidences) > 0
+    for a, b in zip(skipped, full, strict=True):
+        np.testing.assert_array_equal(a.confidences, b.confidences)
+        np.testing.assert_allclose(a.poses_cam, b.poses_cam, atol=1e-6)
+        np.testing.assert_array_equal(a.widths, b.widths)

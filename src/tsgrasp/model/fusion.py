@@ -38,6 +38,7 @@ from torch import Tensor, nn
 from .. import sparse as sp
 from ..sparse.index import KeyLayout, unique_rows
 from ..sparse.kmap import downsample
+from .heads import heads_where_confident
 
 
 @dataclass
@@ -215,15 +216,18 @@ def encode_frame(net, points_own: Tensor) -> tuple[list[sp.SparseTensor], FrameC
 
 
 def predict_cached(net, levels: list[sp.SparseTensor], codes: list[FrameCode], T_latest: Tensor,
-                   slots: list[int] | None = None, max_range: float | None = None) -> dict[str, Tensor]:
+                   slots: list[int] | None = None, max_range: float | None = None,
+                   min_conf: float | None = None) -> dict[str, Tensor]:
     """Outputs at the newest frame's points from its ``levels`` (:func:`encode_frame`) and the window's codes
     (oldest first, the newest's last) with their ``T_latest (F, 4, 4)``. ``slots``: each code's time
-    coordinate, by default the last ``len(codes)`` of ``0 .. frames - 1`` (a window still filling)."""
+    coordinate, by default the last ``len(codes)`` of ``0 .. frames - 1`` (a window still filling).
+    ``min_conf``: geometry only where the confidence reaches it (:func:`~.heads.heads_where_confident`)."""
     if slots is None:
         slots = list(range(net.cfg.frames - len(codes), net.cfg.frames))
     fused = fuse(net, codes, T_latest, slots, max_range)
     levels = [*levels[:-1], levels[-1].replace(fused.to(levels[-1].feats.dtype))]
-    out = net.heads(decode_newest(net, levels).feats)  # once per voxel; its points share its features
+    # once per voxel: its points share its features
+    out = heads_where_confident(net.heads, decode_newest(net, levels).feats, min_conf)
     return {k: v[levels[0].cache.point_index] for k, v in out.items()}
 
 

@@ -125,10 +125,18 @@ class GraspHeads(nn.Module):
         ``eval.calibration``); 1 while training."""
 
     def forward(self, feats: Tensor) -> dict[str, Tensor]:
+        return {"logit": self.logit(feats), **self.geometry(feats)}
+
+    def logit(self, feats: Tensor) -> Tensor:
+        """Confidence logits ``(M,)``, temperature applied."""
+        return full_precision(self.conf(feats)[:, 0]) / self.temperature
+
+    def geometry(self, feats: Tensor) -> dict[str, Tensor]:
+        """``baseline``, ``approach``, ``width`` (and ``width_logits`` when binned) of each row."""
         b = nn.functional.normalize(full_precision(self.baseline(feats)), dim=-1)
         a_raw = full_precision(self.approach(feats))
         a = nn.functional.normalize(a_raw - (a_raw * b).sum(-1, keepdim=True) * b, dim=-1)
-        out = {"logit": full_precision(self.conf(feats)[:, 0]) / self.temperature, "baseline": b, "approach": a}
+        out = {"baseline": b, "approach": a}
         w = full_precision(self.width(feats))
         if self.cfg.width_mode == "binned":
             out["width_logits"] = w
@@ -136,3 +144,20 @@ class GraspHeads(nn.Module):
         else:
             out["width"] = torch.relu(w[:, 0])
         return out
+
+
+def heads_where_confident(heads: GraspHeads, feats: Tensor, min_conf: float | None = None) -> dict[str, Tensor]:
+    """``heads(feats)`` with the geometry heads run only on the rows whose confidence reaches ``min_conf``
+    (None or <= 0: every row); the other rows' geometry is NaN. Why: a stream keeps only grasps above its
+    threshold, usually a few thousand of ~40 000 voxels, and three of the four heads are geometry. Exact for
+    the rows it computes (the heads are per row), so the grasps selected above ``min_conf`` do not change."""
+    logit = heads.logit(feats)
+    if min_conf is None or min_conf <= 0:
+        return {"logit": logit, **heads.geometry(feats)}
+    rows = (torch.sigmoid(logit) >= min_conf).nonzero()[:, 0]
+    out = {"logit": logit}
+    for k, v in heads.geometry(feats[rows]).items():
+        full = v.new_full((len(feats), *v.shape[1:]), float("nan"))
+        full[rows] = v
+        out[k] = full
+    return out

@@ -11,7 +11,7 @@ from torch import Tensor, nn
 from .. import sparse as sp
 from ..geometry import grasp_from_contact
 from ..precision import autocast
-from .heads import GraspHeads, HeadConfig
+from .heads import GraspHeads, HeadConfig, heads_where_confident
 from .unet import SparseUNet, UNetConfig
 
 
@@ -109,7 +109,7 @@ def stamp_window(frames: list[Tensor], window: int) -> tuple[Tensor, Tensor]:
 @torch.no_grad()
 def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, float] | None = None,
                    restrict: bool = True, dtype: torch.dtype = torch.float32,
-                   poses: list | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+                   poses: list | None = None, min_conf: float | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Grasps at the newest frame's points of a window (clouds in the newest camera frame, oldest first).
 
     Returns ``points (P, 3)``, ``poses (P, 4, 4)``, ``conf (P,)``, ``width (P,)``; fills ``timings`` (seconds)
@@ -118,13 +118,15 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, f
     full forward without computing older frames' outputs in the last decoder stage (``restrict=False``: the
     full forward, for comparison). ``dtype`` bf16 runs the backbone and heads in a bf16 autocast region
     (:mod:`tsgrasp.precision`); voxelization and grasp geometry stay fp32. ``poses``: each frame's
-    ``T_latest_i (4, 4)``, needed by coarse-fusion networks (ignored by the others).
+    ``T_latest_i (4, 4)``, needed by coarse-fusion networks (ignored by the others). ``min_conf``: poses and
+    widths only where the confidence reaches it, NaN elsewhere (:func:`~tsgrasp.model.heads.heads_where_confident`:
+    for a caller that keeps only those grasps, as a stream does).
     """
     import time
 
     clock = {} if timings is None else timings
     if model.cfg.coarse:
-        return predict_coarse(model, frames[-model.cfg.frames :], poses, clock, dtype)
+        return predict_coarse(model, frames[-model.cfg.frames :], poses, clock, dtype, min_conf)
     t0 = time.perf_counter()
     points, t = stamp_window(frames[-model.cfg.frames :], model.cfg.frames)
     x = model.voxelize(points, torch.zeros_like(t), t)
@@ -144,23 +146,30 @@ def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, f
                 feats = model.backbone(x).feats[rows]
             of_point = torch.searchsorted(rows, voxel_of_point)
         t2 = time.perf_counter()
-        per_voxel = model.heads(feats)
+        per_voxel = heads_where_confident(model.heads, feats, min_conf)
         out = {k: v[of_point] for k, v in per_voxel.items()}
     pts = points[newest]
-    poses = grasp_from_contact(pts, out["baseline"], out["approach"], out["width"])
+    poses, conf, width = decode_grasps(pts, out)
     t3 = time.perf_counter()
     clock.update(voxelize=t1 - t0, backbone=t2 - t1, heads=t3 - t2)
-    return pts, poses, torch.sigmoid(out["logit"]), out["width"]
+    return pts, poses, conf, width
 
 
 def decode_grasps(points: Tensor, out: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
-    """Grasp poses ``(..., 4, 4)`` (t = p + (w/2)·b − d·a), confidences ``(...)`` and widths from outputs."""
-    T = grasp_from_contact(points, out["baseline"], out["approach"], out["width"])
-    return T, torch.sigmoid(out["logit"]), out["width"]
+    """Grasp poses ``(..., 4, 4)`` (t = p + (w/2)·b − d·a), confidences ``(...)`` and widths from outputs; NaN
+    widths (geometry not computed, :func:`~tsgrasp.model.heads.heads_where_confident`) give NaN poses."""
+    width = out["width"]
+    known = ~torch.isnan(width)
+    if bool(known.all()):
+        T = grasp_from_contact(points, out["baseline"], out["approach"], width)
+    else:
+        T = points.new_full((*points.shape[:-1], 4, 4), float("nan"))
+        T[known] = grasp_from_contact(points[known], out["baseline"][known], out["approach"][known], width[known])
+    return T, torch.sigmoid(out["logit"]), width
 
 
 def predict_coarse(model: TSGraspNet, frames: list[Tensor], poses: list | None, clock: dict[str, float],
-                   dtype: torch.dtype) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+                   dtype: torch.dtype, min_conf: float | None = None) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """:func:`predict_newest` of a coarse-fusion network: every frame encoded on its own (what a stream caches)."""
     import time
 
@@ -178,7 +187,7 @@ def predict_coarse(model: TSGraspNet, frames: list[Tensor], poses: list | None, 
             codes.append(code)
         t1 = time.perf_counter()
         T = torch.stack([torch.as_tensor(p, dtype=torch.float64) for p in poses])
-        out = predict_cached(model, levels, codes, T)
+        out = predict_cached(model, levels, codes, T, min_conf=min_conf)
     pts = frames[-1]
     poses_out, conf, width = decode_grasps(pts, out)
     clock.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)

@@ -147,6 +147,12 @@ class GraspDetector:
         self._warned: set[str] = set()
         self._dropped_window = 0
 
+    @property
+    def min_conf(self) -> float:
+        """Where the geometry heads run (``predict_newest(min_conf=...)``): no grasp below the selection
+        threshold is returned, so its pose is never needed."""
+        return self.cfg.selection.threshold
+
     def reset(self) -> None:
         """Forget the window (e.g. after the camera was moved without tracking)."""
         with self._lock:
@@ -306,7 +312,7 @@ class GraspDetector:
             return self.run_coarse(timings)
         window, self._dropped_window = self.window_within_range()
         frames = [f.to(self.device) for f in window]
-        return predict_newest(self.model, frames, timings, dtype=self.dtype)
+        return predict_newest(self.model, frames, timings, dtype=self.dtype, min_conf=self.min_conf)
 
     def run_coarse(self, timings: dict[str, float]):
         """A coarse-fusion push: encode the newest frame once, keep its code on the frame, fuse it with the
@@ -321,7 +327,7 @@ class GraspDetector:
             kept = [(first + j, f) for j, f in enumerate(self.window) if f.code is not None]
             T = torch.stack([torch.from_numpy(compose(T_latest_world, f.T_world_cam)) for _, f in kept])
             out = predict_cached(self.model, levels, [f.code for _, f in kept], T, [s for s, _ in kept],
-                                 self.cfg.max_range)
+                                 self.cfg.max_range, self.min_conf)
         pts = newest.points_cam.to(self.device)
         poses, conf, width = decode_grasps(pts, out)
         timings.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
