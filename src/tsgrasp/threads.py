@@ -152,9 +152,9 @@ def blas_controller() -> ThreadpoolController:
 def blas_limited(n: int) -> contextlib.AbstractContextManager:
     """Cap numpy's BLAS pool at ``n`` threads for a block. Why: torch's count does not reach it, and numpy's
     OpenBLAS keeps one thread per core; a push's few float64 products then run two BLAS threads beside a
-    competing process, a second oversubscription (measured with ``OPENBLAS_NUM_THREADS``: a one-thread
-    TSGrasp-1 push beside one busy loop took 1.06x its idle time with the pool at 2, 0.99x at 1;
-    ``benchmarks/contention.py`` times both). Costs ~30 us per block."""
+    competing process, a second oversubscription (``benchmarks/contention.py``, 2-core AMD EPYC: a one-thread
+    TSGrasp-1 push beside one busy loop took 1.10x / 1.23x its idle time, unpinned / pinned apart, with the
+    pool at 2 threads, and 1.00x / 1.04x capped). Costs ~30 us per block."""
     pools = blas_controller()
     if all(p["num_threads"] <= n for p in pools.info()):
         return contextlib.nullcontext()

@@ -7,7 +7,8 @@ from tsgrasp.eval.methods import Method
 from tsgrasp.geometry import check_rigid
 from tsgrasp.model.pretrained import available
 
-SHIPPED = ("tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy", "tsgrasp-1-noisy")
+SHIPPED = ("tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy", "tsgrasp-1-noisy",
+           "contact-graspnet-noisy")
 
 
 def test_all_shipped_models_are_there():

@@ -82,8 +82,8 @@ def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
 def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
                     weights_dir: Path | None = None) -> nn.Module:
     """A shipped model in eval mode, one of :func:`available`: ``"tsgrasp-4"``, ``"tsgrasp-1"``,
-    ``"contact-graspnet"``, ``"tsgrasp-4-coarse"``, or ``"tsgrasp-4-noisy"`` / ``"tsgrasp-1-noisy"`` (trained on
-    noisy depth, for stereo and underwater cameras)."""
+    ``"contact-graspnet"``, ``"tsgrasp-4-coarse"``, or ``"tsgrasp-4-noisy"`` / ``"tsgrasp-1-noisy"`` /
+    ``"contact-graspnet-noisy"`` (trained on noisy depth, for stereo and underwater cameras)."""
     root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
     meta_path = resolve_inside(root, f"{name}.json", "model name")
     if not root.is_dir():

@@ -142,7 +142,7 @@ def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
 
 
 ModelName = Literal["tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy",
-                    "tsgrasp-1-noisy"]
+                    "tsgrasp-1-noisy", "contact-graspnet-noisy"]
 
 
 @dataclass(frozen=True)
