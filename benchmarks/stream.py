@@ -19,7 +19,7 @@ filling) are warm-up. Sections:
 5. The heads' eval path (batch norm folded, ``model.heads.Head``) vs the same heads layer by layer, per push.
 6. The table check: the table top fitted to each frame vs given, beside the hand check, per push.
 7. Arithmetic per push (GFLOP of the dense products, the sparse convolutions' included) beside the push time:
-   how much of a ratio of times is a ratio of work.
+   how much of a ratio of times is a ratio of work; and where it goes, by module.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
                                 [--sections precision,busy,train,handcheck,heads,support,work]
@@ -271,12 +271,12 @@ def work_section(models, rec, args) -> None:
 
     print(f"\n## 7. arithmetic per push, fp32, {args.threads} threads (GFLOP counted on one push; median ms)\n")
     print("| model | GFLOP per push | / TSGrasp-1 | / CGN | median ms | GFLOP/s |\n|---|---|---|---|---|---|")
-    flops, ms = {}, {}
+    flops, ms, parts = {}, {}, {}
     for name, model in models.items():
         cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
         t, _, det = stream(model, rec, cfg)
         det.reset()
-        counter = FlopCounterMode(display=False)
+        counter = FlopCounterMode(display=False, depth=4)
         for i, (depth, K, T, stamp) in enumerate(rec.frames()):
             torch.manual_seed(i)
             with counter if i == WARMUP else contextlib.nullcontext():
@@ -284,10 +284,31 @@ def work_section(models, rec, args) -> None:
             if i == WARMUP:
                 break
         flops[name], ms[name] = counter.get_total_flops() / 1e9, 1e3 * stats(t)[0]
+        parts[name] = module_shares(counter)
     for name in models:
         rel = [f"{flops[name] / flops[ref]:.2f}" if ref in flops else "–" for ref in ("tsgrasp-1", "contact-graspnet")]
         rate = flops[name] / ms[name] * 1e3
         print(f"| {name} | {flops[name]:.2f} | {rel[0]} | {rel[1]} | {ms[name]:.0f} | {rate:.1f} |")
+    print("\nWhere the arithmetic goes (share of each push's GFLOP by module, the largest first):\n")
+    print("| model | modules |\n|---|---|")
+    for name, shares in parts.items():
+        print(f"| {name} | " + ", ".join(f"{k} {v:.0%}" for k, v in shares[:8]) + " |")
+
+
+def module_shares(counter, levels: int = 3) -> list[tuple[str, float]]:
+    """The counted FLOPs of each module up to ``levels`` below the outermost one called (e.g.
+    ``SparseUNet.dec.3.conv1``; names are class names where a caller runs submodules directly, so same-named
+    modules add up), less what its nearest listed submodules count, as shares of the push's total, largest first;
+    products run outside any module (the 4-D decoder's restricted rows) count in the total only."""
+    counts = {k: sum(v.values()) for k, v in counter.get_flop_counts().items()
+              if k != "Global" and k.count(".") <= levels}
+    total = counter.get_total_flops() or 1
+    own = {}
+    for k, v in counts.items():
+        below = [o for o in counts if o.startswith(k + ".")]
+        nearest = [o for o in below if not any(o.startswith(m + ".") for m in below)]
+        own[k] = v - sum(counts[o] for o in nearest)
+    return sorted(((k, v / total) for k, v in own.items() if v > 0), key=lambda kv: -kv[1])
 
 
 def heads_section(models, rec, args) -> None:
