@@ -20,9 +20,11 @@ filling) are warm-up. Sections:
 6. The table check: the table top fitted to each frame vs given, beside the hand check, per push.
 7. Arithmetic per push (GFLOP of the dense products, the sparse convolutions' included) beside the push time:
    how much of a ratio of times is a ratio of work; and where it goes, by module.
+8. numpy's BLAS pool during a push: one thread (``tsgrasp.threads.BLAS_THREADS``, the default) vs as many as
+   torch's, idle, interleaved rounds: what the pool's spinning workers cost torch's threads.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads,support,work]
+                                [--sections precision,busy,train,handcheck,heads,support,work,blas]
                                 [--bf16 | --no-bf16]
 
 bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
@@ -295,6 +297,28 @@ def work_section(models, rec, args) -> None:
         print(f"| {name} | " + ", ".join(f"{k} {v:.0%}" for k, v in shares[:8]) + " |")
 
 
+def blas_section(models, rec, args, rounds: int = 2) -> None:
+    from tsgrasp import threads
+
+    print(f"\n## 8. numpy's BLAS pool inside a push: 1 thread (default) vs {args.threads}, torch at {args.threads} "
+          f"threads, idle (median ms per frame, {rounds} interleaved rounds)\n")
+    print(f"| model | BLAS 1 thread | BLAS {args.threads} threads | 1 / {args.threads} |\n|---|---|---|---|")
+    default = threads.BLAS_THREADS
+    cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
+    med: dict[tuple[str, int], list[float]] = {}
+    try:
+        for _ in range(rounds):
+            for name, model in models.items():
+                for pool in (1, args.threads):
+                    threads.BLAS_THREADS = pool
+                    med.setdefault((name, pool), []).append(stats(stream(model, rec, cfg)[0])[0])
+    finally:
+        threads.BLAS_THREADS = default
+    for name in models:
+        one, many = (1e3 * float(np.median(med[(name, p)])) for p in (1, args.threads))
+        print(f"| {name} | {one:.0f} | {many:.0f} | {one / many:.2f} |")
+
+
 def module_shares(counter, levels: int = 3) -> list[tuple[str, float]]:
     """The counted FLOPs of each module up to ``levels`` below the outermost one called (e.g.
     ``SparseUNet.dec.3.conv1``; names are class names where a caller runs submodules directly, so same-named
@@ -426,7 +450,7 @@ def main() -> None:
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas",
                     help="comma-separated subset to run")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                     help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
@@ -459,6 +483,8 @@ def main() -> None:
         heads_section(models, rec, args)
     if "work" in sections:
         work_section(models, rec, args)
+    if "blas" in sections:
+        blas_section(models, rec, args)
     if args.decoder:
         decoder_section(rec, args.points)
 

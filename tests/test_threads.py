@@ -61,12 +61,15 @@ def test_applied_sets_and_restores_torch_threads(monkeypatch):
     assert torch.get_num_threads() == before
 
 
-def test_applied_caps_numpy_blas_threads_and_restores_them(monkeypatch):
+@pytest.mark.parametrize("torch_threads", [1, 2])
+def test_applied_caps_numpy_blas_threads_and_restores_them(monkeypatch, torch_threads):
     FakeClock(monkeypatch)
+    monkeypatch.setattr(threads.torch, "set_num_threads", lambda n: None)  # the BLAS pool is what is tested
     pools = threads.blas_controller()
     before = [p["num_threads"] for p in pools.info()]
     with pools.limit(limits=2):  # a pool of 2 whatever the test machine's cores, so the cap must act
-        with threads.ThreadPolicy(1).applied():
+        # one BLAS thread whatever torch gets: its spinning workers would take a core from torch's threads
+        with threads.ThreadPolicy(torch_threads).applied():
             assert [p["num_threads"] for p in pools.info()] == [1] * len(before)
         assert [p["num_threads"] for p in pools.info()] == [2] * len(before)
     assert [p["num_threads"] for p in pools.info()] == before

@@ -37,6 +37,8 @@ SLACK = 0.25
 """Cores counted free although that busy: ``threads = floor(free + SLACK)``. An idle machine's background
 work (~0.1 core) must not cost a thread, but a core another process uses half the time must: an
 oversubscribed thread costs far more than a missing one (module docstring)."""
+BLAS_THREADS = 1
+"""numpy's BLAS pool inside :meth:`ThreadPolicy.applied`, whatever torch's count (:func:`blas_limited`)."""
 PROC_STAT = Path("/proc/stat")
 PROC_LOADAVG = Path("/proc/loadavg")
 
@@ -126,13 +128,13 @@ class ThreadPolicy:
     @contextlib.contextmanager
     def applied(self) -> Iterator[int]:
         """Run the body with :meth:`choose` threads, restoring the counts after: torch's
-        (``torch.set_num_threads``) and numpy's BLAS pool, capped at the same count (:func:`blas_limited`)."""
+        (``torch.set_num_threads``) and numpy's BLAS pool, capped at :data:`BLAS_THREADS` (:func:`blas_limited`)."""
         before = torch.get_num_threads()
         n = self.choose(before)
         if n != self.chosen:
             log.debug("threads: %d of %d (others busy: %s cores)", n, before, self._others)
         self.chosen = n
-        with blas_limited(n):
+        with blas_limited(min(n, BLAS_THREADS)):
             if n == before:
                 yield n
                 return
@@ -151,10 +153,14 @@ def blas_controller() -> ThreadpoolController:
 
 def blas_limited(n: int) -> contextlib.AbstractContextManager:
     """Cap numpy's BLAS pool at ``n`` threads for a block. Why: torch's count does not reach it, and numpy's
-    OpenBLAS keeps one thread per core; a push's few float64 products then run two BLAS threads beside a
-    competing process, a second oversubscription (``benchmarks/contention.py``, 2-core AMD EPYC: a one-thread
-    TSGrasp-1 push beside one busy loop took 1.10x / 1.23x its idle time, unpinned / pinned apart, with the
-    pool at 2 threads, and 1.00x / 1.04x capped). Costs ~30 us per block."""
+    OpenBLAS keeps one thread per core, whose workers spin for a while after every product; a push's few small
+    float64 products (grasp selection) then leave spinning threads behind that take a core from torch's next
+    parallel regions. Beside a competing process (``benchmarks/contention.py``, 2-core AMD EPYC) a one-thread
+    TSGrasp-1 push took 1.10x / 1.23x its idle time, unpinned / pinned apart, with the pool at 2 threads, and
+    1.00x / 1.04x capped. On the idle machine a pool of 2 beside torch's 2 threads cost a TSGrasp-1 push 254-277
+    ms against 194-209 ms with the pool at 1 (three interleaved rounds, 2026-12-22), so
+    :meth:`ThreadPolicy.applied` caps it at :data:`BLAS_THREADS` = 1 whatever torch's count: those products
+    are too small to share out. Costs ~30 us per block."""
     pools = blas_controller()
     if all(p["num_threads"] <= n for p in pools.info()):
         return contextlib.nullcontext()
