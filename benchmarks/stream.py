@@ -5,8 +5,9 @@ cap, the window in the newest camera frame, voxelization and hashing, network, g
 nothing is left outside the timer. 45 000 points per frame; the first 3 frames (TSGrasp-4's window is still
 filling) are warm-up. Sections:
 
-1. fp32 vs bf16 at a fixed thread count: median and p95 per frame, bf16 / fp32, the ratios the issue asks
-   for, and the bf16 accuracy on this scene: max |Δconf| over every scored point of every frame and the AP
+1. fp32 vs bf16 at a fixed thread count: median and p95 per frame (pooled over ``--rounds`` interleaved
+   rounds: this machine is shared, and one stream can catch another tenant's burst), bf16 / fp32, the ratios
+   the issue asks for, and the bf16 accuracy on this scene: max |Δconf| over every scored point of every frame and the AP
    of the per-point confidences against the scene's GT contacts (labels within 5 mm).
 2. A busy machine: the detector's defaults (``threads="auto"``, ``precision="auto"``) idle, then with one
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
@@ -123,17 +124,24 @@ def scene_ap(results, rec, scene) -> float:
 
 def precision_section(models, rec, scene, args) -> dict:
     precisions = ("fp32", "bf16") if args.bf16 else ("fp32",)
-    print(f"\n## 1. fp32 vs bf16, {args.threads} threads (median / p95 ms per frame, {len(rec) - WARMUP} frames)\n")
+    print(f"\n## 1. fp32 vs bf16, {args.threads} threads (median / p95 ms per frame, {len(rec) - WARMUP} frames x "
+          f"{args.rounds} interleaved rounds, pooled)\n")
     if not args.bf16:
         print(f"bf16 skipped: {NO_BF16}\n")
     print("| model | fp32 median | fp32 p95 | bf16 median | bf16 p95 | bf16 / fp32 | max abs Δconf | AP fp32 "
           "| AP bf16 |\n|---|---|---|---|---|---|---|---|---|")
     med: dict[str, dict[str, float]] = {p: {} for p in precisions}
-    for name, model in models.items():
-        runs = {}
+    all_runs: dict[str, dict[str, tuple]] = {name: {} for name in models}
+    for _ in range(args.rounds):  # interleaved, so a burst of another tenant on this shared host hits every model
+        for name, model in models.items():
+            for p in precisions:
+                cfg = DetectorConfig(max_points_per_frame=args.points, precision=p, threads=args.threads)
+                t, results, _ = stream(model, rec, cfg)
+                times, first = all_runs[name].get(p, ([], results))
+                all_runs[name][p] = (times + t, first)
+    for name in models:
+        runs = all_runs[name]
         for p in precisions:
-            cfg = DetectorConfig(max_points_per_frame=args.points, precision=p, threads=args.threads)
-            runs[p] = stream(model, rec, cfg)
             med[p][name] = stats(runs[p][0])[0]
         m32, p32 = stats(runs["fp32"][0])
         ap32 = scene_ap(runs["fp32"][1], rec, scene)
@@ -448,6 +456,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--points", type=int, default=45000)
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of section 1's streams")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
     ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas",
