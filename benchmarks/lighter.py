@@ -24,7 +24,6 @@ Every row is measured in ``--rounds`` interleaved rounds and each number is the 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import os
 import time
@@ -32,6 +31,7 @@ import time
 import numpy as np
 import torch
 
+from stream import WARMUP, counted_push  # benchmarks/stream.py (every benchmark runs from the repository root)
 from tsgrasp.model.heads import HeadConfig
 from tsgrasp.model.net import TSGraspNet, stamp_window
 from tsgrasp.model.pretrained import load_pretrained
@@ -39,7 +39,6 @@ from tsgrasp.model.unet import UNetConfig
 from tsgrasp.stream import DetectorConfig, GraspDetector
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording
 
-WARMUP = 3
 STAGES = ("points", "voxelize", "backbone", "heads", "model", "selection")
 TARGET = 0.25
 """The issue's TSGrasp-1 / CGN per-frame ratio."""
@@ -104,15 +103,7 @@ def gflop(det: GraspDetector, rec) -> float:
     """GFLOP of one push after warm-up (the detector is reset and refilled)."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    det.reset()
-    counter = FlopCounterMode(display=False)
-    for i, (depth, K, T, stamp) in enumerate(rec.frames()):
-        torch.manual_seed(i)
-        with counter if i == WARMUP else contextlib.nullcontext():
-            det.push(depth, K, T, stamp)
-        if i == WARMUP:
-            break
-    return counter.get_total_flops() / 1e9
+    return counted_push(det, rec, FlopCounterMode(display=False)).get_total_flops() / 1e9
 
 
 def main() -> None:

@@ -7,8 +7,8 @@ filling) are warm-up. Sections:
 
 1. fp32 vs bf16 at a fixed thread count: median and p95 per frame (pooled over ``--rounds`` interleaved
    rounds: this machine is shared, and one stream can catch another tenant's burst), bf16 / fp32, the ratios
-   the issue asks for, and the bf16 accuracy on this scene: max |Δconf| over every scored point of every frame and the AP
-   of the per-point confidences against the scene's GT contacts (labels within 5 mm).
+   the issue asks for, and the bf16 accuracy on this scene: max |Δconf| over every scored point of every frame
+   and the AP of the per-point confidences against the scene's GT contacts (labels within 5 mm).
 2. A busy machine: the detector's defaults (``threads="auto"``, ``precision="auto"``) idle, then with one
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
@@ -285,14 +285,7 @@ def work_section(models, rec, args) -> None:
     for name, model in models.items():
         cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
         t, _, det = stream(model, rec, cfg)
-        det.reset()
-        counter = FlopCounterMode(display=False, depth=4)
-        for i, (depth, K, T, stamp) in enumerate(rec.frames()):
-            torch.manual_seed(i)
-            with counter if i == WARMUP else contextlib.nullcontext():
-                det.push(depth, K, T, stamp)
-            if i == WARMUP:
-                break
+        counter = counted_push(det, rec, FlopCounterMode(display=False, depth=4))
         flops[name], ms[name] = counter.get_total_flops() / 1e9, 1e3 * stats(t)[0]
         parts[name] = module_shares(counter)
     for name in models:
@@ -325,6 +318,19 @@ def blas_section(models, rec, args, rounds: int = 2) -> None:
     for name in models:
         one, many = (1e3 * float(np.median(med[(name, p)])) for p in (1, args.threads))
         print(f"| {name} | {one:.0f} | {many:.0f} | {one / many:.2f} |")
+
+
+def counted_push(det: GraspDetector, rec, counter):
+    """Reset ``det``, refill its window and run the first push after warm-up under ``counter`` (a
+    ``FlopCounterMode``); returns the counter."""
+    det.reset()
+    for i, (depth, K, T, stamp) in enumerate(rec.frames()):
+        torch.manual_seed(i)
+        with counter if i == WARMUP else contextlib.nullcontext():
+            det.push(depth, K, T, stamp)
+        if i == WARMUP:
+            break
+    return counter
 
 
 def module_shares(counter, levels: int = 3) -> list[tuple[str, float]]:
