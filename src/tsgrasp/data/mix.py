@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
-import trimesh
 
 from ..geometry import PandaGripper, sample_approach, sample_orbit
 from .layouts import BinConfig, PileConfig, bin_layout, pile_layout
@@ -39,10 +38,6 @@ DISTRIBUTIONS = {
 SCENE_TYPES = ("table", "bin", "pile")
 TRAJECTORY_KINDS = ("orbit", "wrist")
 
-FIXTURE_POINTS = 8000
-"""Surface samples of a bin for the gripper collision test: ~1 per 7 mm square, finer than a finger (18 mm)."""
-
-
 def draw(shares: dict[str, float], rng: np.random.Generator) -> str:
     """One key of ``shares`` with its probability (a single key draws nothing, so ``paper`` data sets keep
     the random stream they had before scene types existed)."""
@@ -64,7 +59,8 @@ def compose_scene(kind: str, library: list[LibraryObject], rng: np.random.Genera
     box, fixture = None, None
     if kind == "bin":
         placed, poses, box = bin_layout(library, rng, bin_cfg, pile_cfg)
-        fixture = trimesh.sample.sample_surface(box.mesh(), FIXTURE_POINTS, seed=int(rng.integers(2**31)))[0]
+        fixture = box.boxes()  # checked exactly (tsgrasp.geometry.boxes): a surface sample let fingers through walls
+        rng.integers(2**31)  # the seed that sample drew: still drawn, so that every later draw stays as it was
     else:
         placed, poses = pile_layout(library, rng, pile_cfg)
     grasps, contacts, owner = scene_grasps(placed, list(poses), rng, scene_cfg, gripper, fixture)

@@ -16,6 +16,7 @@ import trimesh
 from shapely.geometry import MultiPoint
 
 from ..geometry import PandaGripper, transform_points
+from ..geometry.boxes import boxes_hit
 from .grasps import ObjectGrasps, gripper_collides
 from .poses import compute_stable_poses  # noqa: F401 - re-exported: the library and benchmarks import it here
 
@@ -130,11 +131,21 @@ def hits_table(T_world_grasp: np.ndarray, gripper: PandaGripper, allowance: floa
     return (z < -allowance).any(axis=-1)
 
 
+def gripper_hits_boxes(T_world_grasp: np.ndarray, gripper: PandaGripper,
+                       boxes: list[tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """Whether each fully open gripper ``(M, 4, 4)`` overlaps any of ``boxes`` (``(T_world_box, extents)``)."""
+    centres, extents = gripper.collision_boxes(gripper.max_width)
+    T_grasp_box = np.tile(np.eye(4), (len(centres), 1, 1))
+    T_grasp_box[:, :3, 3] = centres
+    return boxes_hit(np.asarray(T_world_grasp)[:, None] @ T_grasp_box, extents, boxes)
+
+
 def scene_grasps(placed: list[LibraryObject], poses: list[np.ndarray], rng: np.random.Generator,
-                 cfg: SceneConfig, gripper: PandaGripper,
-                 fixture_points: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Positive object grasps moved into the scene, minus those whose gripper hits the table, a neighbour or
-    a fixture (``fixture_points (F, 3)``, world frame, e.g. a bin's surface)."""
+                 cfg: SceneConfig, gripper: PandaGripper, fixture: list[tuple[np.ndarray, np.ndarray]] | None = None,
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positive object grasps moved into the scene, minus those whose gripper hits the table, a neighbour
+    (a point sample of its surface) or a fixture made of boxes (``(T_world_box, extents)`` pairs, e.g. a bin's
+    floor and walls: tested exactly, :func:`~tsgrasp.geometry.boxes.boxes_hit`)."""
     seeds = rng.integers(2**31, size=len(placed))
     surfaces = [
         transform_points(T, trimesh.sample.sample_surface(o.mesh, cfg.collision_points, seed=int(s))[0])
@@ -150,9 +161,11 @@ def scene_grasps(placed: list[LibraryObject], poses: list[np.ndarray], rng: np.r
         ok = ~hits_table(Tg, gripper, cfg.table_allowance)
         near = [j for j in range(len(placed)) if j != i and
                 np.linalg.norm(centres[j] - centres[i]) < radii[i] + radii[j] + reach]
-        others = [surfaces[j] for j in near] + ([fixture_points] if fixture_points is not None else [])
+        others = [surfaces[j] for j in near]
         if others and ok.any():
             ok[ok] &= ~gripper_collides(Tg[ok], np.concatenate(others), gripper, 0.0)
+        if fixture and ok.any():
+            ok[ok] &= ~gripper_hits_boxes(Tg[ok], gripper, fixture)
         all_T.append(Tg[ok])
         all_c.append(transform_points(T, pos.contacts[ok]))
         all_i.append(np.full(int(ok.sum()), i))
