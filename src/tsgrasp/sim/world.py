@@ -111,8 +111,15 @@ def quat_wxyz(R: np.ndarray) -> np.ndarray:
     return q
 
 
+TINY = 1e-12
+"""Magnitudes written as 0 in MJCF (a picometre). Why: CoACD's float32 parts hold denormals (1.6e-43 seen),
+and MuJoCo 3.x's XML parser rejects such a number ("number is too large in attribute 'vertex'")."""
+
+
 def fmt(values: np.ndarray) -> str:
-    return " ".join(f"{v:.7g}" for v in np.asarray(values, dtype=np.float64).ravel())
+    """Numbers for an MJCF attribute: 7 significant digits, magnitudes below :data:`TINY` as 0."""
+    a = np.asarray(values, dtype=np.float64).ravel()
+    return " ".join(f"{v:.7g}" for v in np.where(np.abs(a) < TINY, 0.0, a))
 
 
 def pose_attrs(T: np.ndarray) -> str:
