@@ -157,8 +157,8 @@ def blas_limited(n: int) -> contextlib.AbstractContextManager:
     float64 products (grasp selection) then leave spinning threads behind that take a core from torch's next
     parallel regions. Beside a competing process (``benchmarks/contention.py``, 2-core AMD EPYC) a one-thread
     TSGrasp-1 push took 1.10x / 1.23x its idle time, unpinned / pinned apart, with the pool at 2 threads, and
-    1.00x / 1.04x capped. On the idle machine a pool of 2 beside torch's 2 threads cost a TSGrasp-1 push 254-277
-    ms against 194-209 ms with the pool at 1 (three interleaved rounds, 2026-12-22), so
+    1.00x / 1.04x capped. On the idle machine a pool of 2 beside torch's 2 threads cost a TSGrasp-1 push 286-352
+    ms against 214-226 ms with the pool at 1 (``benchmarks/stream.py`` section 8, two runs, 2026-12-22), so
     :meth:`ThreadPolicy.applied` caps it at :data:`BLAS_THREADS` = 1 whatever torch's count: those products
     are too small to share out. Costs ~30 us per block."""
     pools = blas_controller()
