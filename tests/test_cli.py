@@ -176,3 +176,12 @@ def test_demo_checks_the_rerun_extra_and_the_clip_target_before_building_the_sce
     with pytest.raises(SystemExit):
         main(["demo", "--out", str(tmp_path / "demo.png"), "--save-recording", str(tmp_path / "mine")])
     assert "not a clip" in capsys.readouterr().err
+
+
+def test_info_names_installed_versions_and_missing_modules():
+    import numpy
+
+    from tsgrasp.cli import installed_version
+
+    assert installed_version("numpy", "numpy") == numpy.__version__
+    assert installed_version("tsgrasp_no_such_module", "tsgrasp-no-such-dist") == "missing"

@@ -55,6 +55,20 @@ class InfoConfig:
     """Also list every optional dependency and whether it imports."""
 
 
+def installed_version(module: str, dist: str) -> str:
+    """The distribution's version, "installed" where it has none, "missing" where ``module`` does not import."""
+    from importlib import metadata
+
+    try:
+        __import__(module)
+    except ImportError:
+        return "missing"
+    try:
+        return metadata.version(dist)
+    except metadata.PackageNotFoundError:
+        return "installed"
+
+
 def run_info(cfg: InfoConfig) -> None:
     import numpy
     import torch
@@ -68,12 +82,11 @@ def run_info(cfg: InfoConfig) -> None:
     table.add_row("cuda", torch.cuda.get_device_name(0) if torch.cuda.is_available() else "not available")
     table.add_row("cpu threads", str(torch.get_num_threads()))
     if cfg.verbose:
-        for mod in ("trimesh", "embreex", "manifold3d", "h5py", "safetensors", "spconv", "rerun"):
-            try:
-                m = __import__(mod)
-                table.add_row(mod, getattr(m, "__version__", "installed"))
-            except ImportError:
-                table.add_row(mod, "missing")
+        # mujoco and coacd first: the physics judge and bin / pile settling depend on their versions
+        for mod, dist in (("mujoco", "mujoco"), ("coacd", "coacd"), ("trimesh", "trimesh"), ("embreex", "embreex"),
+                          ("manifold3d", "manifold3d"), ("h5py", "h5py"), ("safetensors", "safetensors"),
+                          ("spconv", "spconv"), ("rerun", "rerun-sdk")):
+            table.add_row(mod, installed_version(mod, dist))
     console.print(table)
 
 
