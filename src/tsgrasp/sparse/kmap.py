@@ -179,11 +179,13 @@ to be recycled by the allocator (larger buffers are fresh pages, measured 30% sl
 
 
 def _scatter_plan(kmap: KernelMap) -> list[ScatterGroup]:
-    """Group offsets and sort each group's pairs by output row with a counting sort.
+    """Group offsets and sort each group's pairs by output row with one stable sort.
 
-    Every offset is injective (an output reads at most one input through one offset), so the rank of a pair
-    among the pairs of its output row is the number of earlier offsets that reached that row: one gather
-    and two scatters per offset, about 3x faster than ``argsort`` of the group.
+    The pairs of a group are offset-major, so a stable sort by output row keeps each row's pairs in offset
+    order. It replaced a counting sort (per offset one gather and two scatters, which ranked each pair by the
+    earlier offsets reaching its row; the same CSR): torch 2.13 on the 2-core AMD benchmark VM built the
+    streaming window's plans in 4.4 vs 11.1 ms (TSGrasp-1), 5.1 vs 12.5 (coarse fusion), 49 vs 87 (TSGrasp-4);
+    a whole push 216 vs 227, 237 vs 237 and 697 vs 720 ms (medians of 21 pushes, three interleaved rounds).
     """
     groups, b, k0, device = [], kmap.bounds, 0, kmap.out_idx.device
     while k0 < kmap.volume:
@@ -195,13 +197,7 @@ def _scatter_plan(kmap: KernelMap) -> list[ScatterGroup]:
             dtype = index_dtype(max(kmap.n_out, stop - start) + 1)
             crow = torch.zeros(kmap.n_out + 1, dtype=dtype, device=device)
             crow[1:] = torch.cumsum(torch.bincount(kmap.out_idx[start:stop], minlength=kmap.n_out), 0)
-            fill = crow[:-1].clone()
-            col = torch.empty(stop - start, dtype=dtype, device=device)
-            for k in range(k0, k1):
-                out = kmap.out_idx[b[k] : b[k + 1]]
-                pos = fill[out]
-                col[pos] = torch.arange(b[k] - start, b[k + 1] - start, dtype=dtype, device=device)
-                fill[out] = pos + 1
+            col = torch.sort(kmap.out_idx[start:stop], stable=True)[1].to(dtype)
             groups.append(ScatterGroup(k0, k1, start, stop, crow, col))
         k0 = k1
     return groups
