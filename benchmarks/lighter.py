@@ -32,7 +32,6 @@ import numpy as np
 import torch
 
 from stream import WARMUP, counted_push  # benchmarks/stream.py (every benchmark runs from the repository root)
-from tsgrasp.model.heads import HeadConfig
 from tsgrasp.model.net import TSGraspNet, stamp_window
 from tsgrasp.model.pretrained import load_pretrained
 from tsgrasp.model.unet import UNetConfig
@@ -58,7 +57,6 @@ def variant(base: TSGraspNet, voxel_size: float, width: float) -> TSGraspNet:
     unet = base.cfg.unet if width == 1 else scaled(base.cfg.unet, width)
     heads = base.cfg.heads if width == 1 else dataclasses.replace(
         base.cfg.heads, in_dim=unet.out_dim, hidden=max(4, round(base.cfg.heads.hidden * width)))
-    assert isinstance(heads, HeadConfig)
     model = TSGraspNet(dataclasses.replace(base.cfg, voxel_size=voxel_size, unet=unet, heads=heads))
     if width == 1:
         model.load_state_dict(base.state_dict())
