@@ -29,8 +29,7 @@ def boxes_overlap(T_a: np.ndarray, extents_a: np.ndarray, T_b: np.ndarray, exten
     half_b = np.asarray(extents_b, dtype=float) / 2
     Ra, Rb = T_a[..., :3, :3], T_b[..., :3, :3]  # columns: box axes
     d = T_b[..., :3, 3] - T_a[..., :3, 3]
-    Ra, Rb, d = np.broadcast_arrays(Ra, Rb, d[..., None])
-    d = d[..., 0]
+    Ra, Rb = np.broadcast_arrays(Ra, Rb)  # the axes are concatenated below; d broadcasts in the products
     cross = np.cross(Ra[..., :, :, None], Rb[..., :, None, :], axisa=-3, axisb=-3, axisc=-3)  # (..., 3, 3, 3)
     axes = np.concatenate([Ra, Rb, cross.reshape(*cross.shape[:-2], 9)], axis=-1)  # (..., 3, 15)
     norm = np.linalg.norm(axes, axis=-2)

@@ -196,8 +196,9 @@ def _scatter_plan(kmap: KernelMap) -> list[ScatterGroup]:
         if stop > start:
             dtype = index_dtype(max(kmap.n_out, stop - start) + 1)
             crow = torch.zeros(kmap.n_out + 1, dtype=dtype, device=device)
-            crow[1:] = torch.cumsum(torch.bincount(kmap.out_idx[start:stop], minlength=kmap.n_out), 0)
-            col = torch.sort(kmap.out_idx[start:stop], stable=True)[1].to(dtype)
+            out = kmap.out_idx[start:stop]
+            crow[1:] = torch.cumsum(torch.bincount(out, minlength=kmap.n_out), 0)
+            col = torch.sort(out, stable=True)[1].to(dtype)
             groups.append(ScatterGroup(k0, k1, start, stop, crow, col))
         k0 = k1
     return groups
