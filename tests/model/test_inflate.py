@@ -3,7 +3,7 @@ import pytest
 import torch
 
 from tsgrasp.model.heads import HeadConfig
-from tsgrasp.model.inflate import inflate, inflate_kernel, time_slices
+from tsgrasp.model.inflate import inflate, inflate_kernel, time_slices, without_time_taps
 from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest
 from tsgrasp.model.unet import UNetConfig
 
@@ -102,3 +102,35 @@ def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp
     lineage = initialise_from(build_task(net1.cfg, LossConfig()), "tsgrasp-1", Preset("tiny-1", net1.cfg),
                               weights_dir=tmp_path)
     assert lineage == [earlier, {"name": "tsgrasp-1", "preset": "p1", "training": {"wall_s": 120.0, "steps": 7}}]
+
+
+@pytest.mark.parametrize("restrict", [True, False])
+def test_without_time_taps_computes_the_net_with_its_time_taps_zeroed(restrict):
+    from tsgrasp.sparse import kernel_offsets
+    from tsgrasp.train.updates import time_taps
+
+    net4 = inflate(single_frame_net(), frames=4).eval()
+    torch.manual_seed(1)
+    with torch.no_grad():  # time taps a trained net has grown (an inflated one starts them at zero)
+        for w, rows in time_taps(net4):
+            w[rows] = 0.3 * w.std() * torch.randn_like(w[rows])
+    fast = without_time_taps(net4).eval()
+    assert not fast.cfg.unet.time_taps and fast.backbone.stem.conv.time_taps is False
+    zeroed = TSGraspNet(net4.cfg)
+    zeroed.load_state_dict(fast.state_dict())
+    zeroed.eval()
+    assert all((w[rows] == 0).all() for w, rows in time_taps(zeroed))
+    frames = [cloud(seed=k) for k in range(4)]
+    with torch.no_grad():
+        want = predict_newest(zeroed, frames, restrict=restrict)
+        got = predict_newest(fast, frames, restrict=restrict)
+        full = predict_newest(net4, frames, restrict=restrict)[2]
+    torch.testing.assert_close(got[0], want[0])
+    torch.testing.assert_close(got[2], want[2], atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(got[3], want[3], atol=1e-5, rtol=1e-4)
+    assert (full - got[2]).abs().max() > 1e-4  # the taps it drops did something
+    assert kernel_offsets(3, 4).shape[0] == fast.backbone.stem.conv.weight.shape[0]  # same state dict layout
+    with pytest.raises(ValueError, match="4-D"):
+        without_time_taps(single_frame_net())
+    with pytest.raises(ValueError, match="D=4"):
+        UNetConfig(D=3, time_taps=False)

@@ -365,3 +365,49 @@ def test_bf16_without_autocast_keeps_bf16_activations():
     assert bool(((y.feats.double() - want).abs() <= BF16_TOL * bound + 1e-6).all())
     with pytest.raises(ValueError, match="expected dtype torch.float64"):
         conv(random_tensor(rng, 4, 3, extent=4), W, 3)
+
+
+def zero_time_taps(W: torch.Tensor, k: int) -> torch.Tensor:
+    W = W.clone()
+    W[kmap.kernel_offsets(k, 4)[:, 3] != 0] = 0
+    return W
+
+
+@pytest.mark.parametrize("backend", ["table", "hash", "sort"])
+@pytest.mark.parametrize("c_in", [1, 3])  # 1: the stem's im2col path
+@pytest.mark.parametrize("k", [3, 2])
+def test_conv_without_time_taps_is_the_conv_with_those_taps_zeroed(k, c_in, backend, monkeypatch):
+    if backend != "table":
+        monkeypatch.setattr(index, "TABLE_MAX_CELLS", 0)
+        monkeypatch.setattr(index, "LARGE_BOX_BACKEND", backend)
+    rng = np.random.default_rng(11 + k + c_in)
+    x = random_tensor(rng, 4, c_in, batch=2, extent=5, density=0.4)
+    W = random_weight(rng, k, 4, c_in, 2)
+    got = conv(x, W, k, time_taps=False).feats
+    torch.testing.assert_close(got, oracle.submanifold(x.coords, x.feats, zero_time_taps(W, k), k))
+    # the taps the map leaves out do reach other frames' sites here, so leaving them out is not vacuous
+    assert (conv(x, W, k).feats - got).abs().max() > 1e-3
+    km = kmap.submanifold_map(x.cache, k, time_taps=False)
+    t = kmap.kernel_offsets(k, 4)[:, 3]
+    assert all(km.bounds[j] == km.bounds[j + 1] for j in (t != 0).nonzero()[:, 0].tolist())
+
+
+def test_conv_without_time_taps_has_no_gradient_on_them():
+    rng = np.random.default_rng(12)
+    x = random_tensor(rng, 4, 2, extent=3, density=0.5)
+    W = random_weight(rng, 3, 4, 2, 2).requires_grad_()
+    feats = x.feats.clone().requires_grad_()
+    fn = lambda f, w: conv(x.replace(f), w, 3, time_taps=False).feats  # noqa: E731
+    assert torch.autograd.gradcheck(fn, (feats, W), eps=1e-6, atol=1e-5)
+    fn(feats, W).square().sum().backward()
+    taps = kmap.kernel_offsets(3, 4)[:, 3] != 0
+    assert W.grad[taps].abs().max() == 0 and W.grad[~taps].abs().max() > 0
+
+
+def test_time_taps_can_only_be_dropped_from_4d_submanifold_convs():
+    rng = np.random.default_rng(13)
+    x3, x4 = random_tensor(rng, 3, 2), random_tensor(rng, 4, 2)
+    with pytest.raises(ValueError, match="4-D"):
+        conv(x3, random_weight(rng, 3, 3, 2, 2), 3, time_taps=False)
+    with pytest.raises(ValueError, match="submanifold"):
+        conv(x4, random_weight(rng, 2, 4, 2, 2), 2, stride=2, time_taps=False)

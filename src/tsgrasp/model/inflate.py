@@ -54,14 +54,16 @@ def time_slices(frames: int, level: int) -> int:
     return math.ceil(frames / 2**level)
 
 
-def inflate(net1: TSGraspNet, frames: int = 4) -> TSGraspNet:
-    """A ``frames``-frame TSGraspNet whose outputs on ``frames`` identical frames equal ``net1``'s on one."""
+def inflate(net1: TSGraspNet, frames: int = 4, time_taps: bool = True) -> TSGraspNet:
+    """A ``frames``-frame TSGraspNet whose outputs on ``frames`` identical frames equal ``net1``'s on one
+    (``time_taps=False``: its submanifold kernels never read another frame, see :func:`without_time_taps`)."""
     if net1.cfg.unet.D != 3 or net1.cfg.frames != 1:
         raise ValueError(f"inflate expects a single-frame (D = 3) network, got frames={net1.cfg.frames}, "
                          f"D={net1.cfg.unet.D}")
     if frames < 2:
         raise ValueError(f"frames must be >= 2, got {frames}")
-    cfg = dataclasses.replace(net1.cfg, frames=frames, unet=dataclasses.replace(net1.cfg.unet, D=4))
+    cfg = dataclasses.replace(net1.cfg, frames=frames, unet=dataclasses.replace(net1.cfg.unet, D=4,
+                                                                                time_taps=time_taps))
     net4 = TSGraspNet(cfg)
     convs3 = dict(net1.named_modules())
     with torch.no_grad():
@@ -86,3 +88,27 @@ def inflate(net1: TSGraspNet, frames: int = 4) -> TSGraspNet:
         state4.update({k: v.clone() for k, v in net1.state_dict().items() if k not in skip})
         net4.load_state_dict(state4)
     return net4.train(net1.training)
+
+
+def without_time_taps(net4: TSGraspNet) -> TSGraspNet:
+    """``net4`` (4-D) with the time taps of its submanifold kernels dropped: the same weights, those taps zeroed,
+    and kernel maps that never look them up (``UNetConfig.time_taps``), so each frame is convolved on its own
+    and frames meet only in the strided convolutions. It computes exactly what ``net4`` computes with those
+    taps zeroed, at about a third of the look-ups and products of the levels that hold several frames.
+
+    An inflated net starts with these taps at zero; the shipped TSGrasp-4 kept them at 1-2 % of its other
+    taps' RMS, and dropping them changed its validation AP by +0.0003 (``reports/time-taps``)."""
+    if net4.cfg.unet.D != 4:
+        raise ValueError(f"without_time_taps expects a 4-D network, got D={net4.cfg.unet.D}")
+    cfg = dataclasses.replace(net4.cfg, unet=dataclasses.replace(net4.cfg.unet, time_taps=False))
+    out = TSGraspNet(cfg)
+    out.load_state_dict(net4.state_dict())
+    with torch.no_grad():
+        for m in out.modules():
+            if isinstance(m, sp.Conv) and not m.time_taps:
+                m.weight[sp.kernel_offsets(m.kernel_size, 4)[:, 3] != 0] = 0
+    for attr in ("pretrained_name", "pretrained_record", "training_data", "training_views"):
+        if hasattr(net4, attr):
+            setattr(out, attr, getattr(net4, attr))
+    out.heads.temperature = net4.heads.temperature
+    return out.train(net4.training)

@@ -38,6 +38,11 @@ class UNetConfig:
     """Convolved dimensions: 4 for (x, y, z, t), 3 for single-frame networks."""
     in_channels: int = 1
     """Input feature width (1: points per voxel)."""
+    time_taps: bool = True
+    """4-D only. False: the stem's and blocks' kernels read only their own frame (offsets with ``d_t = 0``);
+    frames then meet only in the strided convolutions and their transposes. The shipped TSGrasp-4's time taps
+    had stayed near zero (1-2 % of its other taps' RMS) and dropping them left validation AP unchanged, at about
+    a third of the look-ups and products of its finest levels (``model.inflate.without_time_taps``)."""
 
     def __post_init__(self) -> None:
         if len(self.widths) != 8 or min(self.widths) < 1:
@@ -48,12 +53,14 @@ class UNetConfig:
                 raise ValueError(f"{name} must be a positive odd int, got {k}")
         if self.D not in (3, 4):
             raise ValueError(f"D must be 3 or 4, got {self.D}")
+        if not self.time_taps and self.D != 4:
+            raise ValueError(f"time_taps=False needs D=4 (a time axis), got D={self.D}")
 
 
 class ConvBNReLU(nn.Module):
-    def __init__(self, c_in: int, c_out: int, kernel: int, stride: int, D: int) -> None:
+    def __init__(self, c_in: int, c_out: int, kernel: int, stride: int, D: int, time_taps: bool = True) -> None:
         super().__init__()
-        self.conv = sp.Conv(c_in, c_out, kernel, stride, D=D)
+        self.conv = sp.Conv(c_in, c_out, kernel, stride, D=D, time_taps=time_taps)
         self.bn = sp.BatchNorm(c_out)
         self.relu = sp.ReLU()
 
@@ -101,11 +108,11 @@ def _select(feats: Tensor, rows: Rows, within: Rows) -> Tensor:
 class BasicBlock(nn.Module):
     """conv → BN → ReLU → conv → BN, plus the (1 × 1-projected when widths differ) input, → ReLU."""
 
-    def __init__(self, c_in: int, c_out: int, kernel: int, D: int) -> None:
+    def __init__(self, c_in: int, c_out: int, kernel: int, D: int, time_taps: bool = True) -> None:
         super().__init__()
-        self.conv1 = sp.Conv(c_in, c_out, kernel, D=D)
+        self.conv1 = sp.Conv(c_in, c_out, kernel, D=D, time_taps=time_taps)
         self.bn1 = sp.BatchNorm(c_out)
-        self.conv2 = sp.Conv(c_out, c_out, kernel, D=D)
+        self.conv2 = sp.Conv(c_out, c_out, kernel, D=D, time_taps=time_taps)
         self.bn2 = sp.BatchNorm(c_out)
         self.relu = sp.ReLU()
         self.project = None
@@ -150,15 +157,15 @@ class SparseUNet(nn.Module):
     def __init__(self, cfg: UNetConfig = UNetConfig()) -> None:
         super().__init__()
         self.cfg = cfg
-        D, k, w = cfg.D, cfg.block_kernel, cfg.widths
-        self.stem = ConvBNReLU(cfg.in_channels, cfg.init_dim, cfg.stem_kernel, 1, D)
+        D, k, w, tt = cfg.D, cfg.block_kernel, cfg.widths, cfg.time_taps
+        self.stem = ConvBNReLU(cfg.in_channels, cfg.init_dim, cfg.stem_kernel, 1, D, tt)
         self.down = nn.ModuleList()
         self.enc = nn.ModuleList()
         c = cfg.init_dim
         skips = [c]
         for i in range(4):
             self.down.append(ConvBNReLU(c, c, 2, 2, D))
-            self.enc.append(BasicBlock(c, w[i], k, D))
+            self.enc.append(BasicBlock(c, w[i], k, D, tt))
             c = w[i]
             skips.append(c)
         self.up = nn.ModuleList()
@@ -166,7 +173,7 @@ class SparseUNet(nn.Module):
         for j in range(4):
             skip_c = skips[3 - j]
             self.up.append(UpBNReLU(c, w[4 + j], D))
-            self.dec.append(BasicBlock(w[4 + j] + skip_c, w[4 + j], k, D))
+            self.dec.append(BasicBlock(w[4 + j] + skip_c, w[4 + j], k, D, tt))
             c = w[4 + j]
         self.final = sp.Conv(c, cfg.out_dim, 1, D=D, bias=True)
 
@@ -194,7 +201,7 @@ class SparseUNet(nn.Module):
             if need is None or len(need) > RESTRICT_MAX_FRACTION * len(fine):
                 plan.extend([None] * (j + 1))
                 break
-            km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel)
+            km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel, self.cfg.time_taps)
             map2, mid = km.restricted(need)
             map1, block_in = km.restricted(mid)
             up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)

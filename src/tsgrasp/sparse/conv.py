@@ -230,18 +230,22 @@ def _check_kernel(x: SparseTensor, weight: Tensor, kernel_size: int) -> None:
 
 
 def conv(
-    x: SparseTensor, weight: Tensor, kernel_size: int, stride: int = 1, bias: Tensor | None = None
+    x: SparseTensor, weight: Tensor, kernel_size: int, stride: int = 1, bias: Tensor | None = None,
+    time_taps: bool = True,
 ) -> SparseTensor:
     """Sparse convolution of ``x`` by ``weight (kernel_size**D, C_in, C_out)``.
 
     ``stride == 1``: submanifold (output on ``x``'s sites, sharing its cache). ``stride > 1``: output on
     ``unique(floor(c / stride))`` at tensor stride ``x.stride * stride``, reading ``stride·o + d``.
+    ``time_taps=False`` (submanifold, 4-D): read only offsets with ``d_t = 0`` (each site's own frame).
     """
     _check_kernel(x, weight, kernel_size)
     if stride < 1:
         raise ValueError(f"stride: expected >= 1, got {stride}")
+    if not time_taps and stride != 1:
+        raise ValueError(f"time_taps=False: expected a submanifold (stride 1) convolution, got stride {stride}")
     if stride == 1:
-        out = sparse_conv(x.feats, weight, submanifold_map(x.cache, kernel_size))
+        out = sparse_conv(x.feats, weight, submanifold_map(x.cache, kernel_size, time_taps))
         y = x.replace(out)
     else:
         coarse, _ = downsample(x.cache, stride)

@@ -216,26 +216,47 @@ def _concat_pairs(hits: list[Tensor], rows: list[Tensor], device: torch.device) 
     return torch.cat(hits), torch.cat(rows), [len(r) for r in rows]
 
 
-def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "auto") -> KernelMap:
-    """Map of a stride-1 convolution whose outputs are the inputs' sites (see the module docstring)."""
+def build_submanifold_map(cache: CoordCache, kernel_size: int, backend: str = "auto",
+                          time_taps: bool = True) -> KernelMap:
+    """Map of a stride-1 convolution whose outputs are the inputs' sites (see the module docstring).
+
+    ``time_taps=False`` (4-D only) keeps the offsets with zero time displacement: each site reads its own
+    frame, and the offsets reading another frame get no pairs (their weights are never read).
+    """
     n, D, device = cache.coords.shape[0], cache.D, cache.coords.device
     offsets = kernel_offsets(kernel_size, D, device)
     K = offsets.shape[0]
     empty = torch.empty(0, dtype=torch.int32, device=device)
+    if not time_taps and D != 4:
+        raise ValueError(f"time_taps=False: expected 4-D coordinates (x, y, z, t), got D={D}")
     if n == 0:
         return KernelMap(empty, empty, (0,) * (K + 1), 0, 0)
     index = coord_index(cache, kernel_size - 1 if kernel_size % 2 == 0 else kernel_size // 2, backend)
     if kernel_size % 2 == 0:
-        found, rows, counts = _concat_pairs(*index.find_pairs(index.keys, index.layout.shift(offsets)), device)
+        found, rows, counts = _concat_pairs(*_pairs_at(index, offsets, time_taps), device)
         return KernelMap(found, rows, _bounds(counts), n, n)
     # Odd kernels are symmetric: offset K-1-k is -d_k, whose pairs are those of d_k swapped. Query half; the
     # mirrored half is the same per-offset lists in reverse order with in and out exchanged.
     centre = K // 2
-    hits, rows = index.find_pairs(index.keys, index.layout.shift(offsets[centre + 1 :]))
+    hits, rows = _pairs_at(index, offsets[centre + 1 :], time_taps)
     counts = [len(r) for r in rows]
     in_idx = torch.cat([*rows[::-1], *hits]) if rows else empty
     out_idx = torch.cat([*hits[::-1], *rows]) if rows else empty
     return KernelMap(in_idx, out_idx, _bounds([*counts[::-1], 0, *counts]), n, n, identity=centre, symmetric=True)
+
+
+def _pairs_at(index, offsets: Tensor, time_taps: bool) -> tuple[list[Tensor], list[Tensor]]:
+    """``index.find_pairs`` of every site for each offset; without ``time_taps`` only the offsets with
+    ``d_t = 0`` are looked up and the others get empty pair lists (so the map keeps one segment per offset)."""
+    if time_taps:
+        return index.find_pairs(index.keys, index.layout.shift(offsets))
+    same_frame = offsets[:, -1] == 0
+    found, rows = index.find_pairs(index.keys, index.layout.shift(offsets[same_frame]))
+    empty = torch.empty(0, dtype=index_dtype(index.n), device=offsets.device)
+    hits_all, rows_all = [empty] * len(offsets), [empty] * len(offsets)
+    for j, k in enumerate(same_frame.nonzero()[:, 0].tolist()):
+        hits_all[k], rows_all[k] = found[j], rows[j]
+    return hits_all, rows_all
 
 
 def downsample(cache: CoordCache, stride: int) -> tuple[CoordCache, Tensor]:
@@ -296,11 +317,11 @@ def build_strided_map(
     return KernelMap(found, keep.to(dtype)[rows], _bounds(counts), n_in, n_out)
 
 
-def submanifold_map(cache: CoordCache, kernel_size: int) -> KernelMap:
+def submanifold_map(cache: CoordCache, kernel_size: int, time_taps: bool = True) -> KernelMap:
     """Cached :func:`build_submanifold_map`."""
-    key = ("submanifold", kernel_size)
+    key = ("submanifold", kernel_size) if time_taps else ("submanifold", kernel_size, "no time taps")
     if key not in cache.maps:
-        cache.maps[key] = build_submanifold_map(cache, kernel_size)
+        cache.maps[key] = build_submanifold_map(cache, kernel_size, time_taps=time_taps)
     return cache.maps[key]
 
 

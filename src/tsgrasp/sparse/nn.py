@@ -17,6 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from .conv import conv, conv_transpose
+from .kmap import kernel_offsets
 from .tensor import SparseTensor
 
 log = logging.getLogger(__name__)
@@ -58,19 +59,41 @@ class _ConvBase(nn.Module):
 
 
 class Conv(_ConvBase):
-    """Sparse convolution: submanifold for ``stride == 1``, else strided onto ``unique(floor(c / stride))``."""
+    """Sparse convolution: submanifold for ``stride == 1``, else strided onto ``unique(floor(c / stride))``.
+
+    ``time_taps=False`` (4-D submanifold only): the kernel reads only the offsets with ``d_t = 0``, so each
+    frame is convolved on its own; the weight keeps all ``kernel_size**4`` offsets (the same state dict), and
+    the others are never read.
+    """
 
     def __init__(
-        self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, D: int = 4, bias: bool = False
+        self, in_channels: int, out_channels: int, kernel_size: int, stride: int = 1, D: int = 4, bias: bool = False,
+        time_taps: bool = True,
     ) -> None:
         super().__init__(in_channels, out_channels, kernel_size, stride, D, bias)
+        if not time_taps and (D != 4 or stride != 1):
+            raise ValueError(f"time_taps=False: expected a 4-D submanifold convolution, got D={D}, stride={stride}")
+        self.time_taps = time_taps
+        if not time_taps:
+            self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """Kaiming-normal over the offsets the kernel reads; without time taps the others are zero."""
+        super().reset_parameters()
+        if not getattr(self, "time_taps", True):  # the base class initialises before time_taps is set
+            with torch.no_grad():
+                self.weight[kernel_offsets(self.kernel_size, 4)[:, 3] != 0] = 0
+
+    def extra_repr(self) -> str:
+        return super().extra_repr() + ("" if self.time_taps else ", time_taps=False")
 
     def _fan(self) -> float:
-        return self.kernel_size**self.D * self.out_channels
+        read = self.kernel_size ** (self.D - (0 if getattr(self, "time_taps", True) else 1))
+        return read * self.out_channels
 
     def forward(self, x: SparseTensor) -> SparseTensor:
         self._check(x)
-        return conv(x, self.weight, self.kernel_size, self.stride, self.bias)
+        return conv(x, self.weight, self.kernel_size, self.stride, self.bias, self.time_taps)
 
 
 class ConvTranspose(_ConvBase):
