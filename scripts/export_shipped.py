@@ -3,6 +3,7 @@ the validation split and, when given, the held-out test numbers of a `tsgrasp ev
 
     python scripts/export_shipped.py --data DIR [--run tsgrasp-4=runs/t4-inflated ...] [--report reports/cpu-models]
     python scripts/export_shipped.py --data DIR --add-views tsgrasp-1,tsgrasp-4   # records exported before views
+    python scripts/export_shipped.py --drop-time-taps tsgrasp-4 [--report DIR ...]  # see drop_time_taps()
 
 A run started from a shipped model (`tsgrasp train --init-from`) records that model's lineage in
 `init_record.json`; the card lists every stage and the total training budget.
@@ -203,6 +204,37 @@ def add_views(name: str, data: Path, weights_dir: Path) -> Path:
     return path
 
 
+TEST_ROW_PREFIXES = ("| test AP", "| test ECE", "| physics success", "| width: median")
+
+
+def drop_time_taps(name: str, weights_dir: Path, out_dir: Path, reports: list[Path], report_method: str | None,
+                   note: str) -> Path:
+    """Write ``name`` from ``weights_dir`` to ``out_dir`` without its time taps (``model.inflate.without_time_taps``):
+    the same training record, temperature and lineage, ``model_config.unet.time_taps = false`` and a
+    ``derived`` entry; the card keeps its training rows, takes its test rows from ``reports`` (scored as
+    ``report_method``) and starts its hand-written sections with ``note``."""
+    from tsgrasp.model.inflate import without_time_taps
+    from tsgrasp.model.pretrained import write_record
+
+    record = json.loads((weights_dir / f"{name}.json").read_text())
+    if not record["model_config"]["unet"].get("time_taps", True):
+        raise ValueError(f"{name}: its record already has no time taps")
+    net = without_time_taps(load_pretrained(name, weights_dir=weights_dir))
+    record["model_config"]["unet"]["time_taps"] = False
+    record["derived"] = {"from": f"{name} with time taps", "change": "without_time_taps", "note": note}
+    lines = (weights_dir / f"{name}.md").read_text().splitlines()
+    heading = next((i for i, line in enumerate(lines) if line.startswith("## ")), len(lines))
+    generated, handwritten = lines[:heading], lines[heading:]
+    rows = [i for i, line in enumerate(generated) if line.startswith(TEST_ROW_PREFIXES)]
+    at = rows[0] if rows else max(i for i, line in enumerate(generated) if line.startswith("| "))
+    generated = [line for line in generated if not line.startswith(TEST_ROW_PREFIXES)]
+    generated[at:at] = test_rows(reports, report_method or name)
+    text = "\n".join(generated).rstrip("\n") + "\n\n## Time taps dropped\n\n" + note.strip() + "\n"
+    if handwritten:
+        text += "\n" + "\n".join(handwritten).replace("this model", "this model with time taps") + "\n"
+    return write_record(name, net.state_dict(), record, text, out_dir)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", type=Path, default=Path("data/train"))
@@ -220,13 +252,24 @@ def main() -> None:
     ap.add_argument("--made-by", default=MADE_BY, help="the card's line on which script made the weights")
     ap.add_argument("--add-views", default=None, metavar="NAME,...",
                     help="only measure the training views of these exported records on --data and add them")
+    ap.add_argument("--drop-time-taps", default=None, metavar="NAME,...",
+                    help="only rewrite these exported records without their time taps (drop_time_taps)")
+    ap.add_argument("--note", type=Path, default=None, help="with --drop-time-taps: a markdown file, the card's note")
+    ap.add_argument("--out-dir", type=Path, default=None, help="with --drop-time-taps: where to write (default: "
+                    "--weights-dir, in place)")
     args = ap.parse_args()
+    scored_as = dict(r.split("=", 1) for r in args.report_method)
+    if args.drop_time_taps:
+        note = args.note.read_text() if args.note else "The time taps of its submanifold kernels are dropped."
+        for name in args.drop_time_taps.split(","):
+            print("written", drop_time_taps(name, args.weights_dir, args.out_dir or args.weights_dir, args.report,
+                                            scored_as.get(name), note))
+        return
     if args.add_views:
         for name in args.add_views.split(","):
             print("views added to", add_views(name, args.data, args.weights_dir))
         return
     runs = dict(r.split("=", 1) for r in args.run) if args.run else RUNS
-    scored_as = dict(r.split("=", 1) for r in args.report_method)
     data_meta = json.loads((args.data / "meta.json").read_text())
     for name, run in runs.items():
         if latest_checkpoint(Path(run)) is None:

@@ -66,3 +66,40 @@ def test_the_card_states_the_loss_and_marks_hard_negative_bce(export_shipped):
     assert cpu == "BCE 1.0 (hardest 25% of terms) + ADD-S 10.0 + width 1.0"
     assert tuned == "BCE 1.0 (hardest 25% of terms) + ADD-S 3.0 + width 1.0"
     assert export_shipped.loss_text({}) == "the preset's"  # a run record without a loss entry
+
+
+def test_drop_time_taps_rewrites_a_record_and_its_card_s_test_rows(export_shipped, tmp_path):
+    import json
+    import shutil
+
+    import torch
+
+    from tsgrasp.model.pretrained import load_pretrained
+
+    src, out, report = tmp_path / "src", tmp_path / "out", tmp_path / "report"
+    src.mkdir()
+    for ext in ("safetensors", "md"):
+        shutil.copy(WEIGHTS_DIR / f"tsgrasp-4.{ext}", src / f"tsgrasp-4.{ext}")
+    record = json.loads((WEIGHTS_DIR / "tsgrasp-4.json").read_text())
+    record["model_config"]["unet"]["time_taps"] = True  # the record as it was before its taps were dropped
+    (src / "tsgrasp-4.json").write_text(json.dumps(record))
+    report.mkdir()
+    scores = {"ap": 0.123, "ece": 0.0042, "physics": {"success@1": 0.77}, "width": {}}
+    (report / "metrics.json").write_text(json.dumps({"methods": {"t4-notime": scores}}))
+    export_shipped.drop_time_taps("tsgrasp-4", src, out, [report], "t4-notime", "Dropped for speed.")
+    net = load_pretrained("tsgrasp-4", weights_dir=out)
+    assert net.cfg.unet.time_taps is False and net.backbone.stem.conv.time_taps is False
+    before = load_pretrained("tsgrasp-4", weights_dir=src)
+    assert net.heads.temperature == before.heads.temperature
+    card = (out / "tsgrasp-4.md").read_text()
+    assert "| test AP (`tsgrasp evaluate`, " + str(report) + ") | 0.123 |" in card
+    assert "| physics success@1 | 0.77 |" in card and card.count("| test AP") == 1
+    assert "## Time taps dropped\n\nDropped for speed." in card and "| stage 1 |" in card
+    saved = json.loads((out / "tsgrasp-4.json").read_text())
+    assert saved["derived"]["change"] == "without_time_taps" and saved["lineage"] == record["lineage"]
+    with torch.no_grad():
+        from tsgrasp.train.updates import time_taps
+
+        assert all((w[rows] == 0).all() for w, rows in time_taps(net))
+    with pytest.raises(ValueError, match="already has no time taps"):
+        export_shipped.drop_time_taps("tsgrasp-4", out, tmp_path / "again", [report], None, "")
