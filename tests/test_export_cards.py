@@ -72,8 +72,6 @@ def test_drop_time_taps_rewrites_a_record_and_its_card_s_test_rows(export_shippe
     import json
     import shutil
 
-    import torch
-
     from tsgrasp.model.pretrained import load_pretrained
 
     src, out, report = tmp_path / "src", tmp_path / "out", tmp_path / "report"
@@ -97,9 +95,11 @@ def test_drop_time_taps_rewrites_a_record_and_its_card_s_test_rows(export_shippe
     assert "## Time taps dropped\n\nDropped for speed." in card and "| stage 1 |" in card
     saved = json.loads((out / "tsgrasp-4.json").read_text())
     assert saved["derived"]["change"] == "without_time_taps" and saved["lineage"] == record["lineage"]
-    with torch.no_grad():
-        from tsgrasp.train.updates import time_taps
+    from tsgrasp.sparse import Conv, kernel_offsets
 
-        assert all((w[rows] == 0).all() for w, rows in time_taps(net))
+    dropped = [m for m in net.modules() if isinstance(m, Conv) and not m.time_taps]
+    assert len(dropped) == 17  # the stem and both convs of the 8 blocks
+    for m in dropped:
+        assert (m.weight.detach()[kernel_offsets(m.kernel_size, 4)[:, 3] != 0] == 0).all()
     with pytest.raises(ValueError, match="already has no time taps"):
         export_shipped.drop_time_taps("tsgrasp-4", out, tmp_path / "again", [report], None, "")

@@ -278,7 +278,7 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
     if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and getattr(preset.model, "coarse", False):
         net = from_single_frame(net, frames, preset.model.fusion_level)
     elif getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
-        net = inflate(net, frames)
+        net = inflate(net, frames, time_taps=preset.model.unet.time_taps)
     if net.cfg != preset.model:
         raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
                          f"{preset.model}")

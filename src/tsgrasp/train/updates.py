@@ -51,10 +51,12 @@ def warmed_up(optimizer: torch.optim.Optimizer, step: int, warmup_steps: int) ->
 
 def time_taps(net: nn.Module) -> list[tuple[nn.Parameter, Tensor]]:
     """``(weight, offsets)`` of every 4-D submanifold convolution in ``net``: the kernel offsets (rows of its
-    ``(K, C_in, C_out)`` weight) that read another frame (time offset ≠ 0). Empty for 3-D networks."""
+    ``(K, C_in, C_out)`` weight) that read another frame (time offset ≠ 0). Empty for 3-D networks and
+    kernels without time taps (``UNetConfig.time_taps``)."""
     taps = []
     for m in net.modules():
-        if isinstance(m, sp.Conv) and m.D == 4 and m.stride == 1 and m.kernel_size % 2 == 1 and m.kernel_size > 1:
+        if (isinstance(m, sp.Conv) and m.D == 4 and m.stride == 1 and m.kernel_size % 2 == 1 and m.kernel_size > 1
+                and m.time_taps):  # a kernel without time taps never reads them
             t = kernel_offsets(m.kernel_size, 4)[:, 3]
             taps.append((m.weight, (t != 0).nonzero()[:, 0].to(m.weight.device)))
     return taps
