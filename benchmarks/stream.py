@@ -23,9 +23,12 @@ filling) are warm-up. Sections:
    how much of a ratio of times is a ratio of work; and where it goes, by module.
 8. numpy's BLAS pool during a push: one thread (``tsgrasp.threads.BLAS_THREADS``, the default) vs as many as
    torch's, idle, interleaved rounds: what the pool's spinning workers cost torch's threads.
+9. Time taps: each 4-D model beside the same weights with kernel maps that do look up the time taps
+   (``UNetConfig.time_taps``; the taps hold zeros, so both give the same grasps, max |Δconf| printed), idle,
+   interleaved rounds: what reading other frames at the finest levels costs a push.
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads,support,work,blas]
+                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps]
                                 [--bf16 | --no-bf16]
 
 bf16 is timed only where the CPU multiplies it natively (AMX / AVX512-BF16) unless ``--bf16`` is given:
@@ -52,6 +55,7 @@ from tsgrasp.data.dataset import DatasetConfig, make_example
 from tsgrasp.eval.metrics import average_precision, labels_at
 from tsgrasp.geometry import transform_points
 from tsgrasp.geometry.plane import fit_support_plane, plane_from_height
+from tsgrasp.model.inflate import with_time_taps
 from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.precision import native_bf16
@@ -320,6 +324,30 @@ def blas_section(models, rec, args, rounds: int = 2) -> None:
         print(f"| {name} | {one:.0f} | {many:.0f} | {one / many:.2f} |")
 
 
+def taps_section(models, rec, args, rounds: int = 2) -> None:
+    four_d = {n: m for n, m in models.items() if getattr(getattr(m, "cfg", None), "unet", None) is not None
+              and m.cfg.unet.D == 4 and not m.cfg.unet.time_taps}
+    print(f"\n## 9. time taps: kernel maps without vs with the time-tap look-ups (the same weights, taps zero), "
+          f"{args.threads} threads, idle (median ms per frame, {rounds} interleaved rounds)\n")
+    if not four_d:
+        print("no 4-D model without time taps among the models\n")
+        return
+    print("| model | without time taps | with time taps | without / with | max abs Δconf |\n|---|---|---|---|---|")
+    cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
+    for name, net in four_d.items():
+        arms = {"without": net, "with": with_time_taps(net).eval()}
+        med: dict[str, list[float]] = {arm: [] for arm in arms}
+        last = {}
+        for _ in range(rounds):
+            for arm, m in arms.items():
+                t, last[arm], _ = stream(m, rec, cfg)
+                med[arm].append(stats(t)[0])
+        dconf = max(float(np.abs(a.all_confidences - b.all_confidences).max())
+                    for a, b in zip(last["without"], last["with"], strict=True) if len(a.all_confidences))
+        a, b = (1e3 * float(np.median(med[arm])) for arm in arms)
+        print(f"| {name} | {a:.0f} | {b:.0f} | {a / b:.2f} | {dconf:.1e} |")
+
+
 def counted_push(det: GraspDetector, rec, counter):
     """Reset ``det``, refill its window and run the first push after warm-up under ``counter`` (a
     ``FlopCounterMode``); returns the counter."""
@@ -465,7 +493,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of section 1's streams")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps",
                     help="comma-separated subset to run")
     ap.add_argument("--bf16", action=argparse.BooleanOptionalAction, default=None,
                     help="time bf16 too (default: only where the CPU multiplies bf16 natively)")
@@ -500,6 +528,8 @@ def main() -> None:
         work_section(models, rec, args)
     if "blas" in sections:
         blas_section(models, rec, args)
+    if "taps" in sections:
+        taps_section(models, rec, args)
     if args.decoder:
         decoder_section(rec, args.points)
 

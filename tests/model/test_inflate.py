@@ -134,3 +134,34 @@ def test_without_time_taps_computes_the_net_with_its_time_taps_zeroed(restrict):
         without_time_taps(single_frame_net())
     with pytest.raises(ValueError, match="D=4"):
         UNetConfig(D=3, time_taps=False)
+
+
+def test_with_time_taps_restores_kernels_that_read_them_at_zero_and_init_from_converts(monkeypatch):
+    import dataclasses
+
+    import tsgrasp.model.pretrained as pretrained
+    from tsgrasp.model.inflate import with_time_taps
+    from tsgrasp.model.losses import LossConfig
+    from tsgrasp.train.presets import Preset
+    from tsgrasp.train.tasks import build_task
+    from tsgrasp.train.trainer import initialise_from
+
+    fast = without_time_taps(inflate(single_frame_net(), frames=4)).eval()
+    full = with_time_taps(fast).eval()
+    assert full.cfg.unet.time_taps and full.heads.temperature == fast.heads.temperature
+    frames = [cloud(seed=k) for k in range(4)]
+    with torch.no_grad():
+        torch.testing.assert_close(predict_newest(full, frames)[2], predict_newest(fast, frames)[2],
+                                   atol=1e-5, rtol=1e-4)
+    with pytest.raises(ValueError, match="already has time taps"):
+        with_time_taps(full)
+    # a shipped record without time taps starts a preset that has them (and the other way round)
+    for record, wanted in ((fast, True), (full, False)):
+        monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None, net=record: net)
+        cfg = dataclasses.replace(record.cfg, unet=dataclasses.replace(record.cfg.unet, time_taps=wanted))
+        task = build_task(cfg, LossConfig())
+        initialise_from(task, "tsgrasp-4", Preset("tiny-4", cfg))
+        assert task.net.cfg.unet.time_taps is wanted
+        with torch.no_grad():
+            torch.testing.assert_close(predict_newest(task.net.eval(), frames)[2], predict_newest(fast, frames)[2],
+                                       atol=1e-5, rtol=1e-4)

@@ -290,6 +290,17 @@ def test_loss_overrides_reach_the_preset_and_bad_values_are_refused():
         resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", adds_weight=-1.0))
 
 
+def test_the_time_taps_override_reaches_a_4d_preset_only():
+    from tsgrasp.train.trainer import resolve_preset
+
+    assert resolve_preset(TrainConfig(preset="tsgrasp-4-cpu")).model.unet.time_taps
+    tuned = resolve_preset(TrainConfig(preset="tsgrasp-4-cpu", time_taps=False))
+    assert not tuned.model.unet.time_taps and tuned.model.unet.D == 4
+    for preset in ("tsgrasp-1-cpu", "tsgrasp-4-coarse-cpu", "cgn-cpu"):
+        with pytest.raises(ValueError, match="only a 4-D TSGrasp preset"):
+            resolve_preset(TrainConfig(preset=preset, time_taps=False))
+
+
 def test_resume_refuses_a_changed_loss(tmp_path, data_dir, tiny):
     cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1, val_examples=0)
     train(cfg)

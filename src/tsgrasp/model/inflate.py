@@ -90,6 +90,27 @@ def inflate(net1: TSGraspNet, frames: int = 4, time_taps: bool = True) -> TSGras
     return net4.train(net1.training)
 
 
+def _rebuilt(net4: TSGraspNet, time_taps: bool) -> TSGraspNet:
+    """``net4`` with ``UNetConfig.time_taps`` set, the same state dict and shipped-model attributes."""
+    if net4.cfg.unet.D != 4:
+        raise ValueError(f"expected a 4-D network (time taps), got D={net4.cfg.unet.D}")
+    out = TSGraspNet(dataclasses.replace(net4.cfg, unet=dataclasses.replace(net4.cfg.unet, time_taps=time_taps)))
+    out.load_state_dict(net4.state_dict())
+    for attr in ("pretrained_name", "pretrained_record", "training_data", "training_views"):
+        if hasattr(net4, attr):
+            setattr(out, attr, getattr(net4, attr))
+    out.heads.temperature = net4.heads.temperature
+    return out.train(net4.training)
+
+
+def with_time_taps(net4: TSGraspNet) -> TSGraspNet:
+    """A net without time taps rebuilt with kernels that read them (they start at zero: the same outputs),
+    e.g. to fine-tune what other frames add at the finest levels."""
+    if net4.cfg.unet.time_taps:
+        raise ValueError("with_time_taps: the network already has time taps")
+    return _rebuilt(net4, True)
+
+
 def without_time_taps(net4: TSGraspNet) -> TSGraspNet:
     """``net4`` (4-D) with the time taps of its submanifold kernels dropped: the same weights, those taps zeroed,
     and kernel maps that never look them up (``UNetConfig.time_taps``), so each frame is convolved on its own
@@ -97,18 +118,11 @@ def without_time_taps(net4: TSGraspNet) -> TSGraspNet:
     taps zeroed, at about a third of the look-ups and products of the levels that hold several frames.
 
     An inflated net starts with these taps at zero; the shipped TSGrasp-4 kept them at 1-2 % of its other
-    taps' RMS, and dropping them changed its validation AP by +0.0003 (``reports/time-taps``)."""
-    if net4.cfg.unet.D != 4:
-        raise ValueError(f"without_time_taps expects a 4-D network, got D={net4.cfg.unet.D}")
-    cfg = dataclasses.replace(net4.cfg, unet=dataclasses.replace(net4.cfg.unet, time_taps=False))
-    out = TSGraspNet(cfg)
-    out.load_state_dict(net4.state_dict())
+    taps' RMS, and dropping them changed its validation AP by +0.0003; its noisy-trained twin had grown them to
+    6-10 % and lost 15 % of its AP under the underwater-stereo model without them (``reports/time-taps``)."""
+    out = _rebuilt(net4, False)
     with torch.no_grad():
         for m in out.modules():
             if isinstance(m, sp.Conv) and not m.time_taps:
                 m.weight[sp.kernel_offsets(m.kernel_size, 4)[:, 3] != 0] = 0
-    for attr in ("pretrained_name", "pretrained_record", "training_data", "training_views"):
-        if hasattr(net4, attr):
-            setattr(out, attr, getattr(net4, attr))
-    out.heads.temperature = net4.heads.temperature
-    return out.train(net4.training)
+    return out

@@ -40,9 +40,10 @@ class UNetConfig:
     """Input feature width (1: points per voxel)."""
     time_taps: bool = True
     """4-D only. False: the stem's and blocks' kernels read only their own frame (offsets with ``d_t = 0``);
-    frames then meet only in the strided convolutions and their transposes. The shipped TSGrasp-4's time taps
-    had stayed near zero (1-2 % of its other taps' RMS) and dropping them left validation AP unchanged, at about
-    a third of the look-ups and products of its finest levels (``model.inflate.without_time_taps``)."""
+    frames then meet only in the strided convolutions and their transposes, at about a third of the look-ups and
+    products of the levels holding several frames (``model.inflate.without_time_taps``). On clean depth the
+    shipped TSGrasp-4's time taps had stayed near zero and dropping them left validation AP unchanged; under the
+    underwater-stereo model its noisy-trained twin loses 15 % of its AP without them (``reports/time-taps``)."""
 
     def __post_init__(self) -> None:
         if len(self.widths) != 8 or min(self.widths) < 1:

@@ -46,11 +46,7 @@ HARD_BCE = LossConfig(bce_top_fraction=0.25)
 
 
 def cpu_unet(D: int) -> UNetConfig:
-    """The CPU presets' backbone. 4-D without time taps (``UNetConfig.time_taps``): the shipped TSGrasp-4's had
-    stayed at 1-2 % of its other taps, learning them faster lowered validation AP (``reports/time-taps``), and
-    dropping them halves a streamed frame's cost at the same validation AP (``reports/time-taps/dropped``)."""
-    return UNetConfig(widths=(16, 32, 64, 64, 64, 48, 32, 32), init_dim=16, out_dim=64, stem_kernel=3, D=D,
-                      time_taps=D == 3)  # a 3-D net has no time axis: nothing to drop
+    return UNetConfig(widths=(16, 32, 64, 64, 64, 48, 32, 32), init_dim=16, out_dim=64, stem_kernel=3, D=D)
 
 
 def tsgrasp_cpu(frames: int) -> Preset:

@@ -66,6 +66,10 @@ class TrainConfig:
     """Multiply the update of a 4-D net's time taps (the submanifold kernel offsets reading another frame) by
     this factor (``train.updates``): an inflated net starts with those taps at zero, and at a fine-tune's rate
     they barely move. 1: every weight at ``lr`` (10 and 30 did not help the shipped recipe: reports/time-taps)."""
+    time_taps: bool | None = None
+    """Override a 4-D preset's ``UNetConfig.time_taps``: ``--no-time-taps`` trains kernels that read only their own
+    frame at the finest levels (about half a streamed frame's cost; on clean depth the shipped TSGrasp-4 lost no
+    validation AP without them, under the underwater-stereo model its noisy twin lost 15 %: reports/time-taps)."""
     warmup_steps: int = 0
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
@@ -145,6 +149,11 @@ def resolve_preset(cfg: TrainConfig) -> Preset:
     loss = {k: getattr(cfg, k) for k in ("bce_top_fraction", "adds_weight") if getattr(cfg, k) is not None}
     if loss:
         changes["loss"] = dataclasses.replace(p.loss, **loss)  # LossConfig validates the values
+    if cfg.time_taps is not None:
+        unet = getattr(p.model, "unet", None)
+        if unet is None or unet.D != 4 or getattr(p.model, "coarse", False):
+            raise ValueError(f"time_taps: only a 4-D TSGrasp preset has time taps, got preset {cfg.preset}")
+        changes["model"] = dataclasses.replace(p.model, unet=dataclasses.replace(unet, time_taps=cfg.time_taps))
     return dataclasses.replace(p, **changes)
 
 
@@ -267,7 +276,7 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
     """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames.
     Returns the run's lineage (the stages before it, for a model card's budget)."""
     from ..model.fusion import from_single_frame
-    from ..model.inflate import inflate
+    from ..model.inflate import inflate, with_time_taps, without_time_taps
     from ..model.pretrained import load_pretrained
 
     net = load_pretrained(name, weights_dir=weights_dir)
@@ -279,6 +288,13 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
         net = from_single_frame(net, frames, preset.model.fusion_level)
     elif getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
         net = inflate(net, frames, time_taps=preset.model.unet.time_taps)
+    unet = getattr(net.cfg, "unet", None)
+    if unet is not None and unet.D == 4 and unet.time_taps != preset.model.unet.time_taps:
+        if unet.time_taps:
+            log.warning("init_from %s: dropping its time taps for preset %s (its outputs change)", name, preset.name)
+            net = without_time_taps(net)
+        else:  # the taps start at zero, as an inflated net's do: the same outputs
+            net = with_time_taps(net)
     if net.cfg != preset.model:
         raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
                          f"{preset.model}")
