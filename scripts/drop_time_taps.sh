@@ -23,6 +23,8 @@ fi
 [ -f "$out/many/report.md" ] || ev --data "$root/many-test" --out "$out/many" --methods $clean --physics.top-k 1
 [ -f "$out/many-structured-light/report.md" ] || ev --data "$root/many-test" --out "$out/many-structured-light" \
   --methods $clean --sensor structured-light --physics.top-k 1
+[ -f "$out/many-underwater/report.md" ] || ev --data "$root/many-test" --out "$out/many-underwater" \
+  --methods $clean --sensor underwater-stereo --physics.top-k 1
 [ -f "$out/large-structured-light/report.md" ] || ev --data "$root/large-test" --scenes 400 \
   --out "$out/large-structured-light" --methods $clean --sensor structured-light --physics.no-enabled
 [ -f "$out/large-physics/report.md" ] || ev --data "$root/large-test" --scenes 400 --out "$out/large-physics" \
