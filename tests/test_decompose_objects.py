@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tsgrasp.sim.parts import load_parts, parts_path
+from tsgrasp.sim.parts import PARTS_SUFFIX, load_parts, parts_path
 
 
 @pytest.fixture(scope="module")
@@ -33,8 +33,9 @@ def test_workers_cache_the_parts_one_process_makes_and_skip_what_is_cached(decom
     for d in (one, two):
         d.mkdir()
         for f in files:
-            for sibling in f.parent.glob(f.stem + ".*"):  # the object file and its mesh
-                shutil.copy(sibling, d / sibling.name)
+            for sibling in f.parent.glob(f.stem + ".*"):  # the object file and its mesh, not cached parts
+                if not sibling.name.endswith(PARTS_SUFFIX):  # (another test may have made them)
+                    shutil.copy(sibling, d / sibling.name)
     made_one = decompose_objects.decompose_all(sorted(one.glob("*.h5")), workers=1)
     made_two = decompose_objects.decompose_all(sorted(two.glob("*.h5")), workers=2)
     assert made_one == made_two > 0
