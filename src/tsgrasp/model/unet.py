@@ -204,7 +204,9 @@ class SparseUNet(nn.Module):
                 break
             km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel, self.cfg.time_taps)
             map2, mid = km.restricted(need)
-            map1, block_in = km.restricted(mid)
+            # mid holds need (the centre offset); when it holds nothing else (a kernel without time taps on
+            # whole frames) conv1's map is conv2's, and so is its scatter plan
+            map1, block_in = (map2, mid) if len(mid) == len(need) else km.restricted(mid)
             up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)
             plan.append(Stage(need, map2, map1, block_in, up_map, coarse_in))
             need = coarse_in
