@@ -131,3 +131,16 @@ def test_a_weights_dir_that_is_missing_or_holds_no_models_says_so(tmp_path):
     copy_shipped(tmp_path)
     with pytest.raises(ValueError, match=r"holds no model 'tsgrasp-4'.*available: \['tsgrasp-1'\]"):
         tsgrasp.load_pretrained("tsgrasp-4", weights_dir=tmp_path)
+
+
+def test_shipped_tsgrasp_4_runs_without_time_taps_and_the_noisy_one_with_them():
+    """reports/time-taps/dropped: the clean model's taps were dropped (validation AP unchanged), the noisy-trained
+    model's kept (it loses 15 % of its underwater AP without them); a re-export must keep both choices."""
+    from tsgrasp.sparse import Conv, kernel_offsets
+
+    clean, noisy = tsgrasp.load_pretrained("tsgrasp-4"), tsgrasp.load_pretrained("tsgrasp-4-noisy")
+    assert clean.cfg.unet.time_taps is False and noisy.cfg.unet.time_taps is True
+    stem = clean.backbone.stem.conv
+    assert isinstance(stem, Conv) and not stem.time_taps
+    assert (stem.weight.detach()[kernel_offsets(stem.kernel_size, 4)[:, 3] != 0] == 0).all()
+    assert clean.pretrained_record["derived"]["change"] == "without_time_taps"
