@@ -1,8 +1,6 @@
 """scripts/decompose_objects.py: parallel decomposition caches the same parts as one process, and resumes."""
 
-import importlib.util
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,12 +9,8 @@ from tsgrasp.sim.parts import PARTS_SUFFIX, load_parts, parts_path
 
 
 @pytest.fixture(scope="module")
-def decompose_objects():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "decompose_objects.py"
-    spec = importlib.util.spec_from_file_location("decompose_objects", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def decompose_objects(load_script):
+    return load_script("decompose_objects")
 
 
 def test_workers_cache_the_parts_one_process_makes_and_skip_what_is_cached(decompose_objects, tiny_dataset,

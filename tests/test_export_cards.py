@@ -1,8 +1,6 @@
 """scripts/export_shipped.py keeps a card's hand-written sections when the same weights are re-exported."""
 
 import dataclasses
-import importlib.util
-from pathlib import Path
 
 import pytest
 
@@ -10,12 +8,8 @@ from tsgrasp.model.pretrained import WEIGHTS_DIR
 
 
 @pytest.fixture(scope="module")
-def export_shipped():
-    path = Path(__file__).resolve().parents[1] / "scripts" / "export_shipped.py"
-    spec = importlib.util.spec_from_file_location("export_shipped", path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+def export_shipped(load_script):
+    return load_script("export_shipped")
 
 
 def test_carried_sections_are_the_hand_written_tail(export_shipped):
