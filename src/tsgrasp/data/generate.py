@@ -129,8 +129,11 @@ class Progress:
     timings: dict[str, float] = field(default_factory=dict)
 
 
+RUN_ONLY = ("out", "workers", "preview", "backend", "ray_address")
+"""Config fields that say where and how a data set was computed, not what it holds (its content hash,
+``eval.evaluate.hash_dataset``, leaves them out: the shards are the same bytes with 1 or 2 workers)."""
 # fields that may change between runs on one data set: where it lives, how it is computed, how far it goes
-RESUME_FREE = ("out", "workers", "preview", "scenes", "backend", "ray_address")
+RESUME_FREE = (*RUN_ONLY, "scenes")
 
 
 def comparable(config: dict) -> dict[str, object]:

@@ -281,16 +281,38 @@ def data_format(root: Path) -> int:
 
 
 def hash_dataset(root: Path) -> str:
-    """SHA-256 over the data set's meta.json and shards (names and bytes), in sorted order."""
+    """SHA-256 of a data set's content: its meta.json without the config fields that only say where and how it
+    was made (``data.generate.RUN_ONLY``: output path, worker count, ...), as canonical JSON, then the shards
+    (names and bytes) in sorted order. The same data made elsewhere or with another worker count hash the same.
+    Until 2026-12-22 meta.json's bytes were hashed whole (reports before then state that definition)."""
     h = hashlib.sha256()
     root = Path(root)
-    for path in [root / "meta.json", *sorted((root / "shards").glob("shard-*.h5"))]:
-        if path.exists():
-            h.update(path.name.encode())
-            with path.open("rb") as f:
-                for block in iter(lambda: f.read(1 << 20), b""):
-                    h.update(block)
+    meta = root / "meta.json"
+    if meta.exists():
+        h.update(meta.name.encode())
+        h.update(meta_content(meta))
+    for path in sorted((root / "shards").glob("shard-*.h5")):
+        h.update(path.name.encode())
+        with path.open("rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                h.update(block)
     return h.hexdigest()
+
+
+def meta_content(path: Path) -> bytes:
+    """``meta.json`` as canonical JSON without ``config`` fields in ``RUN_ONLY`` (its bytes if it is not a
+    JSON object with a ``config`` object)."""
+    from ..data.generate import RUN_ONLY
+
+    raw = path.read_bytes()
+    try:
+        meta = json.loads(raw)
+    except ValueError:
+        return raw
+    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
+        return raw
+    meta["config"] = {k: v for k, v in meta["config"].items() if k not in RUN_ONLY}
+    return json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
 
 
 def scene_of(ds: GraspDataset, i: int) -> dict:

@@ -219,7 +219,8 @@ def write_report(results: dict, out: Path) -> Path:
             "",
             f"`{prov['command']}`",
             "",
-            f"Test data `{prov['data']}` (SHA-256 of meta.json + shards `{prov['data_sha256']}`), seed {prov['seed']}, "
+            f"Test data `{prov['data']}` (content SHA-256 of meta.json and shards, `eval.evaluate.hash_dataset`: "
+            f"`{prov['data_sha256']}`), seed {prov['seed']}, "
             f"{prov['scenes']} scenes. Without `--data`, `tsgrasp evaluate` generates the test set from the seed.",
         ]
         if prov.get("generate_command"):
