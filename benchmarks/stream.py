@@ -432,8 +432,7 @@ def train_section(rec, scene, reps: int, bf16: bool) -> None:
     if not bf16:
         print(f"bf16 skipped: {NO_BF16}\n")
     print("| preset | batch | fp32 s | bf16 s | fp32 / bf16 |\n|---|---|---|---|---|")
-    for preset in MODELS.values():
-        p, batch = train_batch(rec, scene, preset)
+    for preset, p, batch in train_cases(rec, scene):
         med = {}
         for dtype in (torch.float32, torch.bfloat16) if bf16 else (torch.float32,):
             torch.manual_seed(0)
@@ -451,6 +450,20 @@ def train_section(rec, scene, reps: int, bf16: bool) -> None:
             med[dtype] = float(np.median(times[1:]))
         f, b = med[torch.float32], med.get(torch.bfloat16)
         print(f"| {preset} | {p.batch_size} | {f:.3f} | " + ("– | – |" if b is None else f"{b:.3f} | {f / b:.2f} |"))
+
+
+def train_cases(rec, scene):
+    """``(label, preset, batch)`` for every benchmarked preset, plus the 4-D preset without time taps
+    (``tsgrasp train --no-time-taps``, how the shipped ``tsgrasp-4`` runs)."""
+    import dataclasses
+
+    for name in MODELS.values():
+        p, batch = train_batch(rec, scene, name)
+        yield name, p, batch
+        unet = getattr(p.model, "unet", None)
+        if unet is not None and unet.D == 4 and unet.time_taps:
+            model = dataclasses.replace(p.model, unet=dataclasses.replace(unet, time_taps=False))
+            yield f"{name} --no-time-taps", dataclasses.replace(p, model=model), batch
 
 
 def decoder_section(rec, points: int) -> None:
