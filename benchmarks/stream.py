@@ -13,7 +13,8 @@ filling) are warm-up. Sections:
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
    The idle one-thread median gives each model's floor for busy / idle when it falls back to one thread.
-3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16.
+3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16, and the
+   4-D preset without time taps (``--no-time-taps``).
 4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open, on by default): what it
    adds per push and how many grasps it leaves, at the default threshold 0.5 and at 0 (the most grasps
    checked), and the selection stage without it, with it unscreened and screened (the default).
