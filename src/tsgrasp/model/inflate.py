@@ -124,5 +124,5 @@ def without_time_taps(net4: TSGraspNet) -> TSGraspNet:
     with torch.no_grad():
         for m in out.modules():
             if isinstance(m, sp.Conv) and not m.time_taps:
-                m.weight[sp.kernel_offsets(m.kernel_size, 4)[:, 3] != 0] = 0
+                m.weight[sp.time_tap_mask(m.kernel_size)] = 0
     return out

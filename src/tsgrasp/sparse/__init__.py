@@ -6,7 +6,7 @@ Coordinates are int64 rows ``[batch, x, y, z, t]`` in units of the tensor's own 
 """
 
 from .conv import apply_kernel_map, conv, conv_transpose, sparse_conv
-from .kmap import KernelMap, build_strided_map, build_submanifold_map, downsample, kernel_offsets
+from .kmap import KernelMap, build_strided_map, build_submanifold_map, downsample, kernel_offsets, time_tap_mask
 from .nn import BatchNorm, Conv, ConvTranspose, Dropout, ReLU, cat, global_pool
 from .tensor import SparseTensor, check_unique
 from .voxelize import slice, voxelize
@@ -29,6 +29,7 @@ __all__ = [
     "downsample",
     "global_pool",
     "kernel_offsets",
+    "time_tap_mask",
     "slice",
     "sparse_conv",
     "voxelize",

@@ -40,6 +40,11 @@ def kernel_offsets(kernel_size: int, D: int, device: torch.device | str = "cpu")
     return torch.tensor(list(itertools.product(axis, repeat=D)), dtype=torch.long, device=device).reshape(-1, D)
 
 
+def time_tap_mask(kernel_size: int) -> Tensor:
+    """``(kernel_size**4,)`` bool: the offsets of a 4-D kernel that read another frame (``d_t != 0``)."""
+    return kernel_offsets(kernel_size, 4)[:, 3] != 0
+
+
 class KernelMap:
     """Pairs ``(in_idx, out_idx)`` per kernel offset, concatenated; offset ``k`` owns ``bounds[k]:bounds[k+1]``.
 

@@ -17,7 +17,7 @@ import torch
 from torch import Tensor, nn
 
 from .conv import conv, conv_transpose
-from .kmap import kernel_offsets
+from .kmap import time_tap_mask
 from .tensor import SparseTensor
 
 log = logging.getLogger(__name__)
@@ -82,7 +82,7 @@ class Conv(_ConvBase):
         super().reset_parameters()
         if not getattr(self, "time_taps", True):  # the base class initialises before time_taps is set
             with torch.no_grad():
-                self.weight[kernel_offsets(self.kernel_size, 4)[:, 3] != 0] = 0
+                self.weight[time_tap_mask(self.kernel_size)] = 0
 
     def extra_repr(self) -> str:
         return super().extra_repr() + ("" if self.time_taps else ", time_taps=False")

@@ -288,8 +288,8 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
         net = from_single_frame(net, frames, preset.model.fusion_level)
     elif getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
         net = inflate(net, frames, time_taps=preset.model.unet.time_taps)
-    unet = getattr(net.cfg, "unet", None)
-    if unet is not None and unet.D == 4 and unet.time_taps != preset.model.unet.time_taps:
+    unet, wanted = getattr(net.cfg, "unet", None), getattr(getattr(preset.model, "unet", None), "time_taps", None)
+    if unet is not None and unet.D == 4 and wanted is not None and unet.time_taps != wanted:
         if unet.time_taps:
             log.warning("init_from %s: dropping its time taps for preset %s (its outputs change)", name, preset.name)
             net = without_time_taps(net)

@@ -22,7 +22,7 @@ import torch
 from torch import Tensor, nn
 
 from .. import sparse as sp
-from ..sparse.kmap import kernel_offsets
+from ..sparse.kmap import time_tap_mask
 
 
 def warmup_factor(step: int, warmup_steps: int) -> float:
@@ -57,8 +57,7 @@ def time_taps(net: nn.Module) -> list[tuple[nn.Parameter, Tensor]]:
     for m in net.modules():
         if (isinstance(m, sp.Conv) and m.D == 4 and m.stride == 1 and m.kernel_size % 2 == 1 and m.kernel_size > 1
                 and m.time_taps):  # a kernel without time taps never reads them
-            t = kernel_offsets(m.kernel_size, 4)[:, 3]
-            taps.append((m.weight, (t != 0).nonzero()[:, 0].to(m.weight.device)))
+            taps.append((m.weight, time_tap_mask(m.kernel_size).nonzero()[:, 0].to(m.weight.device)))
     return taps
 
 
