@@ -139,15 +139,17 @@ def im2col_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     155k-voxel window: 48 ms with plan and per-offset products, 10 ms here). The matrix is stored
     ``(K, n_out)`` so each offset scatters into one contiguous row (twice as fast as columns of
     ``(n_out, K)``)."""
-    K, b, values = kmap.volume, kmap.bounds, feats[:, 0]
-    cols = feats.new_zeros((K, kmap.n_out))
-    if kmap.identity is not None:
-        cols[kmap.identity] = values
-    for k in range(K):
-        if b[k] < b[k + 1]:
+    b, values = kmap.bounds, feats[:, 0]
+    # only offsets that read something get a row: a 4-D kernel without time taps uses 125 of its 625
+    used = [k for k in range(kmap.volume) if b[k] < b[k + 1] or k == kmap.identity]
+    cols = feats.new_zeros((len(used), kmap.n_out))
+    for row, k in enumerate(used):
+        if k == kmap.identity:
+            cols[row] = values
+        else:
             rows = slice(b[k], b[k + 1])
-            cols[k].index_copy_(0, kmap.out_idx[rows].long(), values.index_select(0, kmap.in_idx[rows]))
-    return cols.t() @ weight[:, 0, :]
+            cols[row].index_copy_(0, kmap.out_idx[rows].long(), values.index_select(0, kmap.in_idx[rows]))
+    return cols.t() @ weight[used, 0, :]
 
 
 def weight_grad(feats: Tensor, grad_out: Tensor, kmap: KernelMap, shape: torch.Size) -> Tensor:
