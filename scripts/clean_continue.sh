@@ -15,9 +15,14 @@
 # A rerun resumes each run (and gives it MINUTES more); TRAIN=0 skips training and only exports and evaluates.
 # UNDERWATER=0 skips the two underwater-stereo evaluations. SHIPPED lists the shipped models copied beside the
 # continued ones and evaluated with them (default: the three of issue 13).
+# VAL_DATA (a data set whose scenes are all validation, e.g. val51 of scripts/drop_time_taps.sh) first evaluates every
+# model on it, into OUT/val, before any test set; TEST=0 stops there (the choice is written down before a test is read).
+# clean8 refreshed the coarse-fusion model from the current tsgrasp-1, with its 1-frame control:
+# VAL_DATA=data/val51 TEST=0 UNDERWATER=0 SHIPPED="tsgrasp-1 tsgrasp-4-coarse" bash scripts/clean_continue.sh data 55
+# clean8 "tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-coarse-cpu:tsgrasp-1:tsgrasp-4-coarse", then the same with TRAIN=0 TEST=1.
 # LARGE_PHYSICS=1 adds the physics judge (top-1) to the deciding set's clean evaluation (clean6 did; cache the
 # objects' convex parts first with scripts/decompose_objects.py, 18 min of CoACD for its 286 objects).
-#   [TRAIN=0] [LARGE_PHYSICS=1] [UNDERWATER=0] [SHIPPED="..."] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
+#   [TRAIN=0] [VAL_DATA=DIR] [TEST=0] [LARGE_PHYSICS=1] [UNDERWATER=0] [SHIPPED="..."] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
 minutes=${2:-85}
@@ -64,6 +69,11 @@ many=(--data "$root/many-test" --scenes 100 --consistency.no-enabled --physics.t
 judge=(--physics.no-enabled)
 [ "${LARGE_PHYSICS:-0}" = 1 ] && judge=(--physics.top-k 1)
 large=(--data "$root/large-test" --scenes 400 --consistency.no-enabled --weights-dir "$weights" --methods "$methods")
+if [ -n "${VAL_DATA:-}" ]; then
+    tsgrasp evaluate --data "$VAL_DATA" --split val --scenes 100 --consistency.no-enabled --physics.no-enabled \
+        --weights-dir "$weights" --methods "$methods" --out "$out/val"
+fi
+[ "${TEST:-1}" = 0 ] && exit 0
 tsgrasp evaluate "${many[@]}" --out "$out/many/clean"
 tsgrasp evaluate "${large[@]}" "${judge[@]}" --out "$out/large/clean"
 [ "${UNDERWATER:-1}" = 0 ] && exit 0

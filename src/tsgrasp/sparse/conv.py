@@ -137,10 +137,10 @@ def im2col_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     dense neighbour matrix and multiply once by ``weight (K, 1, C_out)``. A per-offset matmul with an inner
     dimension of 1 is all overhead, and the map's scatter plan is not needed (the TSGrasp-4 stem on a
     155k-voxel window: 48 ms with plan and per-offset products, 10 ms here). The matrix is stored
-    ``(K, n_out)`` so each offset scatters into one contiguous row (twice as fast as columns of
-    ``(n_out, K)``)."""
+    ``(K', n_out)`` so each offset scatters into one contiguous row (twice as fast as columns of
+    ``(n_out, K')``); K' counts only the offsets that read something."""
     b, values = kmap.bounds, feats[:, 0]
-    # only offsets that read something get a row: a 4-D kernel without time taps uses 125 of its 625
+    # a 4-D kernel without time taps reads 27 of its 81 offsets (kernel 3): rows of zeros would triple the product
     used = [k for k in range(kmap.volume) if b[k] < b[k + 1] or k == kmap.identity]
     cols = feats.new_zeros((len(used), kmap.n_out))
     for row, k in enumerate(used):
