@@ -62,17 +62,26 @@ def stage_rows(lineage: list[dict], preset: str, run_cfg: dict, extra: dict) -> 
     return rows, total
 
 
+def report_labels(reports: list[Path]) -> dict[Path, str]:
+    """Each report's shortest trailing path that no other report shares (``many/clean`` beside ``large/clean``)."""
+    for depth in range(1, max((len(r.parts) for r in reports), default=1) + 1):
+        labels = {r: "/".join(r.parts[-depth:]) for r in reports}
+        if len(set(labels.values())) == len(reports):
+            return labels
+    return {r: str(r) for r in reports}
+
+
 def test_rows(reports: list[Path], method: str) -> list[str]:
     """The card's test rows for ``method`` from each evaluate report that scored it (labelled by report
     when there are several, e.g. clean and noisy test depth)."""
-    rows = []
+    rows, labels = [], report_labels(reports)
     for report in reports:
         if not (report / "metrics.json").exists():
             continue
         m = json.loads((report / "metrics.json").read_text())["methods"].get(method)
         if m is None:
             continue
-        at = f" ({report.name})" if len(reports) > 1 else ""
+        at = f" ({labels[report]})" if len(reports) > 1 else ""
         ph = m.get("physics", {})
         w = m.get("width", {})
         rows += [f"| test AP (`tsgrasp evaluate`, {report}) | {m['ap']:.3f} |", f"| test ECE{at} | {m['ece']:.4f} |"]

@@ -18,6 +18,15 @@ def test_carried_sections_are_the_hand_written_tail(export_shipped):
     assert export_shipped.carried_sections("# m\n\nno sections\n") == ""
 
 
+def test_report_labels_are_the_shortest_distinct_trailing_paths(export_shipped):
+    from pathlib import Path
+
+    many, large, noisy = Path("r/c8/many/clean"), Path("r/c8/large/clean"), Path("r/c8/large/underwater")
+    assert export_shipped.report_labels([many, large]) == {many: "many/clean", large: "large/clean"}
+    assert export_shipped.report_labels([large, noisy]) == {large: "clean", noisy: "underwater"}
+    assert export_shipped.report_labels([many]) == {many: "clean"}
+
+
 def test_the_shipped_cards_generated_part_has_no_second_level_heading(export_shipped):
     """What the carry-over relies on: ``card()`` writes no ``## `` line, so every one in a shipped card was
     added by hand (evaluations after the export) and survives a same-weights re-export."""
