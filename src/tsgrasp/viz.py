@@ -113,6 +113,14 @@ def plot_example(example: dict, path: Path, max_grasps: int = 60, title: str = "
     return save_figure(fig, path)
 
 
+def around_grasps(points: np.ndarray, centres: np.ndarray, margin: float = 0.2) -> np.ndarray:
+    """``(N,)`` bool: the points ``(N, 3)`` inside the horizontal box spanned by the grasp ``centres (K, 3)``
+    widened by ``margin`` metres, so the figure shows the scene around every drawn grasp and not the far floor
+    (a box around the grasps' median left grasps on a distant object floating without their points)."""
+    lo, hi = centres[:, :2].min(0) - margin, centres[:, :2].max(0) + margin
+    return ((points[:, :2] >= lo) & (points[:, :2] <= hi)).all(1)
+
+
 def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.ndarray, poses_cam: np.ndarray,
                     widths: np.ndarray, path: Path, T_world_cam: np.ndarray | None = None, title: str = "",
                     max_grasps: int = 40) -> Path:
@@ -124,8 +132,7 @@ def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.n
     poses = T @ np.asarray(poses_cam, dtype=float)
     k = min(max_grasps, len(poses))
     if k:
-        centre = np.median(poses[:k, :3, 3], axis=0)
-        near = np.linalg.norm(pts[:, :2] - centre[:2], axis=1) < 0.4
+        near = around_grasps(pts, poses[:k, :3, 3])
         pts, conf = pts[near], np.asarray(conf)[near]
     colors = plt.cm.autumn(np.linspace(0, 0.8, max(k, 1)))[:k]
     plot_cloud_with_grasps(ax, pts, conf, poses[:k], widths[:k], colors, title or f"top {k} grasps")
