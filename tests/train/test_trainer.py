@@ -301,6 +301,16 @@ def test_the_time_taps_override_reaches_a_4d_preset_only():
             resolve_preset(TrainConfig(preset=preset, time_taps=False))
 
 
+def test_the_documented_no_time_taps_flag_parses():
+    """README and the field's help name ``--no-time-taps``; a ``bool | None`` field had given tyro only
+    ``--time-taps {None,True,False}``, so the documented command failed."""
+    import tyro
+
+    cfg = tyro.cli(TrainConfig, args=["--preset", "tsgrasp-4-cpu", "--no-time-taps"])
+    assert cfg.time_taps is False
+    assert tyro.cli(TrainConfig, args=["--preset", "tsgrasp-4-cpu"]).time_taps is True
+
+
 def test_resume_refuses_a_changed_loss(tmp_path, data_dir, tiny):
     cfg = TrainConfig(data=data_dir, preset=tiny, out=tmp_path / "run", max_steps=1, val_examples=0)
     train(cfg)

@@ -66,10 +66,12 @@ class TrainConfig:
     """Multiply the update of a 4-D net's time taps (the submanifold kernel offsets reading another frame) by
     this factor (``train.updates``): an inflated net starts with those taps at zero, and at a fine-tune's rate
     they barely move. 1: every weight at ``lr`` (10 and 30 did not help the shipped recipe: reports/time-taps)."""
-    time_taps: bool | None = None
-    """Override a 4-D preset's ``UNetConfig.time_taps``: ``--no-time-taps`` trains kernels that read only their own
-    frame at the finest levels (about half a streamed frame's cost; on clean depth the shipped TSGrasp-4 lost no
-    validation AP without them, under the underwater-stereo model its noisy twin lost 15 %: reports/time-taps)."""
+    # a plain bool, not bool | None: tyro gives a bool default True the --no-time-taps flag the docs name
+    time_taps: bool = True
+    """False (``--no-time-taps``, 4-D presets only): train kernels that read only their own frame at the finest
+    levels (``UNetConfig.time_taps``; about half a streamed frame's cost; on clean depth the shipped TSGrasp-4 lost
+    no validation AP without them, under the underwater-stereo model its noisy twin lost 15 %: reports/time-taps).
+    True keeps the preset's kernels."""
     warmup_steps: int = 0
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
@@ -149,11 +151,11 @@ def resolve_preset(cfg: TrainConfig) -> Preset:
     loss = {k: getattr(cfg, k) for k in ("bce_top_fraction", "adds_weight") if getattr(cfg, k) is not None}
     if loss:
         changes["loss"] = dataclasses.replace(p.loss, **loss)  # LossConfig validates the values
-    if cfg.time_taps is not None:
+    if not cfg.time_taps:
         unet = getattr(p.model, "unet", None)
         if unet is None or unet.D != 4 or getattr(p.model, "coarse", False):
             raise ValueError(f"time_taps: only a 4-D TSGrasp preset has time taps, got preset {cfg.preset}")
-        changes["model"] = dataclasses.replace(p.model, unet=dataclasses.replace(unet, time_taps=cfg.time_taps))
+        changes["model"] = dataclasses.replace(p.model, unet=dataclasses.replace(unet, time_taps=False))
     return dataclasses.replace(p, **changes)
 
 
