@@ -456,15 +456,14 @@ def train_section(rec, scene, reps: int, bf16: bool) -> None:
 def train_cases(rec, scene):
     """``(label, preset, batch)`` for every benchmarked preset, plus the 4-D preset without time taps
     (``tsgrasp train --no-time-taps``, how the shipped ``tsgrasp-4`` runs)."""
-    import dataclasses
+    from tsgrasp.train.trainer import TrainConfig, resolve_preset
 
     for name in MODELS.values():
         p, batch = train_batch(rec, scene, name)
         yield name, p, batch
         unet = getattr(p.model, "unet", None)
-        if unet is not None and unet.D == 4 and unet.time_taps:
-            model = dataclasses.replace(p.model, unet=dataclasses.replace(unet, time_taps=False))
-            yield f"{name} --no-time-taps", dataclasses.replace(p, model=model), batch
+        if unet is not None and unet.D == 4 and unet.time_taps:  # the presets `--no-time-taps` accepts
+            yield f"{name} --no-time-taps", resolve_preset(TrainConfig(preset=name, time_taps=False)), batch
 
 
 def decoder_section(rec, points: int) -> None:
