@@ -20,9 +20,15 @@
 # clean8 refreshed the coarse-fusion model from the current tsgrasp-1, with its 1-frame control:
 # VAL_DATA=data/val51 TEST=0 UNDERWATER=0 SHIPPED="tsgrasp-1 tsgrasp-4-coarse" bash scripts/clean_continue.sh data 55
 # clean8 "tsgrasp-1-cpu:tsgrasp-1 tsgrasp-4-coarse-cpu:tsgrasp-1:tsgrasp-4-coarse", then the same with TRAIN=0 TEST=1.
+# ALSO lists further weights (path stems, e.g. runs/clean8-weights/clean8-tsgrasp-1) copied beside them and evaluated
+# too: clean9 gave tsgrasp-4 and contact-graspnet the 55 minutes clean8's tsgrasp-1 control had, and compares all
+# three at that equal budget:
+# TRAIN=0 VAL_DATA=data/val51 TEST=0 ALSO=runs/clean8-weights/clean8-tsgrasp-1 SHIPPED="tsgrasp-1 tsgrasp-4
+# contact-graspnet tsgrasp-4-coarse" bash scripts/clean_continue.sh data 55 clean9 "tsgrasp-4-cpu:tsgrasp-4
+# cgn-cpu:contact-graspnet" (trained beforehand by hand: tsgrasp-4 needs --no-time-taps).
 # LARGE_PHYSICS=1 adds the physics judge (top-1) to the deciding set's clean evaluation (clean6 did; cache the
 # objects' convex parts first with scripts/decompose_objects.py, 18 min of CoACD for its 286 objects).
-#   [TRAIN=0] [VAL_DATA=DIR] [TEST=0] [LARGE_PHYSICS=1] [UNDERWATER=0] [SHIPPED="..."] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
+#   [TRAIN=0] [ALSO="..."] [VAL_DATA=DIR] [TEST=0] [LARGE_PHYSICS=1] [UNDERWATER=0] [SHIPPED="..."] bash scripts/clean_continue.sh [DATA_ROOT] [MINUTES] [TAG] [ARMS]
 set -euo pipefail
 root=${1:-data/big-library}
 minutes=${2:-85}
@@ -60,6 +66,10 @@ methods=""
 for m in $shipped; do
     for ext in json safetensors md; do cp "$init/$m.$ext" "$weights/shipped-$m.$ext"; done
     methods+=,shipped-$m
+done
+for stem in ${ALSO:-}; do
+    for ext in json safetensors md; do cp "$stem.$ext" "$weights/"; done
+    methods+=,$(basename "$stem")
 done
 export OMP_NUM_THREADS=2
 methods=${methods#,}$continued
