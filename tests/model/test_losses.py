@@ -88,3 +88,29 @@ def test_heads_read_widths_with_their_configured_decoding():
     assert torch.equal(out["centre"]["width"], width_bin_values("centre")[k])
     with pytest.raises(ValueError, match="width_decode"):
         HeadConfig(width_decode="mean")
+
+
+def test_quantile_decoding_opens_to_the_bin_reaching_the_quantile():
+    from tsgrasp.model.heads import GraspHeads, HeadConfig, quantile_bin
+
+    # a row whose bins hold 0.5, 0.3, 0.2: the most likely bin is 0, the cumulative 0.8 is reached at bin 1
+    logits = torch.log(torch.tensor([[0.5, 0.3, 0.2] + [1e-9] * 7]))
+    assert quantile_bin(logits, 0.5).item() == 0
+    assert quantile_bin(logits, 0.8).item() == 1
+    assert quantile_bin(logits, 0.9).item() == 2
+    torch.manual_seed(0)
+    feats = torch.randn(200, 8)
+    upper = GraspHeads(HeadConfig(in_dim=8, hidden=8)).eval()
+    wide = GraspHeads(HeadConfig(in_dim=8, hidden=8, width_decode="quantile", width_quantile=0.95)).eval()
+    wide.load_state_dict(upper.state_dict())
+    a, b = upper(feats), wide(feats)
+    # brute force: the smallest k whose cumulative probability reaches q, read as k's upper edge
+    p = torch.softmax(b["width_logits"].double(), -1).cumsum(-1)
+    k = torch.tensor([int(next((j for j in range(10) if p[i, j] >= 0.95), 9)) for i in range(len(p))])
+    assert torch.equal(b["width"], width_bin_values("upper")[k])
+    assert torch.equal(a["width_logits"], b["width_logits"])
+    # above q = 0.9 the quantile bin is never before the most likely one: the mass before the mode would be
+    # >= q, so one of those <= 9 bins would hold >= q / 9 > 1 - q >= the mode's own probability
+    assert (b["width"] >= a["width"]).all()
+    with pytest.raises(ValueError, match="width_quantile"):
+        HeadConfig(width_decode="quantile", width_quantile=1.0)

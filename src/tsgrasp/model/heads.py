@@ -28,10 +28,14 @@ class HeadConfig:
     """Hidden width of every head."""
     width_mode: Literal["binned", "regression"] = "binned"
     """Width as 10 CGN bins (the paper's wording) or one regressed value with MSE (the original code)."""
-    width_decode: Literal["upper", "centre"] = "upper"
-    """Binned width read as the predicted bin's upper edge (the narrowest opening that clears every object
-    width in the bin) or its centre (Contact-GraspNet's; it opens ~4 mm too narrow for objects at the top
-    of the first bin, which most thin-object grasps are)."""
+    width_decode: Literal["upper", "centre", "quantile"] = "upper"
+    """Binned width read as the most likely bin's upper edge (the narrowest opening that clears every object
+    width in the bin), its centre (Contact-GraspNet's; it opens ~4 mm too narrow for objects at the top of
+    the first bin, which most thin-object grasps are), or ``quantile``: the upper edge of the first bin
+    where the predicted distribution's cumulative probability reaches ``width_quantile``, an opening that
+    clears the object with that probability when the most likely bin is one too narrow."""
+    width_quantile: float = 0.9
+    """The cumulative probability of ``width_decode="quantile"``; unused otherwise."""
     conf_dropout: float = 0.5
     """Dropout before the confidence output."""
     dir_dropout: float = 0.3
@@ -40,8 +44,10 @@ class HeadConfig:
     def __post_init__(self) -> None:
         if self.width_mode not in ("binned", "regression"):
             raise ValueError(f"width_mode must be 'binned' or 'regression', got {self.width_mode!r}")
-        if self.width_decode not in ("upper", "centre"):
-            raise ValueError(f"width_decode must be 'upper' or 'centre', got {self.width_decode!r}")
+        if self.width_decode not in ("upper", "centre", "quantile"):
+            raise ValueError(f"width_decode must be 'upper', 'centre' or 'quantile', got {self.width_decode!r}")
+        if not 0 < self.width_quantile < 1:
+            raise ValueError(f"width_quantile must be in (0, 1), got {self.width_quantile}")
         for name in ("conf_dropout", "dir_dropout"):
             if not 0 <= getattr(self, name) < 1:
                 raise ValueError(f"{name} must be in [0, 1), got {getattr(self, name)}")
@@ -83,10 +89,10 @@ def head(c_in: int, hidden: int, c_out: int, dropout: float) -> Head:
 
 
 def width_bin_values(decode: str = "centre") -> Tensor:
-    """Width decoded from each bin: its upper edge (the last bin: the gripper's full opening) or its centre
-    (the last bin mapped to 0.075 m, CGN's clipped maximum)."""
+    """Width decoded from each bin: its upper edge (``upper`` and ``quantile``; the last bin: the gripper's
+    full opening) or its centre (the last bin mapped to 0.075 m, CGN's clipped maximum)."""
     edges = torch.tensor(WIDTH_BIN_EDGES)
-    if decode == "upper":
+    if decode in ("upper", "quantile"):
         upper = edges[1:].clone()
         upper[-1] = PANDA_MAX_WIDTH
         return upper
@@ -99,6 +105,13 @@ def width_to_bin(width: Tensor) -> Tensor:
     """Bin index of each width (widths ≥ 0.08 go to the last bin)."""
     edges = torch.tensor(WIDTH_BIN_EDGES[1:-1], device=width.device, dtype=width.dtype)
     return torch.bucketize(width, edges, right=True)
+
+
+def quantile_bin(logits: Tensor, q: float) -> Tensor:
+    """``(M,)`` the first bin of each row of ``logits (M, bins)`` where the softmax's cumulative sum reaches
+    ``q`` (the last bin if rounding keeps it below)."""
+    cdf = torch.softmax(logits, dim=-1).cumsum(-1)
+    return (cdf < q).sum(-1).clamp_max(logits.shape[-1] - 1)
 
 
 def full_precision(x: Tensor) -> Tensor:
@@ -140,7 +153,8 @@ class GraspHeads(nn.Module):
         w = full_precision(self.width(feats))
         if self.cfg.width_mode == "binned":
             out["width_logits"] = w
-            out["width"] = self.bin_values[w.argmax(-1)]
+            k = quantile_bin(w, self.cfg.width_quantile) if self.cfg.width_decode == "quantile" else w.argmax(-1)
+            out["width"] = self.bin_values[k]
         else:
             out["width"] = torch.relu(w[:, 0])
         return out
