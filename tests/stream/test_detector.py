@@ -92,8 +92,9 @@ def test_the_detector_reports_the_table_it_checked_against():
 
 
 def test_output_poses_are_rigid_and_world_equals_cam():
-    # an untrained net's grasps point anywhere; without the table check enough of them pass the hand check
-    sel = SelectionConfig(threshold=0.0, max_grasps=50, fit_support=False)
+    # an untrained net's grasps point anywhere and its widths (read at a quantile of a near-uniform width
+    # distribution) open wide: without the table and hand checks 50 of them are kept
+    sel = SelectionConfig(threshold=0.0, max_grasps=50, fit_support=False, collision_check=False)
     res = run(GraspDetector(tiny_model(4), DetectorConfig(selection=sel)), *clip())[-1]
     assert len(res) == 50
     check_rigid(res.poses_cam)

@@ -28,14 +28,17 @@ class HeadConfig:
     """Hidden width of every head."""
     width_mode: Literal["binned", "regression"] = "binned"
     """Width as 10 CGN bins (the paper's wording) or one regressed value with MSE (the original code)."""
-    width_decode: Literal["upper", "centre", "quantile"] = "upper"
+    width_decode: Literal["upper", "centre", "quantile"] = "quantile"
     """Binned width read as the most likely bin's upper edge (the narrowest opening that clears every object
     width in the bin), its centre (Contact-GraspNet's; it opens ~4 mm too narrow for objects at the top of
     the first bin, which most thin-object grasps are), or ``quantile``: the upper edge of the first bin
     where the predicted distribution's cumulative probability reaches ``width_quantile``, an opening that
-    clears the object with that probability when the most likely bin is one too narrow."""
-    width_quantile: float = 0.9
-    """The cumulative probability of ``width_decode="quantile"``; unused otherwise."""
+    clears the object with that probability when the most likely bin is one too narrow (the default since
+    2026-12-22, chosen on validation scenes: ``reports/width-quantile``)."""
+    width_quantile: float = 0.8
+    """The cumulative probability of ``width_decode="quantile"``; unused otherwise. 0.8 was the smallest that
+    left <= 10 % of the shipped TSGrasp models' selected positive grasps narrower than the object on validation
+    scenes (23 % with upper edges)."""
     conf_dropout: float = 0.5
     """Dropout before the confidence output."""
     dir_dropout: float = 0.3
