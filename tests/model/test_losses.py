@@ -100,7 +100,7 @@ def test_quantile_decoding_opens_to_the_bin_reaching_the_quantile():
     assert quantile_bin(logits, 0.9).item() == 2
     torch.manual_seed(0)
     feats = torch.randn(200, 8)
-    upper = GraspHeads(HeadConfig(in_dim=8, hidden=8)).eval()
+    upper = GraspHeads(HeadConfig(in_dim=8, hidden=8, width_decode="upper")).eval()
     wide = GraspHeads(HeadConfig(in_dim=8, hidden=8, width_decode="quantile", width_quantile=0.95)).eval()
     wide.load_state_dict(upper.state_dict())
     a, b = upper(feats), wide(feats)
