@@ -5,7 +5,7 @@ import tsgrasp
 from tsgrasp.data.dataset import DatasetConfig, GraspDataset, poses_of
 from tsgrasp.eval.methods import Method
 from tsgrasp.geometry import check_rigid
-from tsgrasp.model.pretrained import available
+from tsgrasp.model.pretrained import available, load_pretrained
 
 SHIPPED = ("tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy", "tsgrasp-1-noisy",
            "contact-graspnet-noisy")
@@ -144,3 +144,21 @@ def test_shipped_tsgrasp_4_runs_without_time_taps_and_the_noisy_one_with_them():
     assert isinstance(stem, Conv) and not stem.time_taps
     assert (stem.weight.detach()[kernel_offsets(stem.kernel_size, 4)[:, 3] != 0] == 0).all()
     assert clean.pretrained_record["derived"]["change"] == "without_time_taps"
+
+
+def test_the_width_read_out_can_be_chosen_at_load():
+    from tsgrasp.model.heads import width_bin_values
+
+    shipped = load_pretrained("tsgrasp-1")
+    assert (shipped.heads.cfg.width_decode, shipped.heads.cfg.width_quantile) == ("quantile", 0.8)
+    mode = load_pretrained("tsgrasp-1", width_decode="upper")
+    wide = load_pretrained("tsgrasp-1", width_quantile=0.95)
+    assert (wide.heads.cfg.width_decode, wide.heads.cfg.width_quantile) == ("quantile", 0.95)
+    feats = torch.randn(300, shipped.heads.cfg.in_dim, generator=torch.Generator().manual_seed(0))
+    with torch.no_grad():
+        out = {k: m.heads(feats) for k, m in (("q8", shipped), ("mode", mode), ("q95", wide))}
+    assert torch.equal(out["mode"]["width"], width_bin_values("upper")[out["mode"]["width_logits"].argmax(-1)])
+    assert (out["q95"]["width"] >= out["q8"]["width"]).all()  # a higher quantile never opens less
+    assert (out["q95"]["width"] > out["mode"]["width"]).any()
+    with pytest.raises(ValueError, match="width_decode"):
+        load_pretrained("tsgrasp-1", width_decode="mean")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Literal
 
@@ -142,6 +143,15 @@ class GraspHeads(nn.Module):
 
     def forward(self, feats: Tensor) -> dict[str, Tensor]:
         return {"logit": self.logit(feats), **self.geometry(feats)}
+
+    def set_width_readout(self, decode: str | None = None, quantile: float | None = None) -> None:
+        """Read binned widths another way (``HeadConfig.width_decode`` / ``width_quantile``; None keeps the
+        current setting), e.g. ``"upper"`` for the mode's upper edge where wide openings would touch clutter.
+        The weights are untouched; validated like the config."""
+        cfg = dataclasses.replace(self.cfg, width_decode=decode or self.cfg.width_decode,
+                                  width_quantile=self.cfg.width_quantile if quantile is None else quantile)
+        self.cfg = cfg
+        self.bin_values = width_bin_values(cfg.width_decode).to(self.bin_values.device)
 
     def logit(self, feats: Tensor) -> Tensor:
         """Confidence logits ``(M,)``, temperature applied."""

@@ -80,10 +80,14 @@ def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
 
 
 def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
-                    weights_dir: Path | None = None) -> nn.Module:
+                    weights_dir: Path | None = None, width_decode: str | None = None,
+                    width_quantile: float | None = None) -> nn.Module:
     """A shipped model in eval mode, one of :func:`available`: ``"tsgrasp-4"``, ``"tsgrasp-1"``,
     ``"contact-graspnet"``, ``"tsgrasp-4-coarse"``, or ``"tsgrasp-4-noisy"`` / ``"tsgrasp-1-noisy"`` /
-    ``"contact-graspnet-noisy"`` (trained on noisy depth, for stereo and underwater cameras)."""
+    ``"contact-graspnet-noisy"`` (trained on noisy depth, for stereo and underwater cameras).
+
+    ``width_decode`` / ``width_quantile`` override the record's width read-out (``HeadConfig``; shipped:
+    ``"quantile"`` at 0.8), e.g. ``width_decode="upper"`` for the most likely bin's upper edge."""
     root = Path(weights_dir) if weights_dir is not None else WEIGHTS_DIR
     meta_path = resolve_inside(root, f"{name}.json", "model name")
     if not root.is_dir():
@@ -115,6 +119,8 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     model.pretrained_name = name
     model.pretrained_record = meta  # its training record and lineage, for a run that starts from it
     model.heads.temperature = read_temperature(meta, meta_path)
+    if width_decode is not None or width_quantile is not None:
+        model.heads.set_width_readout(width_decode, width_quantile)
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     model.training_views = read_views(meta, meta_path)
     return model.to(device).eval()
