@@ -87,6 +87,28 @@ def test_training_can_start_from_an_inflated_shipped_model(monkeypatch):
         initialise_from(build_task(wider, LossConfig()), "tsgrasp-1", Preset("wider", wider))
 
 
+def test_a_record_with_another_width_read_out_still_starts_a_run(monkeypatch):
+    import dataclasses
+
+    import tsgrasp.model.pretrained as pretrained
+    from tsgrasp.model.losses import LossConfig
+    from tsgrasp.train.presets import Preset
+    from tsgrasp.train.tasks import build_task
+    from tsgrasp.train.trainer import initialise_from
+
+    net1 = single_frame_net()
+    old = dataclasses.replace(net1.cfg, heads=dataclasses.replace(net1.cfg.heads, width_decode="upper"))
+    exported = TSGraspNet(old)  # as exported before the preset's read-out changed
+    exported.load_state_dict(net1.state_dict())
+    monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: exported)
+    preset = dataclasses.replace(net1.cfg, heads=dataclasses.replace(net1.cfg.heads, width_decode="quantile"))
+    task = build_task(preset, LossConfig())
+    initialise_from(task, "old-record", Preset("tiny-1", preset))
+    assert task.net.heads.cfg.width_decode == "quantile"
+    for k, v in net1.state_dict().items():
+        torch.testing.assert_close(task.net.state_dict()[k], v)
+
+
 def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp_path):
 
     import tsgrasp.model.pretrained as pretrained

@@ -160,5 +160,6 @@ def test_the_width_read_out_can_be_chosen_at_load():
     assert torch.equal(out["mode"]["width"], width_bin_values("upper")[out["mode"]["width_logits"].argmax(-1)])
     assert (out["q95"]["width"] >= out["q8"]["width"]).all()  # a higher quantile never opens less
     assert (out["q95"]["width"] > out["mode"]["width"]).any()
+    assert mode.cfg.heads == mode.heads.cfg and wide.cfg.heads == wide.heads.cfg  # a record written from it agrees
     with pytest.raises(ValueError, match="width_decode"):
         load_pretrained("tsgrasp-1", width_decode="mean")

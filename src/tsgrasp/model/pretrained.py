@@ -120,10 +120,18 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
     model.pretrained_record = meta  # its training record and lineage, for a run that starts from it
     model.heads.temperature = read_temperature(meta, meta_path)
     if width_decode is not None or width_quantile is not None:
-        model.heads.set_width_readout(width_decode, width_quantile)
+        set_width_readout(model, width_decode, width_quantile)
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     model.training_views = read_views(meta, meta_path)
     return model.to(device).eval()
+
+
+def set_width_readout(model: nn.Module, decode: str | None = None, quantile: float | None = None) -> None:
+    """Change a grasp network's width read-out (``GraspHeads.set_width_readout``) and keep its config in step,
+    so a record written from it, or a comparison with a preset, sees the read-out it actually uses."""
+    model.heads.set_width_readout(decode, quantile)
+    if hasattr(model.cfg, "heads"):
+        model.cfg = dataclasses.replace(model.cfg, heads=model.heads.cfg)
 
 
 def read_temperature(meta: dict, path: Path) -> float:

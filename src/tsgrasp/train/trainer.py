@@ -279,7 +279,7 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
     Returns the run's lineage (the stages before it, for a model card's budget)."""
     from ..model.fusion import from_single_frame
     from ..model.inflate import inflate, with_time_taps, without_time_taps
-    from ..model.pretrained import load_pretrained
+    from ..model.pretrained import load_pretrained, set_width_readout
 
     net = load_pretrained(name, weights_dir=weights_dir)
     record = getattr(net, "pretrained_record", {})
@@ -297,6 +297,11 @@ def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None
             net = without_time_taps(net)
         else:  # the taps start at zero, as an inflated net's do: the same outputs
             net = with_time_taps(net)
+    heads = getattr(preset.model, "heads", None)
+    if heads is not None and hasattr(net.cfg, "heads"):
+        # the width read-out is an inference choice, not a weight: a record exported before the preset's
+        # read-out changed still trains on, and its continuation is exported with the preset's
+        set_width_readout(net, heads.width_decode, heads.width_quantile)
     if net.cfg != preset.model:
         raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
                          f"{preset.model}")
