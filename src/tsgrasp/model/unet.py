@@ -147,6 +147,15 @@ class Stage:
     coarse_rows: Rows  # what the stage reads from the coarser level
 
 
+def restricted_own(km: kmap.KernelMap, offset: int, n: int) -> tuple[kmap.KernelMap, kmap.KernelMap, Tensor]:
+    """conv2's and conv1's maps and the block-input rows of a finest stage whose ``n`` output rows are one
+    frame's own map ``km`` at rows ``offset ..`` (:meth:`SparseUNet.plan_rows`'s ``finest``)."""
+    if km.n_out != n or km.n_in != n:
+        raise ValueError(f"finest: expected the frame's own {n} x {n} map, got {km.n_in} x {km.n_out} rows")
+    # restricted to all of its rows a map is itself: keep it, and the scatter plan the stem's product built
+    return km, km, torch.arange(offset, offset + n, device=km.in_idx.device)
+
+
 RESTRICT_MAX_FRACTION = 0.6
 """A decoder stage is restricted only when its outputs are at most this share of the level's sites (the
 restricted maps and their scatter plans are built per call and must cost less than the work they skip)."""
@@ -188,13 +197,23 @@ class SparseUNet(nn.Module):
 
     def encode(self, x: sp.SparseTensor) -> list[sp.SparseTensor]:
         """Stem and encoder outputs, finest first (the skips and the bottleneck)."""
-        levels = [self.stem(x)]
+        return self.encode_from(self.stem(x))
+
+    def encode_from(self, stem_out: sp.SparseTensor) -> list[sp.SparseTensor]:
+        """:meth:`encode` from the stem's output (e.g. assembled from frames a stream already passed through it)."""
+        levels = [stem_out]
         for down, enc in zip(self.down, self.enc, strict=True):
             levels.append(enc(down(levels[-1])))
         return levels
 
-    def plan_rows(self, levels: list[sp.SparseTensor], rows: Tensor) -> list[Stage | None]:
-        """Decoder stages restricted backwards from the final ``rows`` (None: compute the stage fully)."""
+    def plan_rows(self, levels: list[sp.SparseTensor], rows: Tensor,
+                  finest: tuple[kmap.KernelMap, int] | None = None) -> list[Stage | None]:
+        """Decoder stages restricted backwards from the final ``rows`` (None: compute the stage fully).
+
+        ``finest = (km, offset)``: the finest level's block map restricted to ``rows`` is ``km`` (a map on
+        ``len(rows)`` rows of their own) with every row shifted by ``offset``, i.e. ``rows`` are one frame's
+        contiguous rows and the kernels read no other frame (no time taps); the level's own map is never built.
+        """
         plan: list[Stage | None] = []
         need: Rows = rows
         for j in reversed(range(4)):
@@ -202,11 +221,14 @@ class SparseUNet(nn.Module):
             if need is None or len(need) > RESTRICT_MAX_FRACTION * len(fine):
                 plan.extend([None] * (j + 1))
                 break
-            km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel, self.cfg.time_taps)
-            map2, mid = km.restricted(need)
-            # mid holds need (the centre offset); when it holds nothing else (a kernel without time taps on
-            # whole frames) conv1's map is conv2's, and so is its scatter plan
-            map1, block_in = (map2, mid) if len(mid) == len(need) else km.restricted(mid)
+            if finest is not None and j == 3:
+                map2, map1, block_in = restricted_own(*finest, len(need))
+            else:
+                km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel, self.cfg.time_taps)
+                map2, mid = km.restricted(need)
+                # mid holds need (the centre offset); when it holds nothing else (a kernel without time taps on
+                # whole frames) conv1's map is conv2's, and so is its scatter plan
+                map1, block_in = (map2, mid) if len(mid) == len(need) else km.restricted(mid)
             up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)
             plan.append(Stage(need, map2, map1, block_in, up_map, coarse_in))
             need = coarse_in
@@ -217,12 +239,17 @@ class SparseUNet(nn.Module):
 
         Eval mode only: batch-norm over a subset of the sites would use other statistics in training.
         """
+        return self.decode_rows(self.encode(x), rows)
+
+    def decode_rows(self, levels: list[sp.SparseTensor], rows: Tensor,
+                    finest: tuple[kmap.KernelMap, int] | None = None) -> Tensor:
+        """The decoder of :meth:`forward_rows` on encoder ``levels`` (finest first; see :meth:`plan_rows`)."""
         if self.training:
             raise RuntimeError("forward_rows: expected eval mode (batch statistics need every site)")
-        levels = self.encode(x)
+        levels = list(levels)
         out = levels.pop()
         feats, feats_rows = out.feats, None
-        for j, stage in enumerate(self.plan_rows([*levels, out], rows)):
+        for j, stage in enumerate(self.plan_rows([*levels, out], rows, finest)):
             skip = levels.pop()
             if stage is None:  # the whole level, as in forward()
                 out = self.dec[j](sp.cat(self.up[j](out.replace(feats), skip), skip))

@@ -30,6 +30,7 @@ from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
+from ..model.keyframe import KeyedFrame, check_keyed, encode_keyed, predict_keyed, rotate_outputs
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
@@ -77,6 +78,11 @@ class DetectorConfig:
     retain_memory: bool = True
     """Keep freed large blocks in the process heap (tsgrasp.heap) so that each push reuses the memory of the
     last instead of page-faulting it in again; per process, and the heap stays at its peak size."""
+    keyframe_every: int = 1
+    """1: every push expresses the window in the newest camera frame (the paper's Eq. 5). k > 1 (4-D nets
+    without time taps, e.g. the shipped tsgrasp-4): in the frame of a keyframe camera kept for k pushes, so
+    each frame is voxelized and passed through the stem once (tsgrasp.model.keyframe); every k-th push re-keys
+    and costs a full push. 4 is measured to keep the shipped tsgrasp-4's AP (scripts/keyframe_accuracy.py)."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "DetectorConfig.precision")
@@ -87,6 +93,9 @@ class DetectorConfig:
         check_range(self.z_range, "DetectorConfig.z_range")
         check_positive(self.depth_unit, "DetectorConfig.depth_unit", "metres per count")
         check_positive(self.max_range, "DetectorConfig.max_range", "metres")
+        if not isinstance(self.keyframe_every, int) or self.keyframe_every < 1:
+            raise ValueError(f"DetectorConfig.keyframe_every must be an int >= 1 (pushes a keyframe is kept), "
+                             f"got {self.keyframe_every!r}")
 
 
 @dataclass
@@ -122,6 +131,12 @@ class _Frame:
     code: FrameCode | None = None
     """A coarse-fusion model's encoding of this frame (model.fusion), made when it was the newest and reused
     by the pushes after; None for other models and for frames that had no points."""
+    keyed: KeyedFrame | None = None
+    """With ``DetectorConfig.keyframe_every > 1``: this frame's voxels and stem output in the keyframe's grid."""
+    keyed_under: int = -1
+    """The keyframe (``GraspDetector._key[0]``) that ``keyed`` was made in."""
+    keyed_dropped: int = 0
+    """Points left out of ``keyed``: beyond ``DetectorConfig.max_range`` of the keyframe camera."""
 
 
 class GraspDetector:
@@ -146,6 +161,11 @@ class GraspDetector:
         self._lock = threading.RLock()
         self._warned: set[str] = set()
         self._dropped_window = 0
+        if cfg.keyframe_every > 1:
+            check_keyed(model)
+        self._key: tuple[int, np.ndarray, int] | None = None
+        """The keyframe: its id, ``T_world_K`` and the pushes made in it."""
+        self._keys_made = 0
 
     @property
     def min_conf(self) -> float:
@@ -157,18 +177,20 @@ class GraspDetector:
         """Forget the window (e.g. after the camera was moved without tracking)."""
         with self._lock:
             self.window.clear()
+            self._key = None
 
     @contextmanager
     def _transaction(self) -> Iterator[None]:
         """Hold the lock; if the body raises, put the window and the subsampling RNG back as they were."""
         with self._lock:
-            window, rng_state = list(self.window), self.rng.bit_generator.state
+            window, rng_state, key = list(self.window), self.rng.bit_generator.state, self._key
             try:
                 yield
             except BaseException:
                 self.window.clear()
                 self.window.extend(window)
                 self.rng.bit_generator.state = rng_state
+                self._key = key  # frames keyed during the failed push carry another id: they are keyed again
                 raise
 
     def _warn_key(self, key: str, message: Callable[[], str]) -> None:
@@ -310,6 +332,8 @@ class GraspDetector:
     def run_tsgrasp(self, timings: dict[str, float]):
         if self.model.cfg.coarse:
             return self.run_coarse(timings)
+        if self.cfg.keyframe_every > 1:
+            return self.run_keyed(timings)
         window, self._dropped_window = self.window_within_range()
         frames = [f.to(self.device) for f in window]
         return predict_newest(self.model, frames, timings, dtype=self.dtype, min_conf=self.min_conf)
@@ -331,6 +355,47 @@ class GraspDetector:
         pts = newest.points_cam.to(self.device)
         poses, conf, width = decode_grasps(pts, out)
         timings.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
+        return pts, poses, conf, width
+
+    def keyframe(self) -> tuple[int, np.ndarray]:
+        """The keyframe this push uses (id, ``T_world_K``): kept for ``keyframe_every`` pushes, and new when the
+        window starts afresh or the newest points would lie beyond ``max_range`` of it."""
+        newest = self.window[-1]
+        if self._key is not None and self._key[2] < self.cfg.keyframe_every and len(self.window) > 1:
+            pts = transform_points(torch.from_numpy(compose(invert(self._key[1]), newest.T_world_cam)).float(),
+                                   newest.points_cam)
+            if bool((pts.norm(dim=1) <= self.cfg.max_range).all()):
+                self._key = (self._key[0], self._key[1], self._key[2] + 1)
+                return self._key[0], self._key[1]
+        self._keys_made += 1
+        self._key = (self._keys_made, newest.T_world_cam, 1)
+        return self._key[0], self._key[1]
+
+    def run_keyed(self, timings: dict[str, float]):
+        """A keyframe push: voxelize and stem the frames not yet in the keyframe's grid (the newest, or all of
+        them after a re-key), assemble the window from the frames' pieces, run the rest of the net, rotate the
+        grasps from the keyframe's camera into the newest's."""
+        t0 = time.perf_counter()
+        key, T_world_K = self.keyframe()
+        T_K_world = invert(T_world_K)
+        first = self.frames - len(self.window)
+        with autocast(self.dtype, self.device):
+            for f in self.window:
+                if f.keyed_under == key:
+                    continue
+                pts = transform_points(torch.from_numpy(compose(T_K_world, f.T_world_cam)).float(), f.points_cam)
+                near = pts.norm(dim=1) <= self.cfg.max_range  # all of the newest's (keyframe())
+                f.keyed_dropped = int((~near).sum())
+                pts = pts[near]
+                f.keyed, f.keyed_under = (encode_keyed(self.model, pts.to(self.device)) if len(pts) else None), key
+            t1 = time.perf_counter()
+            kept = [(first + j, f.keyed) for j, f in enumerate(self.window) if f.keyed is not None]
+            self._dropped_window = sum(f.keyed_dropped for f in self.window)
+            out = predict_keyed(self.model, [k for _, k in kept], [s for s, _ in kept], self.min_conf)
+        out = rotate_outputs(out, compose(invert(self.window[-1].T_world_cam), T_world_K))
+        pts = self.window[-1].points_cam.to(self.device)
+        poses, conf, width = decode_grasps(pts, out)
+        timings.update(encode=t1 - t0, backbone=time.perf_counter() - t1)
         return pts, poses, conf, width
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:

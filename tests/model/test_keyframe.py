@@ -1,0 +1,114 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from tsgrasp.geometry import invert, transform_points
+from tsgrasp.model.inflate import inflate
+from tsgrasp.model.keyframe import check_keyed, encode_keyed, predict_keyed, rotate_outputs
+from tsgrasp.model.net import decode_grasps, predict_newest
+from tsgrasp.stream import DetectorConfig, GraspDetector
+
+from ..stream.test_detector import ALL, CAM, clip, tiny_model
+from .test_inflate import cloud, single_frame_net
+
+
+def keyed_net():
+    return inflate(single_frame_net(), frames=4, time_taps=False).eval()
+
+
+@pytest.mark.parametrize("n_frames", [1, 2, 4])
+def test_keyed_frames_give_the_full_forward_of_the_window(n_frames):
+    """Each frame voxelized and stemmed on its own, assembled per push, equals the window's full forward."""
+    net = keyed_net()
+    torch.manual_seed(3)
+    with torch.no_grad():  # the inflated stem's time taps are zero anyway; make every other weight matter
+        for p in net.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    frames = [cloud(2500, seed=s) + 0.01 * s for s in range(n_frames)]
+    slots = list(range(4 - n_frames, 4))
+    with torch.no_grad():
+        pts, poses, conf, width = predict_newest(net, frames)
+        out = predict_keyed(net, [encode_keyed(net, f) for f in frames], slots)
+        got_poses, got_conf, got_width = decode_grasps(frames[-1], out)
+    torch.testing.assert_close(got_conf, conf, atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(got_width, width)
+    torch.testing.assert_close(got_poses, poses, atol=1e-4, rtol=1e-4)
+
+
+def test_only_a_4d_net_without_time_taps_can_be_keyed():
+    check_keyed(keyed_net())
+    with pytest.raises(ValueError, match="without time taps.*time_taps=True"):
+        check_keyed(inflate(single_frame_net(), frames=4, time_taps=True))
+    with pytest.raises(ValueError, match="D=3"):
+        check_keyed(single_frame_net())
+    with pytest.raises(ValueError, match="keyframe_every must be an int >= 1"):
+        DetectorConfig(keyframe_every=0)
+    with pytest.raises(ValueError, match="keyframe streaming needs"):
+        GraspDetector(tiny_model(1), DetectorConfig(keyframe_every=4))
+
+
+def test_rotated_outputs_keep_their_frame_free_parts():
+    out = {"logit": torch.randn(5), "baseline": torch.nn.functional.normalize(torch.randn(5, 3), dim=1),
+           "approach": torch.nn.functional.normalize(torch.randn(5, 3), dim=1), "width": torch.rand(5)}
+    R = np.eye(4)
+    R[:3, :3] = [[0, -1, 0], [1, 0, 0], [0, 0, 1]]
+    got = rotate_outputs(out, R)
+    torch.testing.assert_close(got["baseline"][:, 0], -out["baseline"][:, 1])
+    assert got["logit"] is out["logit"] and got["width"] is out["width"]
+
+
+def keyed_detector(every: int) -> GraspDetector:
+    every_grasp = dataclasses.replace(ALL, collision_check=False, fit_support=False)
+    return GraspDetector(keyed_net(), DetectorConfig(selection=every_grasp, threads=1, max_points_per_frame=3000,
+                                                     keyframe_every=every), keep_dense=True)
+
+
+def test_a_keyed_stream_equals_the_window_expressed_in_its_keyframe():
+    depths, poses = clip(6)
+    plain, keyed = keyed_detector(1), keyed_detector(3)
+    for i, (d, T) in enumerate(zip(depths, poses, strict=True)):
+        a, b = plain.push(d, CAM.K, T, float(i)), keyed.push(d, CAM.K, T, float(i))
+        key = poses[3 * (i // 3)]  # re-keyed at pushes 0 and 3: there the two formulations are one
+        if i % 3 == 0:  # equal up to summation order (the pieces are added in another order)
+            np.testing.assert_allclose(a.all_confidences, b.all_confidences, atol=1e-6)
+            np.testing.assert_allclose(a.poses_world, b.poses_world, atol=1e-5)
+            continue
+        # the reference: the same window in the keyframe's camera through the plain forward, rotated back
+        window = [f for f in keyed.window]
+        T_K_world = invert(key)
+        frames = [transform_points(torch.from_numpy(T_K_world @ f.T_world_cam).float(), f.points_cam)
+                  for f in window]
+        with torch.no_grad():
+            _, poses_K, conf, _ = predict_newest(keyed.model, frames)
+        np.testing.assert_allclose(b.all_confidences, conf.numpy(), atol=1e-5)
+        newest = window[-1].points_cam.numpy()
+        at = np.abs(b.contacts_cam[:, None, :] - newest[None]).sum(-1).argmin(1)  # each grasp's point
+        expected = (invert(T) @ key) @ poses_K[torch.from_numpy(at)].double().numpy()
+        assert len(b) > 10
+        np.testing.assert_allclose(b.poses_cam, expected, atol=1e-4)
+        assert not np.allclose(a.all_confidences, b.all_confidences)  # another frame: other voxels
+
+
+@pytest.mark.parametrize("failing_at", [2, 4])  # a push in the keyframe, and the push that re-keys
+def test_a_failed_keyed_push_rekeys_what_it_touched(monkeypatch, failing_at):
+    from tsgrasp.stream import detector as detector_module
+
+    depths, poses = clip(6)
+    det, ref = keyed_detector(4), keyed_detector(4)
+    for i in range(failing_at):
+        det.push(depths[i], CAM.K, poses[i], float(i))
+        ref.push(depths[i], CAM.K, poses[i], float(i))
+
+    def failing(*args, **kwargs):
+        raise RuntimeError("model failed on this frame")
+
+    real = detector_module.predict_keyed
+    monkeypatch.setattr(detector_module, "predict_keyed", failing)
+    with pytest.raises(RuntimeError, match="model failed"):
+        det.push(depths[failing_at], CAM.K, poses[failing_at], float(failing_at))
+    monkeypatch.setattr(detector_module, "predict_keyed", real)
+    for i in range(failing_at, 6):
+        a, b = det.push(depths[i], CAM.K, poses[i], float(i)), ref.push(depths[i], CAM.K, poses[i], float(i))
+        np.testing.assert_allclose(a.all_confidences, b.all_confidences, atol=1e-6)
