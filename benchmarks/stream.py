@@ -28,6 +28,10 @@ filling) are warm-up. Sections:
    (``UNetConfig.time_taps``; the taps hold zeros, so both give the same grasps, max |Δconf| printed), idle,
    interleaved rounds: what reading other frames at the finest levels costs a push.
 
+``tsgrasp-4-keyframe`` (sections 1, 2 and 7) is the shipped ``tsgrasp-4`` streamed with
+``DetectorConfig(keyframe_every=4)``: each frame voxelized and stemmed once in a keyframe camera kept for 4 pushes
+(``tsgrasp.model.keyframe``); every 4th push re-keys and costs a plain push, and its medians include those.
+
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
                                 [--sections precision,busy,train,handcheck,heads,support,work,blas,taps]
                                 [--bf16 | --no-bf16]
@@ -69,8 +73,12 @@ from tsgrasp.train.tasks import build_task
 
 MODELS = {"tsgrasp-1": "tsgrasp-1-cpu", "tsgrasp-4": "tsgrasp-4-cpu", "tsgrasp-4-coarse": "tsgrasp-4-coarse-cpu",
           "contact-graspnet": "cgn-cpu"}
+KEYED = {"tsgrasp-4-keyframe": ("tsgrasp-4", 4)}
+"""Streams of a listed model with ``DetectorConfig.keyframe_every`` > 1 (name: model, pushes per keyframe); timed
+in sections 1, 2 and 7 beside the model's plain stream."""
 WARMUP = 3
 TARGETS = [("tsgrasp-4", "tsgrasp-1", 1.5), ("tsgrasp-4", "contact-graspnet", 0.5),
+           ("tsgrasp-4-keyframe", "tsgrasp-1", 1.5), ("tsgrasp-4-keyframe", "contact-graspnet", 0.5),
            ("tsgrasp-4-coarse", "tsgrasp-1", 1.5), ("tsgrasp-4-coarse", "contact-graspnet", 0.5),
            ("tsgrasp-1", "contact-graspnet", 0.25)]
 """The issue's per-frame ratios (numerator, denominator, at most)."""
@@ -97,6 +105,20 @@ class Others:
         wall = time.perf_counter() - self.t
         self.cores = None if busy is None or self.busy is None else \
             max(0.0, (busy - self.busy) - (time.process_time() - self.own)) / wall
+
+
+def config(name: str, **kwargs) -> DetectorConfig:
+    """The detector configuration a stream of ``name`` runs with (a keyframe stream's ``keyframe_every``)."""
+    return DetectorConfig(**kwargs, keyframe_every=KEYED[name][1] if name in KEYED else 1)
+
+
+def with_keyed(models: dict) -> dict:
+    """``models`` and, after each model that has one, its keyframe stream (the same module)."""
+    out = {}
+    for name, model in models.items():
+        out[name] = model
+        out.update({k: model for k, (base, _) in KEYED.items() if base == name})
+    return out
 
 
 def stream(model, rec, cfg: DetectorConfig, frames: int | None = None):
@@ -140,7 +162,7 @@ def precision_section(models, rec, scene, args) -> dict:
     for _ in range(args.rounds):  # interleaved, so a burst of another tenant on this shared host hits every model
         for name, model in models.items():
             for p in precisions:
-                cfg = DetectorConfig(max_points_per_frame=args.points, precision=p, threads=args.threads)
+                cfg = config(name, max_points_per_frame=args.points, precision=p, threads=args.threads)
                 t, results, _ = stream(model, rec, cfg)
                 times, first = all_runs[name].get(p, ([], results))
                 all_runs[name][p] = (times + t, first)
@@ -177,10 +199,10 @@ def busy_section(models, rec, args) -> None:
     rows = {}
     for name, model in models.items():
         with Others() as o:
-            t, _, det = stream(model, rec, DetectorConfig(max_points_per_frame=args.points))
+            t, _, det = stream(model, rec, config(name, max_points_per_frame=args.points))
         rows[name] = {"idle": stats(t), "idle_threads": det.threads.chosen, "idle_others": o.cores,
                       "dtype": str(det.dtype).replace("torch.", "")}
-        t, _, _ = stream(model, rec, DetectorConfig(max_points_per_frame=args.points, threads=1),
+        t, _, _ = stream(model, rec, config(name, max_points_per_frame=args.points, threads=1),
                          frames=min(n, args.busy_frames))
         rows[name]["idle_one"] = stats(t)
     proc = competitor()
@@ -188,10 +210,10 @@ def busy_section(models, rec, args) -> None:
         time.sleep(0.5)  # let it reach the scheduler's steady state
         for name, model in models.items():
             with Others() as o:
-                t, _, det = stream(model, rec, DetectorConfig(max_points_per_frame=args.points))
+                t, _, det = stream(model, rec, config(name, max_points_per_frame=args.points))
             rows[name].update(busy=stats(t), busy_threads=det.threads.chosen, busy_others=o.cores)
             with Others() as o:
-                cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
+                cfg = config(name, max_points_per_frame=args.points, threads=args.threads)
                 t, _, _ = stream(model, rec, cfg, frames=min(n, args.busy_frames))
             rows[name].update(fixed=stats(t), fixed_others=o.cores)
     finally:
@@ -288,7 +310,7 @@ def work_section(models, rec, args) -> None:
     print("| model | GFLOP per push | / TSGrasp-1 | / CGN | median ms | GFLOP/s |\n|---|---|---|---|---|---|")
     flops, ms, parts = {}, {}, {}
     for name, model in models.items():
-        cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
+        cfg = config(name, max_points_per_frame=args.points, precision="fp32", threads=args.threads)
         t, _, det = stream(model, rec, cfg)
         counter = counted_push(det, rec, FlopCounterMode(display=False, depth=4))
         flops[name], ms[name] = counter.get_total_flops() / 1e9, 1e3 * stats(t)[0]
@@ -526,9 +548,9 @@ def main() -> None:
             print(f"{name}: no shipped weights, untrained {MODELS[name]} preset")
     sections = set(args.sections.split(","))
     if "precision" in sections:
-        precision_section(models, rec, scene, args)
+        precision_section(with_keyed(models), rec, scene, args)
     if "busy" in sections:
-        busy_section(models, rec, args)
+        busy_section(with_keyed(models), rec, args)
     if "train" in sections:
         train_section(rec, scene, 2 if args.quick else 3, args.bf16)
     if "handcheck" in sections:
@@ -538,7 +560,7 @@ def main() -> None:
     if "heads" in sections:
         heads_section(models, rec, args)
     if "work" in sections:
-        work_section(models, rec, args)
+        work_section(with_keyed(models), rec, args)
     if "blas" in sections:
         blas_section(models, rec, args)
     if "taps" in sections:
