@@ -32,7 +32,7 @@ def test_the_shipped_cards_generated_part_has_no_second_level_heading(export_shi
     added by hand (evaluations after the export) and survives a same-weights re-export."""
     text = (WEIGHTS_DIR / "tsgrasp-4.md").read_text()
     carried = export_shipped.carried_sections(text)
-    assert carried.startswith("\n## Time taps dropped")
+    assert carried.startswith("\n## Time taps")
     generated = text[: len(text) - len(carried) + 1]
     assert not any(line.startswith("## ") for line in generated.splitlines())
 

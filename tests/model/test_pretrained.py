@@ -143,7 +143,10 @@ def test_shipped_tsgrasp_4_runs_without_time_taps_and_the_noisy_one_with_them():
     stem = clean.backbone.stem.conv
     assert isinstance(stem, Conv) and not stem.time_taps
     assert (stem.weight.detach()[kernel_offsets(stem.kernel_size, 4)[:, 3] != 0] == 0).all()
-    assert clean.pretrained_record["derived"]["change"] == "without_time_taps"
+    # the record the taps were dropped from, or (trained on without them since) the stage it started from
+    record = clean.pretrained_record
+    derived = record.get("derived") or next(s["derived"] for s in record["lineage"][::-1] if "derived" in s)
+    assert derived["change"] == "without_time_taps"
 
 
 def test_the_width_read_out_can_be_chosen_at_load():
