@@ -22,6 +22,10 @@ def test_evaluate_config_names_a_bad_precision():
         EvaluateConfig(precision="fp16")
 
 
+RANKED = "tsgrasp-4"
+"""The shipped model whose ranking the physics-ranking tests check."""
+
+
 def observed_box_on_table() -> tuple[torch.Tensor, torch.Tensor]:
     """Camera-frame points of a 6 cm box on a table 1 m below a downward camera: the box's top face and the table
     around its footprint (a cloud filled through the box's volume leaves no hand free of points)."""
@@ -37,11 +41,12 @@ def test_the_physics_ranking_with_the_hand_check_ranks_only_hands_free_of_the_cl
     from tsgrasp.stream.selection import collides
 
     torch.manual_seed(0)
-    # a table at 1 m in front of the camera with a box on it, as a camera sees them: shipped TSGrasp-1 puts some
-    # hands into the table
+    # a table at 1 m in front of the camera with a box on it, as a camera sees them: the shipped TSGrasp-4 puts some
+    # hands into the table (the 395-minute TSGrasp-1 finds no hand there that both checks keep: it is not confident
+    # anywhere on this flat synthetic box, max 0.18)
     table, box = observed_box_on_table()
     window = [torch.cat([table, box])]
-    (method,) = load_methods(("tsgrasp-1",))
+    (method,) = load_methods((RANKED,))
     ranking = physics_ranking(PhysicsEvalConfig(collision_check=True))
     assert ranking.collision_check and ranking.collision_opening == "max" and ranking.threshold == 0.0
     plain, checked = method.predict(window), method.predict(window, selection=ranking)
@@ -70,7 +75,7 @@ def test_the_physics_ranking_with_the_table_check_ranks_only_hands_above_the_tab
     T_world_cam = np.array([[1.0, 0, 0, 0], [0, -1, 0, 0], [0, 0, -1, 1.0], [0, 0, 0, 1]])
     table, box = observed_box_on_table()
     window = [torch.cat([table, box])]
-    (method,) = load_methods(("tsgrasp-1",))
+    (method,) = load_methods((RANKED,))
     plain = method.predict(window)
     checked = method.predict(window, selection=ranking, T_world_cam=T_world_cam)
 
