@@ -78,7 +78,7 @@ def predict_keyed(net: TSGraspNet, frames: list[KeyedFrame], slots: list[int],
     offset = len(x0) - n
     own = kmap.submanifold_map(newest.stem.cache, net.cfg.unet.block_kernel, time_taps=False)
     if offset == 0:  # a one-frame window: its map is the level's (the time coordinate is all that differs)
-        x0.cache.maps[("submanifold", net.cfg.unet.block_kernel, "no time taps")] = own
+        kmap.share_submanifold_map(x0.cache, net.cfg.unet.block_kernel, False, own)
     rows = torch.arange(offset, offset + n, device=x0.device)
     feats = net.backbone.decode_rows(net.backbone.encode_from(x0), rows, finest=(own, offset))
     per_voxel = heads_where_confident(net.heads, feats, min_conf)

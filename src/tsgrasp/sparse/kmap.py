@@ -322,12 +322,24 @@ def build_strided_map(
     return KernelMap(found, keep.to(dtype)[rows], _bounds(counts), n_in, n_out)
 
 
+def _submanifold_key(kernel_size: int, time_taps: bool) -> tuple:
+    return ("submanifold", kernel_size) if time_taps else ("submanifold", kernel_size, "no time taps")
+
+
 def submanifold_map(cache: CoordCache, kernel_size: int, time_taps: bool = True) -> KernelMap:
     """Cached :func:`build_submanifold_map`."""
-    key = ("submanifold", kernel_size) if time_taps else ("submanifold", kernel_size, "no time taps")
+    key = _submanifold_key(kernel_size, time_taps)
     if key not in cache.maps:
         cache.maps[key] = build_submanifold_map(cache, kernel_size, time_taps=time_taps)
     return cache.maps[key]
+
+
+def share_submanifold_map(cache: CoordCache, kernel_size: int, time_taps: bool, km: KernelMap) -> None:
+    """Cache ``km`` as ``cache``'s submanifold map: the caller knows it is that map (e.g. another coordinate set's
+    with the same sites in the same order), so :func:`submanifold_map` does not build it again."""
+    if km.n_in != len(cache.coords) or km.n_out != len(cache.coords):
+        raise ValueError(f"km: expected a {len(cache.coords)} x {len(cache.coords)} map, got {km.n_in} x {km.n_out}")
+    cache.maps[_submanifold_key(kernel_size, time_taps)] = km
 
 
 def strided_map(fine: CoordCache, coarse: CoordCache, kernel_size: int, stride: int) -> KernelMap:

@@ -357,34 +357,39 @@ class GraspDetector:
         timings.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
         return pts, poses, conf, width
 
-    def keyframe(self) -> tuple[int, np.ndarray]:
-        """The keyframe this push uses (id, ``T_world_K``): kept for ``keyframe_every`` pushes, and new when the
-        window starts afresh or the newest points would lie beyond ``max_range`` of it."""
+    def keyframe(self) -> tuple[int, np.ndarray, torch.Tensor]:
+        """The keyframe this push uses (id, ``T_world_K``) and the newest frame's points in it: kept for
+        ``keyframe_every`` pushes, and new when the window starts afresh or the newest points would lie beyond
+        ``max_range`` of it."""
         newest = self.window[-1]
         if self._key is not None and self._key[2] < self.cfg.keyframe_every and len(self.window) > 1:
             pts = transform_points(torch.from_numpy(compose(invert(self._key[1]), newest.T_world_cam)).float(),
                                    newest.points_cam)
             if bool((pts.norm(dim=1) <= self.cfg.max_range).all()):
                 self._key = (self._key[0], self._key[1], self._key[2] + 1)
-                return self._key[0], self._key[1]
+                return self._key[0], self._key[1], pts
         self._keys_made += 1
         self._key = (self._keys_made, newest.T_world_cam, 1)
-        return self._key[0], self._key[1]
+        return self._key[0], self._key[1], newest.points_cam
 
     def run_keyed(self, timings: dict[str, float]):
         """A keyframe push: voxelize and stem the frames not yet in the keyframe's grid (the newest, or all of
         them after a re-key), assemble the window from the frames' pieces, run the rest of the net, rotate the
         grasps from the keyframe's camera into the newest's."""
         t0 = time.perf_counter()
-        key, T_world_K = self.keyframe()
+        key, T_world_K, newest_K = self.keyframe()
         T_K_world = invert(T_world_K)
         first = self.frames - len(self.window)
         with autocast(self.dtype, self.device):
             for f in self.window:
                 if f.keyed_under == key:
                     continue
-                pts = transform_points(torch.from_numpy(compose(T_K_world, f.T_world_cam)).float(), f.points_cam)
-                near = pts.norm(dim=1) <= self.cfg.max_range  # all of the newest's (keyframe())
+                if f is self.window[-1]:  # keyframe() put it in K already, all of it within range
+                    pts = newest_K
+                else:
+                    pts = transform_points(torch.from_numpy(compose(T_K_world, f.T_world_cam)).float(),
+                                           f.points_cam)
+                near = pts.norm(dim=1) <= self.cfg.max_range
                 f.keyed_dropped = int((~near).sum())
                 pts = pts[near]
                 f.keyed, f.keyed_under = (encode_keyed(self.model, pts.to(self.device)) if len(pts) else None), key
