@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from tsgrasp.geometry import invert, transform_points
+from tsgrasp.model import keyframe
 from tsgrasp.model.inflate import inflate
 from tsgrasp.model.keyframe import check_keyed, encode_keyed, predict_keyed, rotate_outputs
 from tsgrasp.model.net import decode_grasps, predict_newest
@@ -18,23 +19,64 @@ def keyed_net():
     return inflate(single_frame_net(), frames=4, time_taps=False).eval()
 
 
-@pytest.mark.parametrize("n_frames", [1, 2, 4])
-def test_keyed_frames_give_the_full_forward_of_the_window(n_frames):
-    """Each frame voxelized and stemmed on its own, assembled per push, equals the window's full forward."""
+def perturbed_keyed_net():
     net = keyed_net()
     torch.manual_seed(3)
     with torch.no_grad():  # the inflated stem's time taps are zero anyway; make every other weight matter
         for p in net.parameters():
             p.add_(0.05 * torch.randn_like(p))
-    frames = [cloud(2500, seed=s) + 0.01 * s for s in range(n_frames)]
-    slots = list(range(4 - n_frames, 4))
+    return net
+
+
+@pytest.mark.parametrize("slots", [[3], [2, 3], [0, 1, 2, 3], [1, 3], [0, 2, 3]])  # a gap: a frame without points
+def test_keyed_frames_give_the_full_forward_of_the_window(slots):
+    """Each frame voxelized and stemmed on its own, assembled per push, equals the window's full forward."""
+    net = perturbed_keyed_net()
+    frames = [cloud(2500, seed=s) + 0.01 * s for s in slots]
     with torch.no_grad():
-        pts, poses, conf, width = predict_newest(net, frames)
         out = predict_keyed(net, [encode_keyed(net, f) for f in frames], slots)
-        got_poses, got_conf, got_width = decode_grasps(frames[-1], out)
-    torch.testing.assert_close(got_conf, conf, atol=1e-5, rtol=1e-4)
-    torch.testing.assert_close(got_width, width)
-    torch.testing.assert_close(got_poses, poses, atol=1e-4, rtol=1e-4)
+        times = torch.cat([torch.full((len(f),), t) for f, t in zip(frames, slots, strict=True)])
+        full = net.forward_points(torch.cat(frames), torch.zeros_like(times), times)  # the window's full forward
+        if slots == list(range(4 - len(slots), 4)):  # no gap: also the stream's own reference
+            _, poses, conf, width = predict_newest(net, frames)
+            got_poses, got_conf, got_width = decode_grasps(frames[-1], out)
+            torch.testing.assert_close(got_conf, conf, atol=1e-5, rtol=1e-4)
+            torch.testing.assert_close(got_width, width)
+            torch.testing.assert_close(got_poses, poses, atol=1e-4, rtol=1e-4)
+    assert out.keys() == full.keys()
+    for k in out:
+        torch.testing.assert_close(out[k], full[k][-len(frames[-1]):], atol=1e-4, rtol=1e-4)
+
+
+def test_a_slice_is_made_once_and_reused_two_pushes_later(monkeypatch):
+    """With a cache, a push makes only its newest slice (and, when the window starts, the next push's first one);
+    the results equal those made without any cache."""
+    net = perturbed_keyed_net()
+    made = []
+    real = keyframe.make_slice
+    monkeypatch.setattr(keyframe, "make_slice", lambda n, members: made.append(members) or real(n, members))
+    frames = [encode_keyed(net, cloud(800, seed=s) + 0.01 * s) for s in range(6)]
+    cache: keyframe.SliceCache = {}
+    with torch.no_grad():
+        for i in range(len(frames)):
+            window = frames[max(0, i - 3) : i + 1]
+            slots = list(range(4 - len(window), 4))
+            made.clear()
+            got = predict_keyed(net, window, slots, cache=cache)
+            if i >= 4:  # steady state: the newest pair only
+                assert made == [(window[2], window[3])]
+            assert len(cache) <= 3
+            fresh = predict_keyed(net, [encode_keyed(net, cloud(800, seed=s) + 0.01 * s)
+                                        for s in range(max(0, i - 3), i + 1)], slots)
+            for k in fresh:
+                torch.testing.assert_close(got[k], fresh[k], atol=1e-6, rtol=1e-5)
+
+
+def test_keyed_slots_must_end_at_the_newest():
+    net = keyed_net()
+    f = encode_keyed(net, cloud(500, seed=0))
+    with pytest.raises(ValueError, match="ending at 3"):
+        predict_keyed(net, [f], [2])
 
 
 def test_only_a_4d_net_without_time_taps_can_be_keyed():
@@ -73,7 +115,10 @@ def test_a_keyed_stream_equals_the_window_expressed_in_its_keyframe():
         key = poses[3 * (i // 3)]  # re-keyed at pushes 0 and 3: there the two formulations are one
         if i % 3 == 0:  # equal up to summation order (the pieces are added in another order)
             np.testing.assert_allclose(a.all_confidences, b.all_confidences, atol=1e-6)
-            np.testing.assert_allclose(a.poses_world, b.poses_world, atol=1e-5)
+            # grasps come sorted by confidence, and that order may swap near-ties: match them by contact point
+            by_a, by_b = np.lexsort(a.contacts_cam.T), np.lexsort(b.contacts_cam.T)
+            np.testing.assert_allclose(a.contacts_cam[by_a], b.contacts_cam[by_b])
+            np.testing.assert_allclose(a.poses_world[by_a], b.poses_world[by_b], atol=1e-4)
             continue
         # the reference: the same window in the keyframe's camera through the plain forward, rotated back
         window = [f for f in keyed.window]

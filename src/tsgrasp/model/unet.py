@@ -147,13 +147,31 @@ class Stage:
     coarse_rows: Rows  # what the stage reads from the coarser level
 
 
-def restricted_own(km: kmap.KernelMap, offset: int, n: int) -> tuple[kmap.KernelMap, kmap.KernelMap, Tensor]:
-    """conv2's and conv1's maps and the block-input rows of a finest stage whose ``n`` output rows are one
-    frame's own map ``km`` at rows ``offset ..`` (:meth:`SparseUNet.plan_rows`'s ``finest``)."""
-    if km.n_out != n or km.n_in != n:
-        raise ValueError(f"finest: expected the frame's own {n} x {n} map, got {km.n_in} x {km.n_out} rows")
-    # restricted to all of its rows a map is itself: keep it, and the scatter plan the stem's product built
-    return km, km, torch.arange(offset, offset + n, device=km.in_idx.device)
+@dataclass
+class OwnRows:
+    """Rows ``offset .. offset + km.n_out`` of a level are one piece (a frame, a time slice) whose own block map
+    is ``km``: with kernels that read no other frame, the level's map restricted to rows of the piece is ``km``'s.
+    ``up``: the transposed stride-2 map from the next level onto all of the piece's rows (output ``j`` = piece
+    row ``j``) and the next level's rows it reads (sorted; its input ``i`` is row ``up[1][i]``)."""
+
+    km: kmap.KernelMap
+    offset: int
+    up: tuple[kmap.KernelMap, Tensor]
+
+    def stage(self, need: Tensor) -> Stage:
+        """The decoder stage writing level rows ``need`` (sorted, all in the piece)."""
+        n, local = self.km.n_out, need - self.offset
+        if len(need) == n:  # the whole piece: its map is itself (and keeps the scatter plan it has)
+            map2 = map1 = self.km
+            block = torch.arange(n, device=need.device)
+        else:
+            map2, mid = self.km.restricted(local)
+            map1, block = (map2, mid) if len(mid) == len(local) else self.km.restricted(mid)
+        up_map, read = self.up
+        if len(block) != n:
+            up_map, rows = up_map.restricted(block)
+            read = read[rows]
+        return Stage(need, map2, map1, block + self.offset, up_map, read)
 
 
 RESTRICT_MAX_FRACTION = 0.6
@@ -197,22 +215,26 @@ class SparseUNet(nn.Module):
 
     def encode(self, x: sp.SparseTensor) -> list[sp.SparseTensor]:
         """Stem and encoder outputs, finest first (the skips and the bottleneck)."""
-        return self.encode_from(self.stem(x))
+        return self.encode_from([self.stem(x)])
 
-    def encode_from(self, stem_out: sp.SparseTensor) -> list[sp.SparseTensor]:
-        """:meth:`encode` from the stem's output (e.g. assembled from frames a stream already passed through it)."""
-        levels = [stem_out]
-        for down, enc in zip(self.down, self.enc, strict=True):
-            levels.append(enc(down(levels[-1])))
+    def encode_from(self, levels: list[sp.SparseTensor], down_out: sp.SparseTensor | None = None) -> list[
+            sp.SparseTensor]:
+        """:meth:`encode` continued from its first ``len(levels)`` levels (finest first, e.g. assembled from frames
+        a stream already passed through the stem) and, if given, the next level's strided convolution output
+        (after its BN and ReLU)."""
+        levels = list(levels)
+        for i in range(len(levels) - 1, 4):
+            levels.append(self.enc[i](down_out if down_out is not None else self.down[i](levels[-1])))
+            down_out = None
         return levels
 
     def plan_rows(self, levels: list[sp.SparseTensor], rows: Tensor,
-                  finest: tuple[kmap.KernelMap, int] | None = None) -> list[Stage | None]:
+                  own: dict[int, OwnRows] | None = None) -> list[Stage | None]:
         """Decoder stages restricted backwards from the final ``rows`` (None: compute the stage fully).
 
-        ``finest = (km, offset)``: the finest level's block map restricted to ``rows`` is ``km`` (a map on
-        ``len(rows)`` rows of their own) with every row shifted by ``offset``, i.e. ``rows`` are one frame's
-        contiguous rows and the kernels read no other frame (no time taps); the level's own map is never built.
+        ``own[i]``: the rows level ``i`` must give lie in one piece of it whose sites' kernels read only that
+        piece (a frame or a time slice of a net without time taps, :class:`OwnRows`), so the stage restricts the
+        piece's own maps; the level's map is never built, nor its strided map to the next level.
         """
         plan: list[Stage | None] = []
         need: Rows = rows
@@ -221,17 +243,18 @@ class SparseUNet(nn.Module):
             if need is None or len(need) > RESTRICT_MAX_FRACTION * len(fine):
                 plan.extend([None] * (j + 1))
                 break
-            if finest is not None and j == 3:
-                map2, map1, block_in = restricted_own(*finest, len(need))
+            piece = (own or {}).get(3 - j)
+            if piece is not None:
+                plan.append(piece.stage(need))
             else:
                 km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel, self.cfg.time_taps)
                 map2, mid = km.restricted(need)
                 # mid holds need (the centre offset); when it holds nothing else (a kernel without time taps on
                 # whole frames) conv1's map is conv2's, and so is its scatter plan
                 map1, block_in = (map2, mid) if len(mid) == len(need) else km.restricted(mid)
-            up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)
-            plan.append(Stage(need, map2, map1, block_in, up_map, coarse_in))
-            need = coarse_in
+                up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)
+                plan.append(Stage(need, map2, map1, block_in, up_map, coarse_in))
+            need = plan[-1].coarse_rows
         return plan[::-1]
 
     def forward_rows(self, x: sp.SparseTensor, rows: Tensor) -> Tensor:
@@ -241,15 +264,14 @@ class SparseUNet(nn.Module):
         """
         return self.decode_rows(self.encode(x), rows)
 
-    def decode_rows(self, levels: list[sp.SparseTensor], rows: Tensor,
-                    finest: tuple[kmap.KernelMap, int] | None = None) -> Tensor:
-        """The decoder of :meth:`forward_rows` on encoder ``levels`` (finest first; see :meth:`plan_rows`)."""
+    def decode_rows(self, levels: list[sp.SparseTensor], rows: Tensor, own: dict[int, OwnRows] | None = None) -> Tensor:
+        """The decoder of :meth:`forward_rows` on encoder ``levels`` (finest first; ``own``: see :meth:`plan_rows`)."""
         if self.training:
             raise RuntimeError("forward_rows: expected eval mode (batch statistics need every site)")
         levels = list(levels)
         out = levels.pop()
         feats, feats_rows = out.feats, None
-        for j, stage in enumerate(self.plan_rows([*levels, out], rows, finest)):
+        for j, stage in enumerate(self.plan_rows([*levels, out], rows, own)):
             skip = levels.pop()
             if stage is None:  # the whole level, as in forward()
                 out = self.dec[j](sp.cat(self.up[j](out.replace(feats), skip), skip))

@@ -30,7 +30,7 @@ from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
-from ..model.keyframe import KeyedFrame, check_keyed, encode_keyed, predict_keyed, rotate_outputs
+from ..model.keyframe import KeyedFrame, SliceCache, check_keyed, encode_keyed, predict_keyed, rotate_outputs
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
@@ -166,6 +166,8 @@ class GraspDetector:
         self._key: tuple[int, np.ndarray, int] | None = None
         """The keyframe: its id, ``T_world_K`` and the pushes made in it."""
         self._keys_made = 0
+        self._slices: SliceCache = {}
+        """Time slices of the first strided level kept between keyed pushes (``tsgrasp.model.keyframe``)."""
 
     @property
     def min_conf(self) -> float:
@@ -178,6 +180,7 @@ class GraspDetector:
         with self._lock:
             self.window.clear()
             self._key = None
+            self._slices.clear()
 
     @contextmanager
     def _transaction(self) -> Iterator[None]:
@@ -396,7 +399,7 @@ class GraspDetector:
             t1 = time.perf_counter()
             kept = [(first + j, f.keyed) for j, f in enumerate(self.window) if f.keyed is not None]
             self._dropped_window = sum(f.keyed_dropped for f in self.window)
-            out = predict_keyed(self.model, [k for _, k in kept], [s for s, _ in kept], self.min_conf)
+            out = predict_keyed(self.model, [k for _, k in kept], [s for s, _ in kept], self.min_conf, self._slices)
         out = rotate_outputs(out, compose(invert(self.window[-1].T_world_cam), T_world_K))
         pts = self.window[-1].points_cam.to(self.device)
         poses, conf, width = decode_grasps(pts, out)
