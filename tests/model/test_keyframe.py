@@ -157,3 +157,20 @@ def test_a_failed_keyed_push_rekeys_what_it_touched(monkeypatch, failing_at):
     for i in range(failing_at, 6):
         a, b = det.push(depths[i], CAM.K, poses[i], float(i)), ref.push(depths[i], CAM.K, poses[i], float(i))
         np.testing.assert_allclose(a.all_confidences, b.all_confidences, atol=1e-6)
+
+
+def test_a_bf16_keyed_stream_matches_fp32_across_rekeys():
+    """Only the network runs in bf16: older frames moved into a new keyframe's camera inside the autocast region
+    were rounded by a bf16 matmul (~1 cm at 1.5 m) and changed voxels (|Δconf| 0.2 at the re-keying pushes)."""
+    from ..stream.test_detector import BF16_CONF_TOL
+
+    depths, poses = clip(5)
+    every_grasp = dataclasses.replace(ALL, collision_check=False, fit_support=False)
+    net, dense = keyed_net(), {}
+    for p in ("fp32", "bf16"):
+        det = GraspDetector(net, DetectorConfig(selection=every_grasp, threads=1, max_points_per_frame=2000,
+                                                keyframe_every=2, precision=p), keep_dense=True)
+        dense[p] = [det.push(d, CAM.K, T, float(i)).all_confidences
+                    for i, (d, T) in enumerate(zip(depths, poses, strict=True))]
+    diff = max(float(np.abs(a - b).max()) for a, b in zip(dense["fp32"], dense["bf16"], strict=True))
+    assert 0 < diff < BF16_CONF_TOL

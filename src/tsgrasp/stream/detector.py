@@ -383,22 +383,23 @@ class GraspDetector:
         key, T_world_K, newest_K = self.keyframe()
         T_K_world = invert(T_world_K)
         first = self.frames - len(self.window)
+        for f in self.window:
+            if f.keyed_under == key:
+                continue
+            if f is self.window[-1]:  # keyframe() put it in K already, all of it within range
+                pts = newest_K
+            else:  # outside the autocast region: a bf16 matmul would round the points to ~1 cm at 1.5 m
+                pts = transform_points(torch.from_numpy(compose(T_K_world, f.T_world_cam)).float(), f.points_cam)
+            near = pts.norm(dim=1) <= self.cfg.max_range
+            f.keyed_dropped = int((~near).sum())
+            pts = pts[near]
+            with autocast(self.dtype, self.device):
+                keyed = encode_keyed(self.model, pts.to(self.device)) if len(pts) else None
+            f.keyed, f.keyed_under = keyed, key
+        t1 = time.perf_counter()
+        kept = [(first + j, f.keyed) for j, f in enumerate(self.window) if f.keyed is not None]
+        self._dropped_window = sum(f.keyed_dropped for f in self.window)
         with autocast(self.dtype, self.device):
-            for f in self.window:
-                if f.keyed_under == key:
-                    continue
-                if f is self.window[-1]:  # keyframe() put it in K already, all of it within range
-                    pts = newest_K
-                else:
-                    pts = transform_points(torch.from_numpy(compose(T_K_world, f.T_world_cam)).float(),
-                                           f.points_cam)
-                near = pts.norm(dim=1) <= self.cfg.max_range
-                f.keyed_dropped = int((~near).sum())
-                pts = pts[near]
-                f.keyed, f.keyed_under = (encode_keyed(self.model, pts.to(self.device)) if len(pts) else None), key
-            t1 = time.perf_counter()
-            kept = [(first + j, f.keyed) for j, f in enumerate(self.window) if f.keyed is not None]
-            self._dropped_window = sum(f.keyed_dropped for f in self.window)
             out = predict_keyed(self.model, [k for _, k in kept], [s for s, _ in kept], self.min_conf, self._slices)
         out = rotate_outputs(out, compose(invert(self.window[-1].T_world_cam), T_world_K))
         pts = self.window[-1].points_cam.to(self.device)
