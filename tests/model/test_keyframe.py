@@ -15,12 +15,12 @@ from ..stream.test_detector import ALL, CAM, clip, tiny_model
 from .test_inflate import cloud, single_frame_net
 
 
-def keyed_net():
-    return inflate(single_frame_net(), frames=4, time_taps=False).eval()
+def keyed_net(frames: int = 4):
+    return inflate(single_frame_net(), frames=frames, time_taps=False).eval()
 
 
-def perturbed_keyed_net():
-    net = keyed_net()
+def perturbed_keyed_net(frames: int = 4):
+    net = keyed_net(frames)
     torch.manual_seed(3)
     with torch.no_grad():  # the inflated stem's time taps are zero anyway; make every other weight matter
         for p in net.parameters():
@@ -28,24 +28,26 @@ def perturbed_keyed_net():
     return net
 
 
-@pytest.mark.parametrize("slots", [[3], [2, 3], [0, 1, 2, 3], [1, 3], [0, 2, 3]])  # a gap: a frame without points
-def test_keyed_frames_give_the_full_forward_of_the_window(slots):
+@pytest.mark.parametrize(("frames", "slots"), [(4, [3]), (4, [2, 3]), (4, [0, 1, 2, 3]),
+                                               (4, [1, 3]), (4, [0, 2, 3]),  # a gap: a frame without points
+                                               (2, [0, 1]), (3, [0, 1, 2]), (3, [1, 2])])
+def test_keyed_frames_give_the_full_forward_of_the_window(frames, slots):
     """Each frame voxelized and stemmed on its own, assembled per push, equals the window's full forward."""
-    net = perturbed_keyed_net()
-    frames = [cloud(2500, seed=s) + 0.01 * s for s in slots]
+    net = perturbed_keyed_net(frames)
+    clouds = [cloud(2500, seed=s) + 0.01 * s for s in slots]
     with torch.no_grad():
-        out = predict_keyed(net, [encode_keyed(net, f) for f in frames], slots)
-        times = torch.cat([torch.full((len(f),), t) for f, t in zip(frames, slots, strict=True)])
-        full = net.forward_points(torch.cat(frames), torch.zeros_like(times), times)  # the window's full forward
-        if slots == list(range(4 - len(slots), 4)):  # no gap: also the stream's own reference
-            _, poses, conf, width = predict_newest(net, frames)
-            got_poses, got_conf, got_width = decode_grasps(frames[-1], out)
+        out = predict_keyed(net, [encode_keyed(net, f) for f in clouds], slots)
+        times = torch.cat([torch.full((len(f),), t) for f, t in zip(clouds, slots, strict=True)])
+        full = net.forward_points(torch.cat(clouds), torch.zeros_like(times), times)  # the window's full forward
+        if slots == list(range(frames - len(slots), frames)):  # no gap: also the stream's own reference
+            _, poses, conf, width = predict_newest(net, clouds)
+            got_poses, got_conf, got_width = decode_grasps(clouds[-1], out)
             torch.testing.assert_close(got_conf, conf, atol=1e-5, rtol=1e-4)
             torch.testing.assert_close(got_width, width)
             torch.testing.assert_close(got_poses, poses, atol=1e-4, rtol=1e-4)
     assert out.keys() == full.keys()
     for k in out:
-        torch.testing.assert_close(out[k], full[k][-len(frames[-1]):], atol=1e-4, rtol=1e-4)
+        torch.testing.assert_close(out[k], full[k][-len(clouds[-1]):], atol=1e-4, rtol=1e-4)
 
 
 def test_a_slice_is_made_once_and_reused_two_pushes_later(monkeypatch):
@@ -65,7 +67,7 @@ def test_a_slice_is_made_once_and_reused_two_pushes_later(monkeypatch):
             got = predict_keyed(net, window, slots, cache=cache)
             if i >= 4:  # steady state: the newest pair only
                 assert made == [(window[2], window[3])]
-            assert len(cache) <= 3
+            assert len(cache) <= (3 if i >= 4 else 4)  # slices of window frames only: 3 pairs once it is full
             fresh = predict_keyed(net, [encode_keyed(net, cloud(800, seed=s) + 0.01 * s)
                                         for s in range(max(0, i - 3), i + 1)], slots)
             for k in fresh:

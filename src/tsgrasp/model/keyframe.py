@@ -133,12 +133,13 @@ def stack(pieces: list[Piece], times: list[int]) -> sp.SparseTensor:
     return sp.SparseTensor(coords, torch.cat([p.x.feats for p in pieces]), pieces[0].x.stride)
 
 
-def merge(down: ConvBNReLU, parts: list[tuple[Piece, int]], time: int) -> tuple[sp.SparseTensor, list[Tensor]]:
-    """``down`` (conv, BN, ReLU) over pieces at the given parities, on the union of their cells at time
-    ``time``: unique cells in the parity-major order ``downsample`` gives, and each piece's row of every cell."""
-    coords = [with_time(p.cells()[0].coords, time) for p, _ in parts]
+def merge(down: ConvBNReLU, parts: list[tuple[Piece, int]]) -> tuple[sp.SparseTensor, list[Tensor]]:
+    """``down`` (conv, BN, ReLU) over pieces, each at a time slot ``t`` (parity ``t mod 2`` within its cell, cell
+    time ``t // 2``), on the union of their cells: unique cells in the parity-major order ``downsample`` gives,
+    and each piece's row of every cell."""
+    coords = [with_time(p.cells()[0].coords, t >> 1) for p, t in parts]
     unique, row = unique_rows(torch.cat(coords))
-    shares = torch.cat([p.share(down, parity) for p, parity in parts])
+    shares = torch.cat([p.share(down, t & 1) for p, t in parts])
     feats = shares.new_zeros((len(unique), shares.shape[1])).index_add_(0, row, shares)
     if down.conv.bias is not None:
         feats = feats + down.conv.bias
@@ -148,8 +149,8 @@ def merge(down: ConvBNReLU, parts: list[tuple[Piece, int]], time: int) -> tuple[
 
 def make_slice(net: TSGraspNet, members: tuple[KeyedFrame | None, KeyedFrame | None]) -> KeyedSlice:
     """A time slice from its frames (at parities 0 and 1) through the first strided convolution and block."""
-    present = [(f, parity) for parity, f in enumerate(members) if f is not None]
-    pre, rows = merge(net.backbone.down[0], present, 0)
+    present = [(f, parity) for parity, f in enumerate(members) if f is not None]  # slots 0 and 1 of its own
+    pre, rows = merge(net.backbone.down[0], present)
     it = iter(rows)
     cell_rows = tuple(None if f is None else next(it) for f in members)
     return KeyedSlice(net.backbone.enc[0](pre), members=members, cell_rows=cell_rows)
@@ -179,27 +180,30 @@ def predict_keyed(net: TSGraspNet, frames: list[KeyedFrame], slots: list[int], m
                   cache: SliceCache | None = None) -> dict[str, Tensor]:
     """Head outputs at each of the newest frame's (``frames[-1]``) points, in the keyframe's coordinates.
 
-    ``slots``: each frame's time index (the newest ``net.cfg.frames - 1``, i.e. 3); frames without points left
-    out. ``cache``: slices kept from earlier pushes of the same keyframe, updated in place: this push's slices
-    and the one the next push (the window one frame on) will use are in it, every other slice dropped.
+    ``slots``: each frame's time index (the newest ``net.cfg.frames - 1``); frames without points left out.
+    ``cache``: slices kept from earlier pushes of the same keyframe, updated in place: it keeps the slices whose
+    frames are all still in the window, and gains this push's and those the next push (the window one frame on)
+    can already make.
     """
-    if slots[-1] != 3 or sorted(set(slots)) != list(slots) or slots[0] < 0:
-        raise ValueError(f"slots: expected increasing time indices in 0..3 ending at 3, got {slots}")
-    bb = net.backbone
+    last = net.cfg.frames - 1
+    if slots[-1] != last or sorted(set(slots)) != list(slots) or slots[0] < 0:
+        raise ValueError(f"slots: expected increasing time indices in 0..{last} ending at {last}, got {slots}")
+    bb, kernel = net.backbone, net.cfg.unet.block_kernel
     by_slot = dict(zip(slots, frames, strict=True))
     newest = frames[-1]
     x0 = stack(frames, slots)
     n, offset = len(newest.x), len(x0) - len(newest.x)
-    own0 = kmap.submanifold_map(newest.x.cache, net.cfg.unet.block_kernel, time_taps=False)
+    own0 = kmap.submanifold_map(newest.x.cache, kernel, time_taps=False)
     if offset == 0:  # a one-frame window: its map is the level's (the time coordinate is all that differs)
-        kmap.share_submanifold_map(x0.cache, net.cfg.unet.block_kernel, False, own0)
-    slices = {s: get_slice(net, slot_members(by_slot, 2 * s), cache) for s in (0, 1) if 2 * s + 1 >= slots[0]}
-    if cache is not None:  # the next push's first slice: this push's slots 1 and 2, moving to 0 and 1
-        upcoming = slot_members(by_slot, 1)
-        if any(f is not None for f in upcoming):
-            get_slice(net, upcoming, cache)
-        keep = {slice_key(m.members) for m in slices.values()} | {slice_key(upcoming)}
-        for key in [k for k in cache if k not in keep]:
+        kmap.share_submanifold_map(x0.cache, kernel, False, own0)
+    slices = {t >> 1: get_slice(net, slot_members(by_slot, t & ~1), cache) for t in slots}
+    if cache is not None:
+        # the next push's slices that hold no new frame: this push's slots 1-2, 3-4, ..., moving to 0-1, 2-3, ...
+        for first in range(1, last, 2):
+            if any(f is not None for f in slot_members(by_slot, first)):
+                get_slice(net, slot_members(by_slot, first), cache)
+        for key in [key for key, sl in cache.items()
+                    if not all(m is None or any(m is f for f in frames) for m in sl.members)]:
             del cache[key]
     order = sorted(slices)
     x1 = stack([slices[s] for s in order], order)
@@ -208,16 +212,15 @@ def predict_keyed(net: TSGraspNet, frames: list[KeyedFrame], slots: list[int], m
     # strided map then needs no look-up), and the same from the first level into the second
     x0.cache.children[2] = (x1.cache, torch.cat([starts[t >> 1] + slices[t >> 1].cell_rows[t & 1][f.cells()[1]]
                                                  for f, t in zip(frames, slots, strict=True)]))
-    pre2, rows2 = merge(bb.down[1], [(slices[s], s) for s in order], 0)
+    pre2, rows2 = merge(bb.down[1], [(slices[s], s) for s in order])
     x1.cache.children[2] = (pre2.cache, torch.cat([r[slices[s].cells()[1]] for s, r in zip(order, rows2,
                                                                                           strict=True)]))
+    top = last >> 1
+    top_map = kmap.submanifold_map(slices[top].x.cache, kernel, False)
     if len(order) == 1:  # the level is one slice: its map is the slice's
-        kmap.share_submanifold_map(x1.cache, net.cfg.unet.block_kernel, False,
-                                   kmap.submanifold_map(slices[1].x.cache, net.cfg.unet.block_kernel, False))
-    top = slices[1]
-    own = {0: OwnRows(own0, offset, newest.up_from(starts[1] + top.cell_rows[1], 1)),
-           1: OwnRows(kmap.submanifold_map(top.x.cache, net.cfg.unet.block_kernel, False), starts[1],
-                      top.up_from(rows2[-1], 1))}
+        kmap.share_submanifold_map(x1.cache, kernel, False, top_map)
+    own = {0: OwnRows(own0, offset, newest.up_from(starts[top] + slices[top].cell_rows[last & 1], last & 1)),
+           1: OwnRows(top_map, starts[top], slices[top].up_from(rows2[order.index(top)], top & 1))}
     levels = bb.encode_from([x0, x1], pre2)
     feats = bb.decode_rows(levels, torch.arange(offset, offset + n, device=x0.device), own)
     per_voxel = heads_where_confident(net.heads, feats, min_conf)
