@@ -81,8 +81,9 @@ class DetectorConfig:
     keyframe_every: int = 1
     """1: every push expresses the window in the newest camera frame (the paper's Eq. 5). k > 1 (4-D nets
     without time taps, e.g. the shipped tsgrasp-4): in the frame of a keyframe camera kept for k pushes, so
-    each frame is voxelized and passed through the stem once (tsgrasp.model.keyframe); every k-th push re-keys
-    and costs a full push. 4 is measured to keep the shipped tsgrasp-4's AP (scripts/keyframe_accuracy.py)."""
+    each frame is voxelized and passed through the stem once and each pair of frames through the first strided
+    level once (tsgrasp.model.keyframe); every k-th push re-keys and costs a full push. 4 is measured to keep the
+    shipped tsgrasp-4's AP (scripts/keyframe_accuracy.py)."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "DetectorConfig.precision")
