@@ -162,10 +162,11 @@ def slice_key(members: tuple[KeyedFrame | None, KeyedFrame | None]) -> tuple[int
 
 def get_slice(net: TSGraspNet, members: tuple[KeyedFrame | None, KeyedFrame | None],
               cache: SliceCache | None) -> KeyedSlice:
-    """The slice of ``members`` from ``cache`` (made and added if missing)."""
+    """The slice of ``members`` from ``cache`` (made and added if missing). A cached slice keeps its members
+    alive, so no other frame can have their ids while it is cached."""
     key = slice_key(members)
     hit = None if cache is None else cache.get(key)
-    if hit is None or any(a is not b for a, b in zip(hit.members, members, strict=True)):
+    if hit is None:
         hit = make_slice(net, members)
         if cache is not None:
             cache[key] = hit
@@ -196,7 +197,7 @@ def predict_keyed(net: TSGraspNet, frames: list[KeyedFrame], slots: list[int], m
     own0 = kmap.submanifold_map(newest.x.cache, kernel, time_taps=False)
     if offset == 0:  # a one-frame window: its map is the level's (the time coordinate is all that differs)
         kmap.share_submanifold_map(x0.cache, kernel, False, own0)
-    slices = {t >> 1: get_slice(net, slot_members(by_slot, t & ~1), cache) for t in slots}
+    slices = {s: get_slice(net, slot_members(by_slot, 2 * s), cache) for s in sorted({t >> 1 for t in slots})}
     if cache is not None:
         # the next push's slices that hold no new frame: this push's slots 1-2, 3-4, ..., moving to 0-1, 2-3, ...
         for first in range(1, last, 2):
