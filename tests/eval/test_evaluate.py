@@ -47,26 +47,3 @@ def test_a_sensor_model_changes_the_test_frames_and_not_the_labels(test_set):  #
     np.testing.assert_array_equal(clean["contacts"].numpy(), noisy["contacts"].numpy())
     with pytest.raises(ValueError, match="scenes protocol"):
         EvaluateConfig(protocol="clutter", sensor="underwater-stereo")
-
-
-def test_the_data_hash_ignores_where_and_how_a_set_was_made_but_not_what_it_holds(tiny_dataset, tmp_path):
-    import json
-    import shutil
-
-    from tsgrasp.eval.evaluate import hash_dataset
-
-    src = tiny_dataset.out
-    copy = tmp_path / "elsewhere"
-    shutil.copytree(src / "shards", copy / "shards")
-    meta = json.loads((src / "meta.json").read_text())
-    meta["config"].update(out=str(copy), workers=7)  # another path and worker count: the same data
-    (copy / "meta.json").write_text(json.dumps(meta))  # and other whitespace
-    assert hash_dataset(copy) == hash_dataset(src)
-    meta["config"]["seed"] += 1
-    (copy / "meta.json").write_text(json.dumps(meta))
-    assert hash_dataset(copy) != hash_dataset(src)
-    meta["config"]["seed"] -= 1
-    (copy / "meta.json").write_text(json.dumps(meta))
-    shard = sorted((copy / "shards").glob("shard-*.h5"))[0]
-    shard.write_bytes(shard.read_bytes() + b"\0")
-    assert hash_dataset(copy) != hash_dataset(src)

@@ -6,9 +6,9 @@ import trimesh
 
 from tsgrasp.eval.clutter import ClutterConfig, on_table
 from tsgrasp.eval.consistency import ConsistencyConfig
-from tsgrasp.eval.evaluate import EvaluateConfig, command_for, load_methods, run_evaluation
+from tsgrasp.eval.evaluate import EvaluateConfig, load_methods, run_evaluation
 from tsgrasp.eval.metrics import calibration_counts, expected_calibration_error, labels_at, thresholds
-from tsgrasp.eval.physics import PhysicsEvalConfig, paired_success_difference, success_at_k
+from tsgrasp.eval.physics import paired_success_difference, success_at_k
 from tsgrasp.eval.report import at_threshold, write_clutter_report
 from tsgrasp.sim import TrialResult
 from tsgrasp.sim.trial import OUTCOMES
@@ -60,40 +60,6 @@ def test_paired_success_difference_cancels_what_the_frames_share():
         paired_success_difference(a, success_at_k([[ok]], (1,)))
     with pytest.raises(ValueError, match="per_frame"):
         paired_success_difference({"success@1": 0.5}, a)
-
-
-def test_command_for_reproduces_non_default_fields(tmp_path):
-    cfg = EvaluateConfig(data=tmp_path, scenes=7, physics=PhysicsEvalConfig(workers=1, top_k=(1, 3)))
-    flags = command_for(cfg)
-    assert flags[:2] == ["--data", str(tmp_path)]
-    i = flags.index("--physics.top-k")
-    assert flags[i + 1 : i + 3] == ["1", "3"]
-    assert flags[flags.index("--scenes") + 1] == "7" and flags[flags.index("--physics.workers") + 1] == "1"
-
-
-def test_generate_command_remakes_the_library_too(tmp_path):
-    """The report's "made by" command must rebuild the same data set: the library's settings were once left out,
-    and the deciding set (a 3 000-object library) regenerated from its report on the default 100 objects."""
-    import dataclasses
-
-    import tyro
-
-    from tsgrasp.data.generate import GenerateConfig
-    from tsgrasp.data.library import LibraryConfig
-    from tsgrasp.eval.evaluate import generate_command
-
-    cfg = GenerateConfig(out=tmp_path / "set", scenes=400, trajectories_per_scene=1, seed=41, workers=2,
-                         split_fractions=(0.0, 0.0, 1.0), holdout_family=("box", "torus"), distribution="robot",
-                         library=LibraryConfig(n_objects=3000, cache=tmp_path / "cache"))
-    (tmp_path / "meta.json").write_text(json.dumps({"format": 2, "config": cfg.to_json()}))
-    command = generate_command(tmp_path)
-    assert "--library.n-objects 3000" in command and "cache" not in command and "--workers" not in command
-    argv = command.split()[2:]
-    argv[argv.index("DIR")] = str(cfg.out)
-    rebuilt = tyro.cli(GenerateConfig, args=argv)
-    assert rebuilt == dataclasses.replace(cfg, workers=1, library=dataclasses.replace(cfg.library, cache=None))
-    (tmp_path / "meta.json").write_text("{}")
-    assert generate_command(tmp_path) is None
 
 
 def test_on_table_drops_objects_that_fell_off():

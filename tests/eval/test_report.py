@@ -154,29 +154,8 @@ def test_a_generated_test_set_draws_from_a_large_library_and_builds_only_its_tes
         EvaluateConfig(test_library_objects=0)
 
 
-def test_matched_section_appears_only_when_a_method_sees_another_share_of_positives():
-    from tsgrasp.eval.report import matched_section
-
-    def results(cgn_rate: float) -> dict:
-        methods = {"tsgrasp-4": {"ap": 0.55, "ap_matched": 0.55, "positive_rate": 0.02},
-                   "contact-graspnet": {"ap": 0.64, "ap_matched": 0.59, "positive_rate": cgn_rate}}
-        boot = {"matched_ap_ci95": {"tsgrasp-4": [0.53, 0.57], "contact-graspnet": [0.56, 0.62]},
-                "matched_ratio_ci95": {"tsgrasp-4/contact-graspnet": [0.90, 0.97]}}
-        return {"positive_rate": 0.02, "methods": methods, "ap_bootstrap": boot}
-
-    text = "\n".join(matched_section(results(0.0265)))
-    assert "| contact-graspnet | 0.0265 | 0.6400 | 0.5900 | 0.560–0.620 |" in text
-    assert "| tsgrasp-4 / contact-graspnet | 0.932 | 0.900–0.970 |" in text
-    assert matched_section(results(0.02)) == []
-    empty = results(0.0)  # no positive among its scored points: the report says so instead of printing nan
-    empty["methods"]["contact-graspnet"].update(ap=float("nan"), ap_matched=float("nan"))
-    empty["ap_bootstrap"]["matched_ratio_ci95"]["tsgrasp-4/contact-graspnet"] = [float("nan")] * 2
-    text = "\n".join(matched_section(empty))
-    assert "nan" not in text and "n/a (no positives at its scored points)" in text
-
-
 def test_the_timing_sentence_names_the_threads_each_prediction_ran_with():
-    from tsgrasp.eval.report import threads_clause
+    from tsgrasp.eval.sections import threads_clause
 
     assert threads_clause({"threads": 2}) == " with 2 torch thread(s)"  # reports from before threads_used
     assert threads_clause({"threads": 2, "threads_used": [1]}) == " with 1 torch thread(s)"

@@ -26,10 +26,7 @@ from typing import Literal
 
 import numpy as np
 
-import tsgrasp
-
-from ..atomic import clean_stale_temps, write_text_atomic
-from ..files import read_json_object
+from ..atomic import clean_stale_temps
 from ..geometry import ApproachConfig, OrbitConfig
 from .cache import library_dir, library_record, link_objects
 from .families import procedural_family
@@ -47,8 +44,9 @@ from .library import (
 from .mix import DISTRIBUTIONS, compose_scene, draw, sample_views
 from .objects import SPLITS, object_split, procedural_id, split_of
 from .render import RayScene, RenderConfig, render_trajectory
+from .resume import check_foreign_files, check_format, check_meta, shard_done, shard_path, shard_scenes
 from .scenes import SceneConfig, scene_mesh
-from .shards import SceneRecord, TrajectoryRecord, open_h5, write_shard
+from .shards import SceneRecord, TrajectoryRecord, write_shard
 
 log = logging.getLogger(__name__)
 
@@ -129,74 +127,6 @@ class Progress:
     timings: dict[str, float] = field(default_factory=dict)
 
 
-RUN_ONLY = ("out", "workers", "preview", "backend", "ray_address")
-"""Config fields that say where and how a data set was computed, not what it holds (its content hash,
-``eval.evaluate.hash_dataset``, leaves them out: the shards are the same bytes with 1 or 2 workers)."""
-# fields that may change between runs on one data set: where it lives, how it is computed, how far it goes
-RESUME_FREE = (*RUN_ONLY, "scenes")
-
-
-def comparable(config: dict) -> dict[str, object]:
-    """A config as flat ``a.b`` keys minus :data:`RESUME_FREE`, input directories resolved to absolute
-    paths, so one data set is recognised wherever it (and the shell's working directory) lives."""
-    flat: dict[str, object] = {}
-
-    def walk(d: dict, prefix: str) -> None:
-        for k, v in d.items():
-            if isinstance(v, dict):
-                walk(v, f"{prefix}{k}.")
-            else:
-                flat[f"{prefix}{k}"] = v
-    walk({k: v for k, v in config.items() if k not in RESUME_FREE}, "")
-    for key in ("library.mesh_dir", "library.acronym_dir", "library.cache"):
-        if flat.get(key) not in (None, "None"):
-            flat[key] = str(Path(str(flat[key])).expanduser().resolve())
-    return flat
-
-
-FORMAT = 2
-"""Generator format: bumped when the same config and seed no longer make the same scenes (2: issue 15's stable
-poses and ray casting), so a set of an older format is never extended with scenes that differ from its own."""
-
-
-def check_meta(cfg: GenerateConfig) -> int:
-    """Write ``meta.json`` or, when resuming, refuse a config that would mix two data sets or shrink one;
-    returns the generator format the set was made with.
-
-    A resumed run may use another path to the same directory, other workers, and more scenes (the set is
-    extended); fewer scenes than ``meta.json`` records are refused, since the extra shards would stay.
-    """
-    meta_path = cfg.out / "meta.json"
-    made_by = FORMAT
-    if meta_path.exists():
-        old = read_json_object(meta_path, "the data set record (config, seed, tsgrasp version)", ("config",))
-        before, now = comparable(old["config"]), comparable(cfg.to_json())
-        # a field added since the data set was made had its default's effect then (that is how fields are added)
-        defaults = comparable(GenerateConfig().to_json())
-        diff = sorted(k for k in before.keys() | now.keys() if before.get(k, defaults.get(k)) != now.get(k))
-        if diff:
-            raise ValueError(f"{cfg.out} was generated with a different config (differs in {diff}); "
-                             "use a new --out directory")
-        recorded = int(old["config"].get("scenes", 0))
-        if cfg.scenes < recorded:
-            raise ValueError(f"{cfg.out} holds a data set of {recorded} scenes (meta.json); --scenes {cfg.scenes} "
-                             f"would leave the other {recorded - cfg.scenes} on disk. Pass --scenes {recorded} (or "
-                             "more, to extend it) to resume, or use a new --out directory")
-        made_by = int(old.get("format", 1))
-    meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": made_by}
-    write_text_atomic(meta_path, json.dumps(meta, indent=2, sort_keys=True))
-    return made_by
-
-
-def check_format(cfg: GenerateConfig, made_by: int, todo: list[int]) -> None:
-    """Refuse to add shards to a set made by an older generator: its scene ``i`` would differ from what the same
-    config and seed make now (a complete set still opens and resumes as a no-op)."""
-    if todo and made_by < FORMAT:
-        raise ValueError(f"{cfg.out} was made by an older generator (format {made_by}, now {FORMAT}) that placed "
-                         f"and rendered scenes differently; its {len(todo)} missing shards would not match the others. "
-                         "Generate the set anew in a new --out directory")
-
-
 def scene_split(cfg: GenerateConfig, index: int) -> str:
     return split_of(f"scene-{cfg.seed}-{index}", cfg.split_fractions)
 
@@ -247,31 +177,6 @@ def check_splits(cfg: GenerateConfig) -> None:
                          "library objects is in it (objects are split 0.8/0.1/0.1 by a hash of their id): add objects, "
                          "pass --no-object-split to let every scene use every object, or set --split-fractions so no "
                          "scene falls in that split")
-
-
-def shard_scenes(cfg: GenerateConfig, shard: int) -> range:
-    first = shard * cfg.scenes_per_shard
-    return range(first, min(first + cfg.scenes_per_shard, cfg.scenes))
-
-
-def shard_done(cfg: GenerateConfig, shard: int) -> bool:
-    """Whether shard ``shard`` exists and holds exactly its scenes. A shard from a run with fewer ``--scenes``
-    is short and is remade (scene ``i`` is the same in every run); an unreadable one is remade too."""
-    path = shard_path(cfg.out, shard)
-    if not path.exists():
-        return False
-    try:
-        with open_h5(path) as f:
-            keys = set(f)
-    except ValueError as err:
-        log.warning("%s; remaking it", err)
-        return False
-    expected = {f"scene_{i:06d}" for i in shard_scenes(cfg, shard)}
-    if keys != expected:
-        log.info("%s holds %d of its %d scenes (from a run with fewer --scenes); completing it", path,
-                 len(keys & expected), len(expected))
-        return False
-    return True
 
 
 # -- workers: module-level state is per process, set once by the initializer ------------------------
@@ -333,10 +238,6 @@ def _shard_task(args: tuple[GenerateConfig, int]) -> tuple[int, dict[str, float]
     write_shard(shard_path(cfg.out, shard), records)
     timings["write"] = time.perf_counter() - t
     return shard, timings
-
-
-def shard_path(out: Path, shard: int) -> Path:
-    return Path(out) / "shards" / f"shard-{shard:05d}.h5"
 
 
 def build_library(cfg: GenerateConfig, pool: mp.pool.Pool | None) -> Iterator[Progress]:
@@ -426,19 +327,6 @@ def worker_pool(ctx, workers: int, initializer=None, initargs: tuple = ()) -> mp
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-
-
-def check_foreign_files(out: Path) -> None:
-    """Refuse to write a data set among files that are not one: shards, objects and meta.json would mix with
-    them, and a later ``rm -r`` of the data set would take them along."""
-    if not out.is_dir() or (out / "meta.json").exists():
-        return
-    ours = {"objects", "shards", "preview.png"}  # dot-files are killed writers' temps
-    foreign = sorted(p.name for p in out.iterdir() if not p.name.startswith(".") and p.name not in ours)
-    if foreign:
-        shown = ", ".join(foreign[:3]) + (f" and {len(foreign) - 3} more" if len(foreign) > 3 else "")
-        raise ValueError(f"--out {out}: expected a new or empty directory, or a data set to resume (with "
-                         f"meta.json); it holds other files ({shown}); choose another --out")
 
 
 def generate(cfg: GenerateConfig) -> Iterator[Progress]:

@@ -16,7 +16,6 @@ selected grasps in MuJoCo (``physics.py``). The results record the seed and a ha
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import logging
 import os
@@ -50,6 +49,7 @@ from .metrics import (
     thresholds,
 )
 from .physics import PhysicsEvalConfig, frame_job, physics_ranking, success_at_k
+from .provenance import command_for, data_format, generate_command, hash_dataset
 
 log = logging.getLogger(__name__)
 
@@ -229,90 +229,9 @@ def generate_test_set(cfg: EvaluateConfig) -> Path:
     return out
 
 
-def command_for(cfg, prefix: str = "", defaults=None) -> list[str]:
-    """The CLI flags that reproduce ``cfg`` (fields that differ from ``defaults``, by default the
-    ``tsgrasp evaluate`` defaults; nested configs against their own defaults)."""
-    out: list[str] = []
-    if defaults is None:
-        defaults = type(cfg)() if prefix else EvaluateConfig(data=cfg.data)
-    for f in dataclasses.fields(cfg):
-        value, default = getattr(cfg, f.name), getattr(defaults, f.name)
-        flag = f"--{prefix}{f.name.replace('_', '-')}"
-        if dataclasses.is_dataclass(value):
-            out += command_for(value, f"{prefix}{f.name}.", default)
-        elif value != default or (not prefix and f.name == "data" and value is not None):
-            if isinstance(value, bool):
-                out.append(flag if value else f"--{prefix}no-{f.name.replace('_', '-')}")
-            elif isinstance(value, tuple):
-                out += [flag, *map(str, value)]
-            else:
-                out += [flag, str(value)]
-    return out
-
-
-#: GenerateConfig fields that say how a data set is made, not what it holds (its shards are the same bytes).
-HOW_NOT_WHAT = ("out", "workers", "backend", "ray_address", "preview")
-
-
-def generate_command(root: Path) -> str | None:
-    """The ``tsgrasp generate`` command that remakes a data set, from its meta.json: every setting that differs
-    from the defaults, the library's included (None when meta.json is unreadable or names a mesh directory,
-    which the command cannot carry)."""
-    from ..data.generate import GenerateConfig
-    from ..model.pretrained import config_from_dict
-
-    try:
-        c = json.loads((Path(root) / "meta.json").read_text())["config"]
-        cfg = config_from_dict(GenerateConfig, {k: v for k, v in c.items() if k not in HOW_NOT_WHAT})
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-    if cfg.library.mesh_dir or cfg.library.acronym_dir:
-        return None
-    cfg = dataclasses.replace(cfg, library=dataclasses.replace(cfg.library, cache=None))  # a cache is a shortcut
-    return " ".join(["tsgrasp generate --out DIR", *command_for(cfg, defaults=GenerateConfig())])
-
-
-def data_format(root: Path) -> int:
-    """The generator format a data set was written with (``meta.json``; 1 before formats were recorded)."""
-    try:
-        return int(json.loads((Path(root) / "meta.json").read_text()).get("format", 1))
-    except (OSError, ValueError):
-        return 1
-
-
-def hash_dataset(root: Path) -> str:
-    """SHA-256 of a data set's content: its meta.json without the config fields that only say where and how it
-    was made (``data.generate.RUN_ONLY``: output path, worker count, ...), as canonical JSON, then the shards
-    (names and bytes) in sorted order. The same data made elsewhere or with another worker count hash the same.
-    Until 2026-12-22 meta.json's bytes were hashed whole (reports before then state that definition)."""
-    h = hashlib.sha256()
-    root = Path(root)
-    meta = root / "meta.json"
-    if meta.exists():
-        h.update(meta.name.encode())
-        h.update(meta_content(meta))
-    for path in sorted((root / "shards").glob("shard-*.h5")):
-        h.update(path.name.encode())
-        with path.open("rb") as f:
-            for block in iter(lambda: f.read(1 << 20), b""):
-                h.update(block)
-    return h.hexdigest()
-
-
-def meta_content(path: Path) -> bytes:
-    """``meta.json`` as canonical JSON without ``config`` fields in ``RUN_ONLY`` (its bytes if it is not a
-    JSON object with a ``config`` object)."""
-    from ..data.generate import RUN_ONLY
-
-    raw = path.read_bytes()
-    try:
-        meta = json.loads(raw)
-    except ValueError:
-        return raw
-    if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
-        return raw
-    meta["config"] = {k: v for k, v in meta["config"].items() if k not in RUN_ONLY}
-    return json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
+def evaluate_command(cfg: EvaluateConfig) -> str:
+    """The ``tsgrasp evaluate`` command that reruns ``cfg`` (recorded in the results)."""
+    return " ".join(["tsgrasp", "evaluate", *command_for(cfg, EvaluateConfig(data=cfg.data))])
 
 
 def scene_of(ds: GraspDataset, i: int) -> dict:
@@ -386,7 +305,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     for m in methods:  # a shipped temperature changes the confidences (ECE), not the rankings
         results["methods"][m.name]["temperature"] = float(getattr(m.model.heads, "temperature", 1.0))
     results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
-                             "scenes": n, "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)]),
+                             "scenes": n, "command": evaluate_command(cfg),
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
                              "threads": torch.get_num_threads(),
                              "threads_used": sorted(set().union(*(m.threads_used for m in methods))),
@@ -420,7 +339,7 @@ def run_clutter_protocol(cfg: EvaluateConfig, methods: list[Method]) -> Iterator
             results = {"config": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)), "protocol": "clutter",
                        "clutter": res, "provenance": {"data": str(root), "data_sha256": hash_dataset(root),
                                                       "seed": cfg.seed, "clutter_seed": cfg.clutter.seed,
-                                                      "command": " ".join(["tsgrasp", "evaluate", *command_for(cfg)])}}
+                                                      "command": evaluate_command(cfg)}}
             yield "done", done, total, results
             return
         yield stage, done, total, None
