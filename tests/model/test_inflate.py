@@ -69,8 +69,7 @@ def test_training_can_start_from_an_inflated_shipped_model(monkeypatch):
     import tsgrasp.model.pretrained as pretrained
     from tsgrasp.model.losses import LossConfig
     from tsgrasp.train.presets import Preset
-    from tsgrasp.train.tasks import build_task
-    from tsgrasp.train.trainer import initialise_from
+    from tsgrasp.train.tasks import build_task, initialise_from
 
     net1 = single_frame_net()
     monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: net1)
@@ -93,8 +92,7 @@ def test_a_record_with_another_width_read_out_still_starts_a_run(monkeypatch):
     import tsgrasp.model.pretrained as pretrained
     from tsgrasp.model.losses import LossConfig
     from tsgrasp.train.presets import Preset
-    from tsgrasp.train.tasks import build_task
-    from tsgrasp.train.trainer import initialise_from
+    from tsgrasp.train.tasks import build_task, initialise_from
 
     net1 = single_frame_net()
     old = dataclasses.replace(net1.cfg, heads=dataclasses.replace(net1.cfg.heads, width_decode="upper"))
@@ -114,8 +112,7 @@ def test_a_run_started_from_a_shipped_model_records_its_lineage(monkeypatch, tmp
     import tsgrasp.model.pretrained as pretrained
     from tsgrasp.model.losses import LossConfig
     from tsgrasp.train.presets import Preset
-    from tsgrasp.train.tasks import build_task
-    from tsgrasp.train.trainer import initialise_from
+    from tsgrasp.train.tasks import build_task, initialise_from
 
     net1 = single_frame_net()
     monkeypatch.setattr(pretrained, "load_pretrained", lambda name, weights_dir=None: net1)
@@ -165,8 +162,7 @@ def test_with_time_taps_restores_kernels_that_read_them_at_zero_and_init_from_co
     from tsgrasp.model.inflate import with_time_taps
     from tsgrasp.model.losses import LossConfig
     from tsgrasp.train.presets import Preset
-    from tsgrasp.train.tasks import build_task
-    from tsgrasp.train.trainer import initialise_from
+    from tsgrasp.train.tasks import build_task, initialise_from
 
     fast = without_time_taps(inflate(single_frame_net(), frames=4)).eval()
     full = with_time_taps(fast).eval()

@@ -1,10 +1,14 @@
 """What the trainer trains: a module whose ``forward(batch)`` returns loss terms, plus per-point scores.
 
 Wrapping the network and its loss in one module lets DDP see a single forward; the trainer stays the same
-for TSGrasp and Contact-GraspNet.
+for TSGrasp and Contact-GraspNet. ``--init-from NAME`` starts a task from a shipped model, converted to the
+preset's network (a 1-frame net inflated to 4 frames or turned into coarse fusion, time taps dropped or added).
 """
 
 from __future__ import annotations
+
+import logging
+from pathlib import Path
 
 import torch
 from torch import Tensor, nn
@@ -13,6 +17,8 @@ from ..model.fusion import forward_window, to_own_frame
 from ..model.losses import LossConfig, grasp_losses
 from ..model.net import TSGraspConfig, TSGraspNet
 from ..precision import autocast
+
+log = logging.getLogger(__name__)
 
 
 class TSGraspTask(nn.Module):
@@ -71,3 +77,39 @@ def build_task(model_cfg: object, loss_cfg: LossConfig) -> nn.Module:
     if isinstance(model_cfg, CGNConfig):
         return CGNTask(model_cfg, loss_cfg)
     raise ValueError(f"no task for model config {type(model_cfg).__name__}")
+
+
+def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None) -> list[dict]:
+    """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames.
+    Returns the run's lineage (the stages before it, for a model card's budget)."""
+    from ..model.fusion import from_single_frame
+    from ..model.inflate import inflate, with_time_taps, without_time_taps
+    from ..model.pretrained import load_pretrained, set_width_readout
+
+    net = load_pretrained(name, weights_dir=weights_dir)
+    record = getattr(net, "pretrained_record", {})
+    lineage = [*record.get("lineage", []), {"name": name, "preset": record.get("preset"),
+                                             "training": record.get("training", {})}]
+    frames = getattr(preset.model, "frames", 1)
+    if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and getattr(preset.model, "coarse", False):
+        net = from_single_frame(net, frames, preset.model.fusion_level)
+    elif getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
+        net = inflate(net, frames, time_taps=preset.model.unet.time_taps)
+    unet, wanted = getattr(net.cfg, "unet", None), getattr(getattr(preset.model, "unet", None), "time_taps", None)
+    if unet is not None and unet.D == 4 and wanted is not None and unet.time_taps != wanted:
+        if unet.time_taps:
+            log.warning("init_from %s: dropping its time taps for preset %s (its outputs change)", name, preset.name)
+            net = without_time_taps(net)
+        else:  # the taps start at zero, as an inflated net's do: the same outputs
+            net = with_time_taps(net)
+    heads = getattr(preset.model, "heads", None)
+    if heads is not None and hasattr(net.cfg, "heads"):
+        # the width read-out is an inference choice, not a weight: a record exported before the preset's
+        # read-out changed still trains on, and its continuation is exported with the preset's
+        set_width_readout(net, heads.width_decode, heads.width_quantile)
+    if net.cfg != preset.model:
+        raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
+                         f"{preset.model}")
+    task.net.load_state_dict(net.state_dict())
+    log.info("initialised from %s (%d frames)", name, frames)
+    return lineage

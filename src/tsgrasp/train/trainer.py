@@ -31,7 +31,7 @@ from ..precision import Precision, check_precision, resolve_precision
 from .checkpoint import latest_checkpoint, load_checkpoint, save_checkpoint
 from .loading import EpochBatches, WaitClock, make_loader
 from .presets import Preset, PresetName, get_preset
-from .tasks import build_task
+from .tasks import build_task, initialise_from
 from .updates import scaled_time_taps, time_taps, warmed_up, warmup_factor
 
 log = logging.getLogger(__name__)
@@ -272,42 +272,6 @@ class RunLogger:
     def close(self) -> None:
         if self.tb is not None:
             self.tb.close()
-
-
-def initialise_from(task: nn.Module, name: str, preset, weights_dir: Path | None = None) -> list[dict]:
-    """Load shipped model ``name`` into ``task.net``, inflating a 1-frame TSGrasp net to the preset's frames.
-    Returns the run's lineage (the stages before it, for a model card's budget)."""
-    from ..model.fusion import from_single_frame
-    from ..model.inflate import inflate, with_time_taps, without_time_taps
-    from ..model.pretrained import load_pretrained, set_width_readout
-
-    net = load_pretrained(name, weights_dir=weights_dir)
-    record = getattr(net, "pretrained_record", {})
-    lineage = [*record.get("lineage", []), {"name": name, "preset": record.get("preset"),
-                                             "training": record.get("training", {})}]
-    frames = getattr(preset.model, "frames", 1)
-    if getattr(net.cfg, "frames", 1) == 1 and frames > 1 and getattr(preset.model, "coarse", False):
-        net = from_single_frame(net, frames, preset.model.fusion_level)
-    elif getattr(net.cfg, "frames", 1) == 1 and frames > 1 and hasattr(net.cfg, "unet"):
-        net = inflate(net, frames, time_taps=preset.model.unet.time_taps)
-    unet, wanted = getattr(net.cfg, "unet", None), getattr(getattr(preset.model, "unet", None), "time_taps", None)
-    if unet is not None and unet.D == 4 and wanted is not None and unet.time_taps != wanted:
-        if unet.time_taps:
-            log.warning("init_from %s: dropping its time taps for preset %s (its outputs change)", name, preset.name)
-            net = without_time_taps(net)
-        else:  # the taps start at zero, as an inflated net's do: the same outputs
-            net = with_time_taps(net)
-    heads = getattr(preset.model, "heads", None)
-    if heads is not None and hasattr(net.cfg, "heads"):
-        # the width read-out is an inference choice, not a weight: a record exported before the preset's
-        # read-out changed still trains on, and its continuation is exported with the preset's
-        set_width_readout(net, heads.width_decode, heads.width_quantile)
-    if net.cfg != preset.model:
-        raise ValueError(f"init_from {name}: its model config {net.cfg} differs from preset {preset.name}'s "
-                         f"{preset.model}")
-    task.net.load_state_dict(net.state_dict())
-    log.info("initialised from %s (%d frames)", name, frames)
-    return lineage
 
 
 def resumed_wall_s(meta: dict) -> float:
