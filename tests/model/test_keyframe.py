@@ -51,8 +51,8 @@ def test_keyed_frames_give_the_full_forward_of_the_window(frames, slots):
 
 
 def test_a_slice_is_made_once_and_reused_two_pushes_later(monkeypatch):
-    """With a cache, a push makes only its newest slice (and, when the window starts, the next push's first one);
-    the results equal those made without any cache."""
+    """With a cache, a push makes only the slices it has not seen (its newest, once the window is full); the
+    results equal those made without any cache."""
     net = perturbed_keyed_net()
     made = []
     real = keyframe.make_slice

@@ -13,10 +13,10 @@ site into its cell through the tap of its offset, time included, so a frame's pa
 of its slot (:func:`share`), and the window's first level is the sum of its frames' parts. That level holds two
 time slices (slots 0-1 and 2-3) that its block (no time taps) convolves apart, and a slice is the same pair of
 frames at the same parities two pushes later, moved from slots 2-3 to 0-1: a stream keeps each slice
-(:class:`KeyedSlice`) while its frames are in the window and makes only the newest slice per push (and, at a
-re-keying push, the one the next push will reuse). The second strided convolution adds the two slices' parts
-the same way. The decoder runs restricted to the newest frame's rows, on the newest frame's and the newest
-slice's own kernel maps (:class:`~tsgrasp.model.unet.OwnRows`). The result equals the full forward of the
+(:class:`KeyedSlice`) while its frames are in the window and makes only the newest slice per push (after a
+re-keying push, whose frames are all new, the next push makes two). The second strided convolution adds the
+two slices' parts the same way. The decoder runs restricted to the newest frame's rows, on the newest frame's
+and the newest slice's own kernel maps (:class:`~tsgrasp.model.unet.OwnRows`). The result equals the full forward of the
 window expressed in ``K`` (``tests/model/test_keyframe.py``). What changes against Eq. 5 is only the frame the
 window is expressed in: grasps are predicted in ``K`` and rotated back into the newest camera. On validation
 scenes the shipped ``tsgrasp-4`` scores the same AP with ``K`` up to three frames old as with the newest
@@ -183,8 +183,9 @@ def predict_keyed(net: TSGraspNet, frames: list[KeyedFrame], slots: list[int], m
 
     ``slots``: each frame's time index (the newest ``net.cfg.frames - 1``); frames without points left out.
     ``cache``: slices kept from earlier pushes of the same keyframe, updated in place: it keeps the slices whose
-    frames are all still in the window, and gains this push's and those the next push (the window one frame on)
-    can already make.
+    frames are all still in the window and gains this push's. A slice is made when a push first needs it: after
+    a re-key (every frame new in the grid) the push makes its two slices and the next push the one at its slots
+    0-1, instead of the re-keying push making all three (it is the slowest push already).
     """
     last = net.cfg.frames - 1
     if slots[-1] != last or sorted(set(slots)) != list(slots) or slots[0] < 0:
@@ -199,10 +200,6 @@ def predict_keyed(net: TSGraspNet, frames: list[KeyedFrame], slots: list[int], m
         kmap.share_submanifold_map(x0.cache, kernel, False, own0)
     slices = {s: get_slice(net, slot_members(by_slot, 2 * s), cache) for s in sorted({t >> 1 for t in slots})}
     if cache is not None:
-        # the next push's slices that hold no new frame: this push's slots 1-2, 3-4, ..., moving to 0-1, 2-3, ...
-        for first in range(1, last, 2):
-            if any(f is not None for f in slot_members(by_slot, first)):
-                get_slice(net, slot_members(by_slot, first), cache)
         for key in [key for key, sl in cache.items()
                     if not all(m is None or any(m is f for f in frames) for m in sl.members)]:
             del cache[key]
