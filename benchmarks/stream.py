@@ -30,7 +30,9 @@ filling) are warm-up. Sections:
 
 ``tsgrasp-4-keyframe`` (sections 1, 2 and 7) is the shipped ``tsgrasp-4`` streamed with
 ``DetectorConfig(keyframe_every=4)``: each frame voxelized and stemmed once in a keyframe camera kept for 4 pushes
-(``tsgrasp.model.keyframe``); every 4th push re-keys and costs a plain push, and its medians include those.
+(``tsgrasp.model.keyframe``); every 4th push re-keys, and its medians include those. It is what the detector's
+default (``keyframe_every="auto"``) runs for ``tsgrasp-4``; the ``tsgrasp-4`` rows pin ``keyframe_every=1``, the
+paper's Eq. 5, in every section (``config``).
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
                                 [--sections precision,busy,train,handcheck,heads,support,work,blas,taps]
@@ -108,7 +110,9 @@ class Others:
 
 
 def config(name: str, **kwargs) -> DetectorConfig:
-    """The detector configuration a stream of ``name`` runs with (a keyframe stream's ``keyframe_every``)."""
+    """The detector configuration a stream of ``name`` runs with: a keyframe stream's ``keyframe_every``, and 1
+    (Eq. 5) for every other row, so that ``tsgrasp-4`` times the paper's formulation although the detector's
+    default (``keyframe_every="auto"``) keys it: its row is ``tsgrasp-4-keyframe``."""
     return DetectorConfig(**kwargs, keyframe_every=KEYED[name][1] if name in KEYED else 1)
 
 
@@ -251,8 +255,8 @@ def handcheck_section(models, rec, args) -> None:
             for check, screen in ((False, 1), (True, 1), (True, 8)):
                 sel = SelectionConfig(threshold=threshold, collision_check=check, collision_opening="max",
                                       collision_screen=screen, fit_support=False)
-                cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
-                                     selection=sel)
+                cfg = config(name, max_points_per_frame=args.points, precision="fp32", threads=args.threads,
+                             selection=sel)
                 t, results, _ = stream(model, rec, cfg)
                 row.append((stats(t)[0], float(np.mean([len(r.confidences) for r in results[WARMUP:]])),
                             float(np.median([r.timings["selection"] for r in results[WARMUP:]])),
@@ -288,8 +292,8 @@ def support_section(models, rec, args) -> None:
     for name, model in models.items():
         for label, extra in (("hand", {"fit_support": False}), ("hand + fitted table (default)", {}),
                              ("hand + known table", {"support_z": 0.0})):
-            cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads,
-                                 selection=SelectionConfig(**extra))
+            cfg = config(name, max_points_per_frame=args.points, precision="fp32", threads=args.threads,
+                         selection=SelectionConfig(**extra))
             t, results, _ = stream(model, rec, cfg)
             below = [reaches_below(r.poses_cam, r.widths, plane_from_height(rec.T_world_cams[i], 0.0), cfg.selection)
                      for i, r in enumerate(results) if i >= WARMUP]
@@ -332,13 +336,13 @@ def blas_section(models, rec, args, rounds: int = 2) -> None:
           f"threads, idle (median ms per frame, {rounds} interleaved rounds)\n")
     print(f"| model | BLAS 1 thread | BLAS {args.threads} threads | 1 / {args.threads} |\n|---|---|---|---|")
     default = threads.BLAS_THREADS
-    cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
     med: dict[tuple[str, int], list[float]] = {}
     try:
         for _ in range(rounds):
             for name, model in models.items():
                 for pool in (1, args.threads):
                     threads.BLAS_THREADS = pool
+                    cfg = config(name, max_points_per_frame=args.points, threads=args.threads)
                     med.setdefault((name, pool), []).append(stats(stream(model, rec, cfg)[0])[0])
     finally:
         threads.BLAS_THREADS = default
@@ -356,7 +360,7 @@ def taps_section(models, rec, args, rounds: int = 2) -> None:
         print("no 4-D model without time taps among the models\n")
         return
     print("| model | without time taps | with time taps | without / with | max abs Δconf |\n|---|---|---|---|---|")
-    cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
+    cfg = config("", max_points_per_frame=args.points, threads=args.threads)  # Eq. 5 for both arms
     for name, net in four_d.items():
         arms = {"without": net, "with": with_time_taps(net).eval()}
         med: dict[str, list[float]] = {arm: [] for arm in arms}
@@ -409,7 +413,7 @@ def heads_section(models, rec, args) -> None:
           "| max abs Δconf |\n|---|---|---|---|---|---|")
     for name, model in models.items():
         heads = [model.heads.conf, model.heads.baseline, model.heads.approach, model.heads.width]
-        cfg = DetectorConfig(max_points_per_frame=args.points, precision="fp32", threads=args.threads)
+        cfg = config(name, max_points_per_frame=args.points, precision="fp32", threads=args.threads)
         dets = {fold: GraspDetector(model, cfg, keep_dense=True) for fold in (True, False)}
         push, stage, conf = {True: [], False: []}, {True: [], False: []}, {}
         for i, (depth, K, T, stamp) in enumerate(rec.frames()):

@@ -87,10 +87,31 @@ def test_only_a_4d_net_without_time_taps_can_be_keyed():
         check_keyed(inflate(single_frame_net(), frames=4, time_taps=True))
     with pytest.raises(ValueError, match="D=3"):
         check_keyed(single_frame_net())
-    with pytest.raises(ValueError, match="keyframe_every must be an int >= 1"):
+    with pytest.raises(ValueError, match="keyframe_every must be .auto. or an int >= 1"):
         DetectorConfig(keyframe_every=0)
     with pytest.raises(ValueError, match="keyframe streaming needs"):
         GraspDetector(tiny_model(1), DetectorConfig(keyframe_every=4))
+
+
+def test_auto_keys_exactly_the_nets_that_allow_it():
+    """The default: keyed streaming (4 pushes a key) for a 4-D net without time taps, Eq. 5 for every other net."""
+    assert DetectorConfig().keyframe_every == "auto"
+    assert GraspDetector(keyed_net()).keyframe_every == 4
+    for net in (inflate(single_frame_net(), frames=4, time_taps=True), single_frame_net(), tiny_model(4)):
+        assert GraspDetector(net).keyframe_every == 1
+    assert GraspDetector(keyed_net(), DetectorConfig(keyframe_every=1)).keyframe_every == 1
+    with pytest.raises(ValueError, match="got True"):
+        DetectorConfig(keyframe_every=True)
+
+
+def test_the_default_stream_of_a_keyable_net_is_the_keyed_one():
+    depths, poses = clip(6)
+    auto, four = keyed_detector("auto"), keyed_detector(4)
+    for i, (d, T) in enumerate(zip(depths, poses, strict=True)):
+        a, b = auto.push(d, CAM.K, T, float(i)), four.push(d, CAM.K, T, float(i))
+        np.testing.assert_array_equal(a.all_confidences, b.all_confidences)
+        np.testing.assert_array_equal(a.poses_cam, b.poses_cam)
+    assert auto._keys_made == 2  # pushes 0 and 4 re-keyed
 
 
 def test_rotated_outputs_keep_their_frame_free_parts():
@@ -103,7 +124,7 @@ def test_rotated_outputs_keep_their_frame_free_parts():
     assert got["logit"] is out["logit"] and got["width"] is out["width"]
 
 
-def keyed_detector(every: int) -> GraspDetector:
+def keyed_detector(every: int | str) -> GraspDetector:
     every_grasp = dataclasses.replace(ALL, collision_check=False, fit_support=False)
     return GraspDetector(keyed_net(), DetectorConfig(selection=every_grasp, threads=1, max_points_per_frame=3000,
                                                      keyframe_every=every), keep_dense=True)

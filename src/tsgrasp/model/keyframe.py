@@ -103,15 +103,29 @@ SliceCache = dict[tuple[int, int], KeyedSlice]
 """Slices a stream keeps between pushes, by the ids of their members (0 for an empty slot)."""
 
 
-def check_keyed(net: TSGraspNet) -> None:
-    """Raise unless ``net`` is a 4-D TSGrasp net without time taps (whose stem reads only its own frame)."""
+AUTO_KEYFRAME_EVERY = 4
+"""What ``DetectorConfig(keyframe_every="auto")`` picks for a net :func:`keyable` accepts: the longest keyframe
+life measured to keep the shipped tsgrasp-4's AP (``reports/keyframe``: ages 0-3 within 1.3 %, every interval
+holding 1)."""
+
+
+def keyable(net) -> bool:
+    """Whether keyed streaming applies: a 4-D TSGrasp net without time taps (its stem reads only its own frame)."""
     cfg = getattr(net, "cfg", None)
     unet = getattr(cfg, "unet", None)
-    if unet is None or unet.D != 4 or unet.time_taps or getattr(cfg, "coarse", False):
-        got = "not a TSGrasp net" if unet is None else \
-            f"D={unet.D}, time_taps={unet.time_taps}, fusion={getattr(cfg, 'fusion', '4d')}"
-        raise ValueError(f"keyframe streaming needs a 4-D TSGrasp net without time taps (e.g. the shipped "
-                         f"tsgrasp-4), got {got}")
+    return unet is not None and unet.D == 4 and not unet.time_taps and not getattr(cfg, "coarse", False)
+
+
+def check_keyed(net: TSGraspNet) -> None:
+    """Raise unless :func:`keyable` accepts ``net``."""
+    if keyable(net):
+        return
+    cfg = getattr(net, "cfg", None)
+    unet = getattr(cfg, "unet", None)
+    got = "not a TSGrasp net" if unet is None else \
+        f"D={unet.D}, time_taps={unet.time_taps}, fusion={getattr(cfg, 'fusion', '4d')}"
+    raise ValueError(f"keyframe streaming needs a 4-D TSGrasp net without time taps (e.g. the shipped "
+                     f"tsgrasp-4), got {got}")
 
 
 def encode_keyed(net: TSGraspNet, points_K: Tensor) -> KeyedFrame:

@@ -3,7 +3,10 @@
 Per push the detector keeps a sliding window of the model's N frames, expresses them in the newest camera
 frame (``T_latest_i = inv(T_world_latest) @ T_world_i``, Eq. 5), gives them integer time indices so the 4-D
 convolutions fuse them (newest = N − 1; a window that is still filling uses N − k … N − 1), predicts on the
-newest frame's points and selects grasps. Invalid depth (0, NaN, inf) is ignored; bad poses, mismatched
+newest frame's points and selects grasps. A 4-D net without time taps (the shipped ``tsgrasp-4``) is streamed
+in a keyframe camera's frame instead by default (``DetectorConfig.keyframe_every``, ``tsgrasp.model.keyframe``),
+so that each frame's finest work is done once; ``keyframe_every=1`` gives Eq. 5 for it too.
+Invalid depth (0, NaN, inf) is ignored; bad poses, mismatched
 or malformed intrinsics, wrong shapes, boolean masks and float depth in millimetres raise ``ValueError``
 naming what was expected (``checks.py``); a timestamp going backwards resets the window (logged, and flagged
 in the result). Points farther than ``max_range`` from the newest camera are dropped before voxelizing and
@@ -30,7 +33,16 @@ from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
-from ..model.keyframe import KeyedFrame, SliceCache, check_keyed, encode_keyed, predict_keyed, rotate_outputs
+from ..model.keyframe import (
+    AUTO_KEYFRAME_EVERY,
+    KeyedFrame,
+    SliceCache,
+    check_keyed,
+    encode_keyed,
+    keyable,
+    predict_keyed,
+    rotate_outputs,
+)
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
@@ -78,12 +90,13 @@ class DetectorConfig:
     retain_memory: bool = True
     """Keep freed large blocks in the process heap (tsgrasp.heap) so that each push reuses the memory of the
     last instead of page-faulting it in again; per process, and the heap stays at its peak size."""
-    keyframe_every: int = 1
+    keyframe_every: int | Literal["auto"] = "auto"
     """1: every push expresses the window in the newest camera frame (the paper's Eq. 5). k > 1 (4-D nets
     without time taps, e.g. the shipped tsgrasp-4): in the frame of a keyframe camera kept for k pushes, so
     each frame is voxelized and passed through the stem once and each pair of frames through the first strided
-    level once (tsgrasp.model.keyframe); every k-th push re-keys and costs a full push. 4 is measured to keep the
-    shipped tsgrasp-4's AP (scripts/keyframe_accuracy.py)."""
+    level once (tsgrasp.model.keyframe); every k-th push re-keys. auto: 4 where the net allows it, 1 otherwise.
+    4 keeps the shipped tsgrasp-4's AP (scripts/keyframe_accuracy.py) at a lower median and p95 per push than 1
+    (benchmarks/stream.py, reports/keyframe)."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "DetectorConfig.precision")
@@ -94,9 +107,10 @@ class DetectorConfig:
         check_range(self.z_range, "DetectorConfig.z_range")
         check_positive(self.depth_unit, "DetectorConfig.depth_unit", "metres per count")
         check_positive(self.max_range, "DetectorConfig.max_range", "metres")
-        if not isinstance(self.keyframe_every, int) or self.keyframe_every < 1:
-            raise ValueError(f"DetectorConfig.keyframe_every must be an int >= 1 (pushes a keyframe is kept), "
-                             f"got {self.keyframe_every!r}")
+        if self.keyframe_every != "auto" and (isinstance(self.keyframe_every, bool)
+                                             or not isinstance(self.keyframe_every, int) or self.keyframe_every < 1):
+            raise ValueError(f"DetectorConfig.keyframe_every must be 'auto' or an int >= 1 (pushes a keyframe is "
+                             f"kept), got {self.keyframe_every!r}")
 
 
 @dataclass
@@ -162,7 +176,11 @@ class GraspDetector:
         self._lock = threading.RLock()
         self._warned: set[str] = set()
         self._dropped_window = 0
-        if cfg.keyframe_every > 1:
+        self.keyframe_every = cfg.keyframe_every
+        """Pushes a keyframe is kept: ``cfg.keyframe_every`` with auto resolved for this model."""
+        if self.keyframe_every == "auto":
+            self.keyframe_every = AUTO_KEYFRAME_EVERY if keyable(model) else 1
+        elif self.keyframe_every > 1:
             check_keyed(model)
         self._key: tuple[int, np.ndarray, int] | None = None
         """The keyframe: its id, ``T_world_K`` and the pushes made in it."""
@@ -336,7 +354,7 @@ class GraspDetector:
     def run_tsgrasp(self, timings: dict[str, float]):
         if self.model.cfg.coarse:
             return self.run_coarse(timings)
-        if self.cfg.keyframe_every > 1:
+        if self.keyframe_every > 1:
             return self.run_keyed(timings)
         window, self._dropped_window = self.window_within_range()
         frames = [f.to(self.device) for f in window]
@@ -366,7 +384,7 @@ class GraspDetector:
         ``keyframe_every`` pushes, and new when the window starts afresh or the newest points would lie beyond
         ``max_range`` of it."""
         newest = self.window[-1]
-        if self._key is not None and self._key[2] < self.cfg.keyframe_every and len(self.window) > 1:
+        if self._key is not None and self._key[2] < self.keyframe_every and len(self.window) > 1:
             pts = transform_points(torch.from_numpy(compose(invert(self._key[1]), newest.T_world_cam)).float(),
                                    newest.points_cam)
             if bool((pts.norm(dim=1) <= self.cfg.max_range).all()):
