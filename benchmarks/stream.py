@@ -360,7 +360,7 @@ def taps_section(models, rec, args, rounds: int = 2) -> None:
         print("no 4-D model without time taps among the models\n")
         return
     print("| model | without time taps | with time taps | without / with | max abs Δconf |\n|---|---|---|---|---|")
-    cfg = config("", max_points_per_frame=args.points, threads=args.threads)  # Eq. 5 for both arms
+    cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads, keyframe_every=1)  # both arms Eq. 5
     for name, net in four_d.items():
         arms = {"without": net, "with": with_time_taps(net).eval()}
         med: dict[str, list[float]] = {arm: [] for arm in arms}

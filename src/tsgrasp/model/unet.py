@@ -147,6 +147,16 @@ class Stage:
     coarse_rows: Rows  # what the stage reads from the coarser level
 
 
+def restrict_block(km: kmap.KernelMap, rows: Tensor) -> tuple[kmap.KernelMap, kmap.KernelMap, Tensor]:
+    """A block's two convolutions restricted to output ``rows`` of its map ``km``: conv2's map, conv1's map and
+    the block-input rows conv1 reads."""
+    map2, mid = km.restricted(rows)
+    # mid holds rows (the centre offset); when it holds nothing else (a kernel without time taps on whole
+    # frames) conv1's map is conv2's, and so is its scatter plan
+    map1, block_in = (map2, mid) if len(mid) == len(rows) else km.restricted(mid)
+    return map2, map1, block_in
+
+
 @dataclass
 class OwnRows:
     """Rows ``offset .. offset + km.n_out`` of a level are one piece (a frame, a time slice) whose own block map
@@ -165,8 +175,7 @@ class OwnRows:
             map2 = map1 = self.km
             block = torch.arange(n, device=need.device)
         else:
-            map2, mid = self.km.restricted(local)
-            map1, block = (map2, mid) if len(mid) == len(local) else self.km.restricted(mid)
+            map2, map1, block = restrict_block(self.km, local)
         up_map, read = self.up
         if len(block) != n:
             up_map, rows = up_map.restricted(block)
@@ -248,10 +257,7 @@ class SparseUNet(nn.Module):
                 plan.append(piece.stage(need))
             else:
                 km = kmap.submanifold_map(fine.cache, self.cfg.block_kernel, self.cfg.time_taps)
-                map2, mid = km.restricted(need)
-                # mid holds need (the centre offset); when it holds nothing else (a kernel without time taps on
-                # whole frames) conv1's map is conv2's, and so is its scatter plan
-                map1, block_in = (map2, mid) if len(mid) == len(need) else km.restricted(mid)
+                map2, map1, block_in = restrict_block(km, need)
                 up_map, coarse_in = kmap.strided_map(fine.cache, coarse.cache, 2, 2).transposed().restricted(block_in)
                 plan.append(Stage(need, map2, map1, block_in, up_map, coarse_in))
             need = plan[-1].coarse_rows
