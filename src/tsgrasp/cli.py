@@ -183,7 +183,7 @@ def run_demo(cfg: DemoConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.stream import write_recording
     from tsgrasp.stream.run import demo_recording, detector_for, stream_recording
-    from tsgrasp.viz import plot_detections
+    from tsgrasp.viz import plot_detections, rerun_frame_logger
 
     for path in (cfg.out, cfg.rerun_file if cfg.viz == "rerun" else None):
         if path is not None:
@@ -201,7 +201,7 @@ def run_demo(cfg: DemoConfig) -> None:
     if cfg.save_recording is not None:
         console.print(f"clip written to {write_recording(rec, cfg.save_recording)}")
     detector = detector_for(cfg.model, cfg.detector, keep_dense=True)
-    logger = rerun_logger(cfg) if cfg.viz == "rerun" else None
+    logger = rerun_frame_logger(cfg.rerun_file) if cfg.viz == "rerun" else None
     with progress_bar() as bar:
         task = bar.add_task(f"streaming through {cfg.model}", total=len(rec))
 
@@ -222,31 +222,6 @@ def run_demo(cfg: DemoConfig) -> None:
     console.print(f"figure written to {path}")
     if logger is not None:
         console.print(f"rerun recording written to {cfg.rerun_file}")
-
-
-def rerun_logger(cfg: DemoConfig):
-    try:
-        import rerun as rr
-    except ImportError as err:
-        raise SystemExit("--viz rerun needs the optional extra: pip install 'tsgrasp[viz]' (rerun-sdk)") from err
-    import numpy as np
-
-    rr.init("tsgrasp-demo")
-    rr.save(str(cfg.rerun_file))
-
-    def log_frame(i: int, depth, res) -> None:
-        from tsgrasp.viz import gripper_wireframe
-
-        rr.set_time("frame", sequence=i)
-        rr.log("camera/depth", rr.DepthImage(depth, meter=1.0))  # depth arrives in metres
-        if res.all_points_cam is not None:
-            c = res.all_confidences
-            colors = (np.stack([c, 1 - c, 0 * c], 1) * 255).astype(np.uint8)
-            rr.log("camera/points", rr.Points3D(res.all_points_cam, colors=colors, radii=0.002))
-        strips = gripper_wireframe(res.poses_cam, res.widths).reshape(-1, 2, 3) if len(res) else np.zeros((0, 2, 3))
-        rr.log("camera/grasps", rr.LineStrips3D(strips, colors=[255, 140, 0]))
-
-    return log_frame
 
 
 def run_export(cfg: ExportConfig) -> None:

@@ -138,3 +138,26 @@ def plot_detections(depth_frames: np.ndarray, points_cam: np.ndarray, conf: np.n
     plot_cloud_with_grasps(ax, pts, conf, poses[:k], widths[:k], colors, title or f"top {k} grasps")
     ax.view_init(elev=35, azim=-60)
     return save_figure(fig, path)
+
+
+def rerun_frame_logger(path: Path):
+    """A ``log(i, depth, grasps)`` that records each streamed frame (depth in metres, the newest frame's points
+    coloured by confidence, the grasps as wireframes) into the rerun file ``path``. Needs the ``viz`` extra."""
+    try:
+        import rerun as rr
+    except ImportError as err:
+        raise ValueError("--viz rerun needs the optional extra: pip install 'tsgrasp[viz]' (rerun-sdk)") from err
+    rr.init("tsgrasp-demo")
+    rr.save(str(path))
+
+    def log_frame(i: int, depth: np.ndarray, res) -> None:
+        rr.set_time("frame", sequence=i)
+        rr.log("camera/depth", rr.DepthImage(depth, meter=1.0))
+        if res.all_points_cam is not None:
+            c = res.all_confidences
+            colors = (np.stack([c, 1 - c, 0 * c], 1) * 255).astype(np.uint8)
+            rr.log("camera/points", rr.Points3D(res.all_points_cam, colors=colors, radii=0.002))
+        strips = gripper_wireframe(res.poses_cam, res.widths).reshape(-1, 2, 3) if len(res) else np.zeros((0, 2, 3))
+        rr.log("camera/grasps", rr.LineStrips3D(strips, colors=[255, 140, 0]))
+
+    return log_frame

@@ -5,7 +5,7 @@ frame (``T_latest_i = inv(T_world_latest) @ T_world_i``, Eq. 5), gives them inte
 convolutions fuse them (newest = N − 1; a window that is still filling uses N − k … N − 1), predicts on the
 newest frame's points and selects grasps. A 4-D net without time taps (the shipped ``tsgrasp-4``) is streamed
 in a keyframe camera's frame instead by default (``DetectorConfig.keyframe_every``, ``tsgrasp.model.keyframe``),
-so that each frame's finest work is done once; ``keyframe_every=1`` gives Eq. 5 for it too.
+so that each frame's finest work is done once (``keyed.py``); ``keyframe_every=1`` gives Eq. 5 for it too.
 Invalid depth (0, NaN, inf) is ignored; bad poses, mismatched
 or malformed intrinsics, wrong shapes, boolean masks and float depth in millimetres raise ``ValueError``
 naming what was expected (``checks.py``); a timestamp going backwards resets the window (logged, and flagged
@@ -33,16 +33,7 @@ from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
-from ..model.keyframe import (
-    AUTO_KEYFRAME_EVERY,
-    KeyedFrame,
-    SliceCache,
-    check_keyed,
-    encode_keyed,
-    keyable,
-    predict_keyed,
-    rotate_outputs,
-)
+from ..model.keyframe import AUTO_KEYFRAME_EVERY, KeyedFrame, check_keyed, keyable
 from ..model.net import TSGraspNet, decode_grasps, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
@@ -57,6 +48,7 @@ from .checks import (
     depth_in_metres,
     range_warning,
 )
+from .keyed import KeyedStream
 from .selection import SelectionConfig, select_on_support, support_plane
 
 log = logging.getLogger(__name__)
@@ -149,7 +141,7 @@ class _Frame:
     keyed: KeyedFrame | None = None
     """With ``DetectorConfig.keyframe_every > 1``: this frame's voxels and stem output in the keyframe's grid."""
     keyed_under: int = -1
-    """The keyframe (``GraspDetector._key[0]``) that ``keyed`` was made in."""
+    """The keyframe (``KeyedStream.key[0]``) that ``keyed`` was made in."""
     keyed_dropped: int = 0
     """Points left out of ``keyed``: beyond ``DetectorConfig.max_range`` of the keyframe camera."""
 
@@ -176,17 +168,17 @@ class GraspDetector:
         self._lock = threading.RLock()
         self._warned: set[str] = set()
         self._dropped_window = 0
-        self.keyframe_every = cfg.keyframe_every
-        """Pushes a keyframe is kept: ``cfg.keyframe_every`` with auto resolved for this model."""
-        if self.keyframe_every == "auto":
-            self.keyframe_every = AUTO_KEYFRAME_EVERY if keyable(model) else 1
-        elif self.keyframe_every > 1:
+        every = cfg.keyframe_every
+        if every == "auto":
+            every = AUTO_KEYFRAME_EVERY if keyable(model) else 1
+        elif every > 1:
             check_keyed(model)
-        self._key: tuple[int, np.ndarray, int] | None = None
-        """The keyframe: its id, ``T_world_K`` and the pushes made in it."""
-        self._keys_made = 0
-        self._slices: SliceCache = {}
-        """Time slices of the first strided level kept between keyed pushes (``tsgrasp.model.keyframe``)."""
+        self.keyed = KeyedStream(model, every, cfg.max_range)
+
+    @property
+    def keyframe_every(self) -> int:
+        """Pushes a keyframe is kept: ``cfg.keyframe_every`` with auto resolved for this model."""
+        return self.keyed.every
 
     @property
     def min_conf(self) -> float:
@@ -198,21 +190,20 @@ class GraspDetector:
         """Forget the window (e.g. after the camera was moved without tracking)."""
         with self._lock:
             self.window.clear()
-            self._key = None
-            self._slices.clear()
+            self.keyed.reset()
 
     @contextmanager
     def _transaction(self) -> Iterator[None]:
         """Hold the lock; if the body raises, put the window and the subsampling RNG back as they were."""
         with self._lock:
-            window, rng_state, key = list(self.window), self.rng.bit_generator.state, self._key
+            window, rng_state, key = list(self.window), self.rng.bit_generator.state, self.keyed.key
             try:
                 yield
             except BaseException:
                 self.window.clear()
                 self.window.extend(window)
                 self.rng.bit_generator.state = rng_state
-                self._key = key  # frames keyed during the failed push carry another id: they are keyed again
+                self.keyed.key = key  # frames keyed during the failed push carry another id: they are keyed again
                 raise
 
     def _warn_key(self, key: str, message: Callable[[], str]) -> None:
@@ -379,52 +370,11 @@ class GraspDetector:
         timings.update(encode=t1 - t0, fuse_decode=time.perf_counter() - t1)
         return pts, poses, conf, width
 
-    def keyframe(self) -> tuple[int, np.ndarray, torch.Tensor]:
-        """The keyframe this push uses (id, ``T_world_K``) and the newest frame's points in it: kept for
-        ``keyframe_every`` pushes, and new when the window starts afresh or the newest points would lie beyond
-        ``max_range`` of it."""
-        newest = self.window[-1]
-        if self._key is not None and self._key[2] < self.keyframe_every and len(self.window) > 1:
-            pts = transform_points(torch.from_numpy(compose(invert(self._key[1]), newest.T_world_cam)).float(),
-                                   newest.points_cam)
-            if bool((pts.norm(dim=1) <= self.cfg.max_range).all()):
-                self._key = (self._key[0], self._key[1], self._key[2] + 1)
-                return self._key[0], self._key[1], pts
-        self._keys_made += 1
-        self._key = (self._keys_made, newest.T_world_cam, 1)
-        return self._key[0], self._key[1], newest.points_cam
-
     def run_keyed(self, timings: dict[str, float]):
-        """A keyframe push: voxelize and stem the frames not yet in the keyframe's grid (the newest, or all of
-        them after a re-key), assemble the window from the frames' pieces, run the rest of the net, rotate the
-        grasps from the keyframe's camera into the newest's."""
-        t0 = time.perf_counter()
-        key, T_world_K, newest_K = self.keyframe()
-        T_K_world = invert(T_world_K)
-        first = self.frames - len(self.window)
-        for f in self.window:
-            if f.keyed_under == key:
-                continue
-            if f is self.window[-1]:  # keyframe() put it in K already, all of it within range
-                pts = newest_K
-            else:  # outside the autocast region: a bf16 matmul would round the points to ~1 cm at 1.5 m
-                pts = transform_points(torch.from_numpy(compose(T_K_world, f.T_world_cam)).float(), f.points_cam)
-            near = pts.norm(dim=1) <= self.cfg.max_range
-            f.keyed_dropped = int((~near).sum())
-            pts = pts[near]
-            with autocast(self.dtype, self.device):
-                keyed = encode_keyed(self.model, pts.to(self.device)) if len(pts) else None
-            f.keyed, f.keyed_under = keyed, key
-        t1 = time.perf_counter()
-        kept = [(first + j, f.keyed) for j, f in enumerate(self.window) if f.keyed is not None]
-        self._dropped_window = sum(f.keyed_dropped for f in self.window)
-        with autocast(self.dtype, self.device):
-            out = predict_keyed(self.model, [k for _, k in kept], [s for s, _ in kept], self.min_conf, self._slices)
-        out = rotate_outputs(out, compose(invert(self.window[-1].T_world_cam), T_world_K))
-        pts = self.window[-1].points_cam.to(self.device)
-        poses, conf, width = decode_grasps(pts, out)
-        timings.update(encode=t1 - t0, backbone=time.perf_counter() - t1)
-        return pts, poses, conf, width
+        """A keyframe push (``stream.keyed``)."""
+        *out, self._dropped_window = self.keyed.run(self.window, self.frames, timings, self.dtype, self.device,
+                                                    self.min_conf)
+        return out
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
         z4, z = np.zeros((0, 4, 4)), np.zeros(0)
