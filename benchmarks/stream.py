@@ -13,6 +13,8 @@ filling) are warm-up. Sections:
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
    The idle one-thread median gives each model's floor for busy / idle when it falls back to one thread.
+   Idle and busy blocks alternate for ``--busy-rounds`` rounds and their pushes are pooled: one block each
+   moved a model's busy / idle by ±0.3 between runs of the same code (1.27 vs 1.37, 1.26 vs 1.72, runs 38-39).
 3. One training step per CPU preset (its batch size, this scene's window repeated) at fp32 and bf16, and the
    4-D preset without time taps (``--no-time-taps``).
 4. The hand check (``SelectionConfig.collision_check`` with the fingers fully open, on by default): what it
@@ -199,30 +201,39 @@ def competitor() -> subprocess.Popen:
 def busy_section(models, rec, args) -> None:
     n = len(rec)
     print(f"\n## 2. busy machine: detector defaults (threads=auto, precision=auto), idle vs one competing "
-          f"CPU-bound process; fixed threads={args.threads} under the same load ({args.busy_frames - WARMUP} frames)\n")
-    rows = {}
-    for name, model in models.items():
-        with Others() as o:
-            t, _, det = stream(model, rec, config(name, max_points_per_frame=args.points))
-        rows[name] = {"idle": stats(t), "idle_threads": det.threads.chosen, "idle_others": o.cores,
-                      "dtype": str(det.dtype).replace("torch.", "")}
-        t, _, _ = stream(model, rec, config(name, max_points_per_frame=args.points, threads=1),
-                         frames=min(n, args.busy_frames))
-        rows[name]["idle_one"] = stats(t)
-    proc = competitor()
-    try:
-        time.sleep(0.5)  # let it reach the scheduler's steady state
+          f"CPU-bound process, {args.busy_rounds} interleaved idle / busy rounds of {n - WARMUP} frames per model, "
+          f"pooled; fixed threads={args.threads} under the same load and 1 thread idle in the first round "
+          f"({args.busy_frames - WARMUP} frames)\n")
+    rows = {name: {"idle_t": [], "busy_t": []} for name in models}
+    for rnd in range(args.busy_rounds):
         for name, model in models.items():
             with Others() as o:
                 t, _, det = stream(model, rec, config(name, max_points_per_frame=args.points))
-            rows[name].update(busy=stats(t), busy_threads=det.threads.chosen, busy_others=o.cores)
-            with Others() as o:
-                cfg = config(name, max_points_per_frame=args.points, threads=args.threads)
-                t, _, _ = stream(model, rec, cfg, frames=min(n, args.busy_frames))
-            rows[name].update(fixed=stats(t), fixed_others=o.cores)
-    finally:
-        proc.kill()
-        proc.wait()
+            rows[name]["idle_t"] += t
+            rows[name].update(idle_threads=det.threads.chosen, idle_others=o.cores,
+                              dtype=str(det.dtype).replace("torch.", ""))
+            if rnd == 0:
+                t, _, _ = stream(model, rec, config(name, max_points_per_frame=args.points, threads=1),
+                                 frames=min(n, args.busy_frames))
+                rows[name]["idle_one"] = stats(t)
+        proc = competitor()
+        try:
+            time.sleep(0.5)  # let it reach the scheduler's steady state
+            for name, model in models.items():
+                with Others() as o:
+                    t, _, det = stream(model, rec, config(name, max_points_per_frame=args.points))
+                rows[name]["busy_t"] += t
+                rows[name].update(busy_threads=det.threads.chosen, busy_others=o.cores)
+                if rnd == 0:
+                    with Others() as o:
+                        cfg = config(name, max_points_per_frame=args.points, threads=args.threads)
+                        t, _, _ = stream(model, rec, cfg, frames=min(n, args.busy_frames))
+                    rows[name].update(fixed=stats(t), fixed_others=o.cores)
+        finally:
+            proc.kill()
+            proc.wait()
+    for r in rows.values():
+        r["idle"], r["busy"] = stats(r["idle_t"]), stats(r["busy_t"])
     print("| model | precision | idle: median / p95 ms (threads, others) | busy: median / p95 ms (threads, others) "
           f"| busy / idle | busy, threads={args.threads}: median / p95 ms (others) | idle, 1 thread: median ms "
           "| 1-thread floor |\n|---|---|---|---|---|---|---|---|")
@@ -530,6 +541,7 @@ def main() -> None:
     ap.add_argument("--points", type=int, default=45000)
     ap.add_argument("--busy-frames", type=int, default=6, help="frames of the fixed-thread run under load")
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of section 1's streams")
+    ap.add_argument("--busy-rounds", type=int, default=3, help="interleaved idle / busy rounds of section 2")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
     ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps",
