@@ -109,3 +109,22 @@ def test_a_bf16_keyed_stream_matches_fp32_across_rekeys():
                     for i, (d, T) in enumerate(zip(depths, poses, strict=True))]
     diff = max(float(np.abs(a - b).max()) for a, b in zip(dense["fp32"], dense["bf16"], strict=True))
     assert 0 < diff < BF16_CONF_TOL
+
+
+@pytest.mark.parametrize("how", ["reset", "backwards stamp"])
+def test_a_keyed_stream_started_afresh_is_a_fresh_stream(how):
+    """After ``reset()`` or a timestamp going backwards the stream re-keys on its next frame and nothing of the
+    earlier keyframe (its grid, its slices) reaches the grasps: the same results as a new detector's."""
+    depths, poses = clip(6)
+    det, fresh = keyed_detector(4), keyed_detector(4)
+    for i in range(3):
+        det.push(depths[i], CAM.K, poses[i], 10.0 + i)
+    if how == "reset":
+        det.reset()
+    fresh.rng.bit_generator.state = det.rng.bit_generator.state  # the same point subsamples from here on
+    for i in range(3, 6):
+        a = det.push(depths[i], CAM.K, poses[i], float(i))  # stamps 3.. are before 12: a backwards step
+        b = fresh.push(depths[i], CAM.K, poses[i], float(i))
+        assert a.window_reset == (how == "backwards stamp" and i == 3)
+        np.testing.assert_array_equal(a.all_confidences, b.all_confidences)
+        np.testing.assert_array_equal(a.poses_cam, b.poses_cam)
