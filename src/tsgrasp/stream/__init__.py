@@ -1,11 +1,14 @@
-"""Real-time streaming grasp detection: ``GraspDetector``, grasp selection, recorded-video I/O."""
+"""Real-time streaming grasp detection: ``GraspDetector`` (and ``BackgroundDetector``, the same on its own thread),
+grasp selection, recorded-video I/O."""
 
+from .background import BackgroundDetector
 from .clouds import PointClip, read_cloud, write_point_clip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording, read_recording, recording_from_dataset, write_recording
 from .selection import SelectionConfig, select_grasps
 
 __all__ = [
+    "BackgroundDetector",
     "DetectorConfig",
     "GraspDetector",
     "Grasps",

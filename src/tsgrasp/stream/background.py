@@ -1,0 +1,166 @@
+"""``BackgroundDetector``: a :class:`GraspDetector` on its own thread, for control loops faster than a push.
+
+A robot's loop runs at 100 Hz or more and a camera at 30 Hz, while a push takes 0.2-0.4 s on a laptop CPU
+(``benchmarks/stream.py``). Calling ``push`` in the loop would stall it for that long. Here ``submit`` hands a
+frame over and returns at once, a worker thread pushes the newest frame it holds, and ``latest`` returns the most
+recent grasps without waiting. A frame that is still waiting when a newer one arrives is dropped (counted in
+``dropped``): grasps always come from the freshest frame the detector could reach, not from a queue that falls
+further behind. A multi-frame model then fuses the frames it was given, e.g. every 8th camera frame at 30 Hz,
+which spreads its window over a wider baseline.
+
+Errors: what can be checked at once (array shapes, the pose, the stamp, the intrinsics against the image) raises
+in ``submit`` itself; what only the push finds raises from the next ``submit``, ``latest`` or ``wait`` after it
+(once, with a note naming the frame's stamp), and the detector goes on with the frames after it (a push that
+raises leaves the detector as it was).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..geometry import check_rigid
+from .checks import check_intrinsics, check_stamp
+from .detector import GraspDetector, Grasps
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class _Submitted:
+    kind: str  # "depth" or "points"
+    data: np.ndarray
+    K: np.ndarray | None
+    T_world_cam: np.ndarray
+    stamp: float
+
+
+class BackgroundDetector:
+    """Runs ``detector`` on a worker thread over the newest submitted frame; see the module docstring.
+
+    Use as a context manager, or call :meth:`close` when done (the worker is a daemon thread either way)."""
+
+    def __init__(self, detector: GraspDetector, on_result: Callable[[Grasps], None] | None = None):
+        if not isinstance(detector, GraspDetector):
+            raise ValueError(f"detector: expected a GraspDetector, got {type(detector).__name__}")
+        self.detector, self.on_result = detector, on_result
+        self.submitted = self.processed = self.dropped = 0
+        """Frames handed over; pushed (including those that raised); replaced by a newer one before their push."""
+        self._cond = threading.Condition()
+        self._pending: _Submitted | None = None
+        self._busy = self._closed = False
+        self._latest: Grasps | None = None
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._work, name="tsgrasp-detector", daemon=True)
+        self._thread.start()
+
+    # -- the caller's side -----------------------------------------------------------------------------
+
+    def submit(self, depth: np.ndarray, K: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> None:
+        """Hand over a depth frame (as :meth:`GraspDetector.push` takes it); returns without waiting. The image
+        is copied, so the caller may reuse its buffer."""
+        depth = np.array(depth, copy=True)
+        if depth.ndim != 2:
+            raise ValueError(f"depth: expected an (H, W) image, got shape {depth.shape}")
+        check_intrinsics(K, depth.shape[1], depth.shape[0])
+        self._hand_over(_Submitted("depth", depth, np.array(K, dtype=np.float64), *self._pose(T_world_cam, stamp)))
+
+    def submit_points(self, points_cam: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> None:
+        """Hand over a camera-frame point cloud ``(P, 3)`` (as :meth:`GraspDetector.push_points`); returns at once."""
+        points = np.array(points_cam, dtype=np.float32, copy=True)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+        self._hand_over(_Submitted("points", points, None, *self._pose(T_world_cam, stamp)))
+
+    def latest(self) -> Grasps | None:
+        """The grasps of the most recently pushed frame (None before the first); raises a push's error once."""
+        with self._cond:
+            self._raise_error()
+            return self._latest
+
+    def wait(self, timeout: float | None = None) -> Grasps | None:
+        """Block until every frame submitted so far is pushed or dropped (or ``timeout`` seconds pass), then
+        return :meth:`latest`."""
+        with self._cond:
+            self._cond.wait_for(lambda: (self._pending is None and not self._busy) or self._closed, timeout)
+            self._raise_error()
+            return self._latest
+
+    def close(self, timeout: float | None = None) -> None:
+        """Stop the worker after the push in flight; a frame still waiting is dropped. Idempotent."""
+        with self._cond:
+            self._closed = True
+            if self._pending is not None:
+                self._pending = None
+                self.dropped += 1
+            self._cond.notify_all()
+        if threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    def __enter__(self) -> BackgroundDetector:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    @staticmethod
+    def _pose(T_world_cam: np.ndarray, stamp: float) -> tuple[np.ndarray, float]:
+        T = np.array(T_world_cam, dtype=np.float64)
+        check_rigid(T, "T_world_cam")
+        return T, check_stamp(stamp)
+
+    def _hand_over(self, frame: _Submitted) -> None:
+        with self._cond:
+            if self._closed:
+                raise RuntimeError("BackgroundDetector.submit: the detector was closed")
+            self._raise_error()
+            if self._pending is not None:
+                self.dropped += 1
+            self._pending = frame
+            self.submitted += 1
+            self._cond.notify_all()
+
+    def _raise_error(self) -> None:
+        """Raise (and forget) the error of a background push; the lock is held."""
+        err, self._error = self._error, None
+        if err is not None:
+            raise err
+
+    # -- the worker's side -----------------------------------------------------------------------------
+
+    def _work(self) -> None:
+        while True:
+            with self._cond:
+                self._cond.wait_for(lambda: self._pending is not None or self._closed)
+                if self._closed:
+                    return
+                frame, self._pending, self._busy = self._pending, None, True
+            result, error = self._push(frame)
+            with self._cond:
+                self._busy = False
+                self.processed += 1
+                if error is None:
+                    self._latest = result
+                else:
+                    self._error = error
+                self._cond.notify_all()
+            if result is not None and self.on_result is not None:
+                try:
+                    self.on_result(result)
+                except Exception:  # the caller's callback must not stop the detector
+                    log.exception("BackgroundDetector: on_result raised")
+
+    def _push(self, frame: _Submitted) -> tuple[Grasps | None, BaseException | None]:
+        try:
+            if frame.kind == "depth":
+                return self.detector.push(frame.data, frame.K, frame.T_world_cam, frame.stamp), None
+            return self.detector.push_points(frame.data, frame.T_world_cam, frame.stamp), None
+        except Exception as err:  # handed to the caller's next call
+            if hasattr(err, "add_note"):
+                err.add_note(f"raised by the background push of the frame stamped {frame.stamp}")
+            log.debug("background push of the frame stamped %s raised %r", frame.stamp, err)
+            return None, err
