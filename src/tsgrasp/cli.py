@@ -160,7 +160,7 @@ def print_latency(results) -> None:
 def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.stream import PointClip, read_recording
-    from tsgrasp.stream.run import detector_for, save_results, stream_recording
+    from tsgrasp.stream.run import detector_for, replay_at_rate, save_results, stream_recording
 
     rec = read_recording(cfg.input)
     if cfg.depth_unit is not None and isinstance(rec, PointClip):
@@ -171,9 +171,17 @@ def run_stream(cfg: StreamConfig) -> None:
     detector = detector_for(cfg.model, cfg.detector, training_crop=cfg.training_crop)
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
-        results = stream_recording(detector, rec, lambda i, r: bar.update(task, completed=i + 1))
+        if cfg.realtime:
+            results, summary = replay_at_rate(detector, rec, cfg.speed, lambda i: bar.update(task, completed=i + 1))
+        else:
+            results = stream_recording(detector, rec, lambda i, r: bar.update(task, completed=i + 1))
     save_results(results, cfg.out)
-    console.print(f"{len(rec)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
+    console.print(f"{len(results)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
+    if cfg.realtime:
+        delay = (f"; arrival to grasps median {1000 * summary['delay_median']:.0f} ms, p95 "
+                 f"{1000 * summary['delay_p95']:.0f} ms" if "delay_median" in summary else "")
+        console.print(f"real time x{cfg.speed:g}: {summary['pushed']} of {summary['submitted']} frames pushed, "
+                      f"{summary['dropped']} dropped{delay}")
     print_latency(results)
 
 

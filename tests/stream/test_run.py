@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from tsgrasp.stream import DetectorConfig, GraspDetector, Recording, read_recording, write_recording
-from tsgrasp.stream.run import save_results, stream_recording
+from tsgrasp.stream.run import replay_at_rate, save_results, stream_recording
 
 from .test_detector import ALL, CAM, clip, tiny_model
 
@@ -63,3 +63,29 @@ def test_a_bad_frame_deep_in_a_clip_is_named():
     det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL))
     with pytest.raises(ValueError, match="frame 2 of 3: T_world_cam"):
         stream_recording(det, rec)
+
+
+def test_a_slow_clip_replayed_in_real_time_is_pushed_whole_and_as_streamed():
+    depths, poses = clip(3)
+    # a second between frames: a tiny model's push takes milliseconds, so none arrives while two others wait
+    rec = Recording.from_metres(np.stack(depths), CAM.K, np.stack(poses), stamps=[0.0, 1.0, 2.0])
+    det = GraspDetector(tiny_model(2), DetectorConfig(selection=ALL, threads=1), keep_dense=True)
+    want = stream_recording(GraspDetector(tiny_model(2), DetectorConfig(selection=ALL, threads=1), keep_dense=True),
+                            rec)
+    got, summary = replay_at_rate(det, rec, speed=1.0)
+    assert (summary["submitted"], summary["pushed"], summary["dropped"]) == (3, 3, 0)
+    assert 0 < summary["delay_median"] <= summary["delay_p95"]
+    for a, b in zip(got, want, strict=True):
+        np.testing.assert_array_equal(a.all_confidences, b.all_confidences)
+
+
+def test_a_camera_faster_than_the_detector_drops_frames_but_keeps_the_last():
+    depths, poses = clip(8)
+    rec = Recording.from_metres(np.stack(depths), CAM.K, np.stack(poses), stamps=np.arange(8) * 1e-3)
+    det = GraspDetector(tiny_model(2), DetectorConfig(selection=ALL, threads=1))
+    got, summary = replay_at_rate(det, rec, speed=1.0)
+    assert summary["dropped"] > 0 and summary["pushed"] + summary["dropped"] == summary["submitted"] == 8
+    assert len(got) == summary["pushed"] and got[-1].stamp == rec.stamps[-1]
+    assert all(a.stamp < b.stamp for a, b in zip(got, got[1:], strict=False))
+    with pytest.raises(ValueError, match="speed"):
+        replay_at_rate(det, rec, speed=0.0)

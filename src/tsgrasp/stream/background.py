@@ -45,6 +45,7 @@ class BackgroundDetector:
     Use as a context manager, or call :meth:`close` when done (the worker is a daemon thread either way)."""
 
     def __init__(self, detector: GraspDetector, on_result: Callable[[Grasps], None] | None = None):
+        """``on_result(grasps)`` is called on the worker thread after each push, before :meth:`wait` returns."""
         if not isinstance(detector, GraspDetector):
             raise ValueError(f"detector: expected a GraspDetector, got {type(detector).__name__}")
         self.detector, self.on_result = detector, on_result
@@ -140,6 +141,11 @@ class BackgroundDetector:
                     return
                 frame, self._pending, self._busy = self._pending, None, True
             result, error = self._push(frame)
+            if result is not None and self.on_result is not None:  # before going idle: wait() covers it
+                try:
+                    self.on_result(result)
+                except Exception:  # the caller's callback must not stop the detector
+                    log.exception("BackgroundDetector: on_result raised")
             with self._cond:
                 self._busy = False
                 self.processed += 1
@@ -148,11 +154,6 @@ class BackgroundDetector:
                 else:
                     self._error = error
                 self._cond.notify_all()
-            if result is not None and self.on_result is not None:
-                try:
-                    self.on_result(result)
-                except Exception:  # the caller's callback must not stop the detector
-                    log.exception("BackgroundDetector: on_result raised")
 
     def _push(self, frame: _Submitted) -> tuple[Grasps | None, BaseException | None]:
         try:

@@ -5,6 +5,7 @@ configs of ``tsgrasp stream``, ``demo`` and ``export`` (the CLI imports them onl
 from __future__ import annotations
 
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +17,7 @@ import tyro
 from ..atomic import atomic_path
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
+from .background import BackgroundDetector
 from .clouds import PointClip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
@@ -37,6 +39,48 @@ def stream_recording(detector: GraspDetector, rec: Recording | PointClip,
         if on_frame is not None:
             on_frame(i, res)
     return results
+
+
+def replay_at_rate(detector: GraspDetector, rec: Recording | PointClip, speed: float = 1.0,
+                   on_frame: Callable[[int], None] | None = None) -> tuple[list[Grasps], dict[str, float]]:
+    """Hand ``rec``'s frames to a :class:`BackgroundDetector` at the pace of their stamps (``speed`` times as
+    fast), as a live camera would, so the frames the detector cannot keep up with are dropped.
+
+    Returns the results of the frames that were pushed, in order, and a summary: frames submitted / pushed /
+    dropped, and the median and 95th-percentile delay from a frame's arrival to its grasps (seconds; the wait
+    behind the push in flight included). ``on_frame(i)`` is called after frame ``i`` is handed over.
+    """
+    if not speed > 0:
+        raise ValueError(f"speed: expected a positive replay rate, got {speed}")
+    arrived: dict[float, float] = {}
+    results: list[Grasps] = []
+    delays: list[float] = []
+
+    def collect(res: Grasps) -> None:
+        delays.append(time.perf_counter() - arrived[res.stamp])
+        results.append(res)
+
+    points = isinstance(rec, PointClip)
+    with BackgroundDetector(detector, on_result=collect) as bg:
+        submit = bg.submit_points if points else bg.submit
+        t0 = first = None
+        for i, frame in enumerate(rec.frames()):
+            stamp = float(frame[-1])
+            if t0 is None:
+                t0, first = time.perf_counter(), stamp
+            time.sleep(max(0.0, (stamp - first) / speed - (time.perf_counter() - t0)))
+            arrived[stamp] = time.perf_counter()
+            try:
+                submit(*frame)
+            except ValueError as err:
+                raise ValueError(f"frame {i} of {len(rec)}: {err}") from err
+            if on_frame is not None:
+                on_frame(i)
+        bg.wait()
+        summary = {"submitted": bg.submitted, "pushed": bg.processed, "dropped": bg.dropped}
+    if delays:
+        summary.update(delay_median=float(np.median(delays)), delay_p95=float(np.percentile(delays, 95)))
+    return results, summary
 
 
 def latency_summary(results: list[Grasps], warmup: int = 1) -> dict[str, dict[str, float]]:
@@ -163,11 +207,19 @@ class StreamConfig:
     depth_unit: float | None = None
     """Metres per depth count, overriding the clip's own depth_unit (cameras.json / .npz), e.g. when that is
     wrong. The clip's unit is used otherwise; --detector.depth-unit does not apply to clips."""
+    realtime: bool = False
+    """Replay the clip at the pace of its stamps through a background detector, as a live camera would: frames
+    arriving while a push is still running are dropped, and the .npz holds the frames that were pushed (its
+    stamps say which). The summary adds the share dropped and the delay from a frame's arrival to its grasps."""
+    speed: float = 1.0
+    """With --realtime: replay this many times as fast as the stamps say (2: a camera at twice the clip's rate)."""
     detector: DetectorConfig = DetectorConfig()
 
     def __post_init__(self) -> None:
         if self.depth_unit is not None and not 0 < self.depth_unit < float("inf"):
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
+        if not 0 < self.speed < float("inf"):
+            raise ValueError(f"speed: expected a positive replay rate, got {self.speed}")
 
 
 @dataclass(frozen=True)
