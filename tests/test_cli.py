@@ -23,6 +23,19 @@ def test_export_then_stream_a_clip(tmp_path, tiny_dataset):
     assert len(z["stamps"]) == 2 and z["poses_cam"].shape[1:] == (4, 4)
 
 
+def test_stream_in_real_time_reports_what_it_pushed(tmp_path, tiny_dataset, capsys):
+    clip = tmp_path / "clip"
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train"])
+    main(["stream", str(clip), "--out", str(tmp_path / "g.npz"), "--model", "tsgrasp-1", "--realtime", "--speed",
+          "1000"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "real time x1000:" in out and "frames pushed" in out and "dropped" in out
+    stamps = np.load(tmp_path / "g.npz")["stamps"]
+    assert len(stamps) == 2  # a frame is dropped only when a newer one arrives while it waits: never the last
+    with pytest.raises(SystemExit):
+        main(["stream", str(clip), "--out", str(tmp_path / "h.npz"), "--realtime", "--speed", "0"])
+
+
 def test_export_and_stream_a_point_cloud_clip(tmp_path, tiny_dataset, capsys):
     clip = tmp_path / "cloud-clip"
     main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train", "--points"])
