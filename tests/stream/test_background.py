@@ -103,6 +103,17 @@ def test_an_error_only_the_push_finds_comes_back_once_and_the_stream_goes_on():
         assert res.stamp == 2.0 and res.frames_fused == 2  # the refused frame never entered the window
 
 
+def test_the_submit_that_reports_an_earlier_error_takes_its_own_frame():
+    depths, poses = clip(3)
+    with BackgroundDetector(detector()) as bg:
+        bg.submit(depths[0] > 0, CAM.K, poses[0], 0.0)  # refused by the push
+        with bg._cond:  # until that push is over, without wait(), which would raise its error
+            assert bg._cond.wait_for(lambda: bg.processed == 1, 10)
+        with pytest.raises(ValueError, match="depth"):
+            bg.submit(depths[1], CAM.K, poses[1], 1.0)
+        assert bg.wait(10).stamp == 1.0 and bg.submitted == 2
+
+
 def test_point_clouds_go_through_push_points():
     depths, poses = clip(2)
     points = CAM.depth_to_points(depths[0], 0.05, 6.0)

@@ -10,8 +10,8 @@ which spreads its window over a wider baseline.
 
 Errors: what can be checked at once (array shapes, the pose, the stamp, the intrinsics against the image) raises
 in ``submit`` itself; what only the push finds raises from the next ``submit``, ``latest`` or ``wait`` after it
-(once, with a note naming the frame's stamp), and the detector goes on with the frames after it (a push that
-raises leaves the detector as it was).
+(once, with a note naming the frame's stamp; a ``submit`` that raises it has taken its own frame all the same),
+and the detector goes on with the frames after it (a push that raises leaves the detector as it was).
 """
 
 from __future__ import annotations
@@ -115,15 +115,17 @@ class BackgroundDetector:
         return T, check_stamp(stamp)
 
     def _hand_over(self, frame: _Submitted) -> None:
+        """Make ``frame`` the pending one, then raise an earlier push's error if there is one (the frame is
+        taken all the same, so a loop that catches the error loses no frame)."""
         with self._cond:
             if self._closed:
                 raise RuntimeError("BackgroundDetector.submit: the detector was closed")
-            self._raise_error()
             if self._pending is not None:
                 self.dropped += 1
             self._pending = frame
             self.submitted += 1
             self._cond.notify_all()
+            self._raise_error()
 
     def _raise_error(self) -> None:
         """Raise (and forget) the error of a background push; the lock is held."""
@@ -140,20 +142,23 @@ class BackgroundDetector:
                 if self._closed:
                     return
                 frame, self._pending, self._busy = self._pending, None, True
-            result, error = self._push(frame)
-            if result is not None and self.on_result is not None:  # before going idle: wait() covers it
-                try:
-                    self.on_result(result)
-                except Exception:  # the caller's callback must not stop the detector
-                    log.exception("BackgroundDetector: on_result raised")
-            with self._cond:
-                self._busy = False
-                self.processed += 1
-                if error is None:
-                    self._latest = result
-                else:
-                    self._error = error
-                self._cond.notify_all()
+            try:
+                result, error = self._push(frame)
+                with self._cond:
+                    if error is None:
+                        self._latest = result
+                    else:
+                        self._error = error
+                if result is not None and self.on_result is not None:  # before going idle: wait() covers it
+                    try:
+                        self.on_result(result)
+                    except Exception:  # the caller's callback must not stop the detector
+                        log.exception("BackgroundDetector: on_result raised")
+            finally:  # whatever happened, wait() must not hang on a push that is over
+                with self._cond:
+                    self._busy = False
+                    self.processed += 1
+                    self._cond.notify_all()
 
     def _push(self, frame: _Submitted) -> tuple[Grasps | None, BaseException | None]:
         try:
