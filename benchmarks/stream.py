@@ -29,15 +29,17 @@ filling) are warm-up. Sections:
 9. Time taps: each 4-D model beside the same weights with kernel maps that do look up the time taps
    (``UNetConfig.time_taps``; the taps hold zeros, so both give the same grasps, max |Δconf| printed), idle,
    interleaved rounds: what reading other frames at the finest levels costs a push.
+10. Behind a live camera: a 60-frame orbit replayed at ``--camera-hz`` (30) through a ``BackgroundDetector``
+   per model: how many frames it pushes, and the delay from a frame's arrival to its grasps.
 
-``tsgrasp-4-keyframe`` (sections 1, 2 and 7) is the shipped ``tsgrasp-4`` streamed with
+``tsgrasp-4-keyframe`` (sections 1, 2, 7 and 10) is the shipped ``tsgrasp-4`` streamed with
 ``DetectorConfig(keyframe_every=4)``: each frame voxelized and stemmed once in a keyframe camera kept for 4 pushes
 (``tsgrasp.model.keyframe``); every 4th push re-keys, and its medians include those. It is what the detector's
 default (``keyframe_every="auto"``) runs for ``tsgrasp-4``; the ``tsgrasp-4`` rows pin ``keyframe_every=1``, the
 paper's Eq. 5, in every section (``config``).
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps]
+                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps,realtime]
                                 [--bf16 | --no-bf16] [--busy-rounds 3] [--device cpu|cuda]
 
 bf16 is timed only where the device multiplies it natively (AMX / AVX512-BF16 on a CPU, any recent GPU) unless
@@ -71,7 +73,7 @@ from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.precision import native_bf16
 from tsgrasp.stream import DetectorConfig, GraspDetector, SelectionConfig
-from tsgrasp.stream.run import DemoSceneConfig, demo_recording
+from tsgrasp.stream.run import DemoSceneConfig, demo_recording, replay_at_rate
 from tsgrasp.stream.selection import reaches_below
 from tsgrasp.threads import machine_cpu_seconds
 from tsgrasp.train.presets import get_preset
@@ -210,6 +212,24 @@ def precision_section(models, rec, scene, args) -> dict:
         cells = [f"{med[p][a] / med[p][b]:.2f} {'ok' if med[p][a] / med[p][b] <= target else 'MISSED'}" for p in med]
         print(f"| {a} / {b} | <= {target} | " + " | ".join(cells) + " |")
     return med
+
+
+def realtime_section(models, args) -> None:
+    """Each model behind a live camera: a 60-frame orbit replayed at ``--camera-hz`` through a
+    ``BackgroundDetector`` (``stream.run.replay_at_rate``), so frames arriving while a push runs are dropped."""
+    rec, _ = demo_recording(DemoSceneConfig(frames=60, yaw_step_deg=0.5))  # stamps 0.1 s apart
+    speed = args.camera_hz * float(np.median(np.diff(rec.stamps)))
+    print(f"\n## 10. behind a live camera: {len(rec)} frames at {args.camera_hz:g} Hz through a BackgroundDetector "
+          f"(detector defaults, {args.threads} threads), frames arriving during a push dropped\n")
+    print("| model | frames pushed | share pushed | push median ms | arrival to grasps, median / p95 ms |\n"
+          "|---|---|---|---|---|")
+    for name, model in models.items():
+        det = GraspDetector(model, config(name, max_points_per_frame=args.points))
+        results, summary = replay_at_rate(det, rec, speed)
+        pushed, submitted = summary["pushed"], summary["submitted"]
+        push = np.median([sum(r.timings.values()) for r in results[1:]])  # the worker thread's first push is cold
+        print(f"| {name} | {pushed} of {submitted} | {pushed / submitted:.2f} | {1e3 * push:.0f} | "
+              f"{1e3 * summary['delay_median']:.0f} / {1e3 * summary['delay_p95']:.0f} |")
 
 
 def competitor() -> subprocess.Popen:
@@ -567,7 +587,8 @@ def main() -> None:
     ap.add_argument("--busy-rounds", type=int, default=3, help="interleaved idle / busy rounds of section 2")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps",
+    ap.add_argument("--camera-hz", type=float, default=30.0, help="camera rate of section 10 (realtime)")
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps,realtime",
                     help="comma-separated subset to run")
     ap.add_argument("--device", default="cpu", help="cpu or cuda: where the models run (CPU-only sections are "
                     "skipped on a GPU)")
@@ -613,6 +634,8 @@ def main() -> None:
         blas_section(models, rec, args)
     if "taps" in sections:
         taps_section(models, rec, args)
+    if "realtime" in sections:
+        realtime_section(with_keyed(models), args)
     if args.decoder:
         decoder_section(rec, args.points)
 
