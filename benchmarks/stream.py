@@ -58,6 +58,7 @@ import contextlib
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections import deque
 
@@ -216,20 +217,47 @@ def precision_section(models, rec, scene, args) -> dict:
 
 def realtime_section(models, args) -> None:
     """Each model behind a live camera: a 60-frame orbit replayed at ``--camera-hz`` through a
-    ``BackgroundDetector`` (``stream.run.replay_at_rate``), so frames arriving while a push runs are dropped."""
+    ``BackgroundDetector`` (``stream.run.replay_at_rate``), so frames arriving while a push runs are dropped;
+    then the same pushes back to back on the main thread and on another thread (what the worker pays)."""
     rec, _ = demo_recording(DemoSceneConfig(frames=60, yaw_step_deg=0.5))  # stamps 0.1 s apart
     speed = args.camera_hz * float(np.median(np.diff(rec.stamps)))
     print(f"\n## 10. behind a live camera: {len(rec)} frames at {args.camera_hz:g} Hz through a BackgroundDetector "
-          f"(detector defaults, {args.threads} threads), frames arriving during a push dropped\n")
-    print("| model | frames pushed | share pushed | push median ms | arrival to grasps, median / p95 ms |\n"
-          "|---|---|---|---|---|")
+          f"(detector defaults, {args.threads} threads), frames arriving during a push dropped; then 10 pushes back "
+          "to back on the main thread and on another thread (median ms, cores busy during them)\n")
+    print("| model | frames pushed | share pushed | push median ms | arrival to grasps, median / p95 ms "
+          "| main thread | other thread |\n|---|---|---|---|---|---|---|")
     for name, model in models.items():
         det = GraspDetector(model, config(name, max_points_per_frame=args.points))
         results, summary = replay_at_rate(det, rec, speed)
         pushed, submitted = summary["pushed"], summary["submitted"]
         push = np.median([sum(r.timings.values()) for r in results[1:]])  # the worker thread's first push is cold
+        threads = {}
+        for where in ("main", "other"):
+            if where == "main":
+                back_to_back(model, name, rec, args, threads)
+            else:
+                t = threading.Thread(target=back_to_back, args=(model, name, rec, args, threads))
+                t.start()
+                t.join()
         print(f"| {name} | {pushed} of {submitted} | {pushed / submitted:.2f} | {1e3 * push:.0f} | "
-              f"{1e3 * summary['delay_median']:.0f} / {1e3 * summary['delay_p95']:.0f} |")
+              f"{1e3 * summary['delay_median']:.0f} / {1e3 * summary['delay_p95']:.0f} | {threads['main']} "
+              f"| {threads['other']} |")
+
+
+def back_to_back(model, name, rec, args, out: dict) -> None:
+    """10 pushes after warm-up on the calling thread: ``out['main' or 'other']`` = "median ms (cores)"."""
+    where = "main" if threading.current_thread() is threading.main_thread() else "other"
+    stream(model, rec, config(name, max_points_per_frame=args.points), frames=WARMUP)  # warm this thread
+    det = GraspDetector(model, config(name, max_points_per_frame=args.points))
+    times, cpu0, wall0 = [], time.process_time(), time.perf_counter()
+    for i, frame in enumerate(rec.frames()):
+        if i >= 10:
+            break
+        t0 = time.perf_counter()
+        det.push(*frame)
+        times.append(time.perf_counter() - t0)
+    cores = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
+    out[where] = f"{1e3 * np.median(times[2:]):.0f} ({cores:.2f})"
 
 
 def competitor() -> subprocess.Popen:
