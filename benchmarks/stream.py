@@ -31,6 +31,8 @@ filling) are warm-up. Sections:
    interleaved rounds: what reading other frames at the finest levels costs a push.
 10. Behind a live camera: a 60-frame orbit replayed at ``--camera-hz`` (30) through a ``BackgroundDetector``
    per model: how many frames it pushes, and the delay from a frame's arrival to its grasps.
+11. A Python control loop beside the detector: ``BackgroundDetector`` (a thread) vs ``ProcessDetector`` (a
+   process of its own), with the loop idle and busy half of each 10 ms tick.
 
 ``tsgrasp-4-keyframe`` (sections 1, 2, 7 and 10) is the shipped ``tsgrasp-4`` streamed with
 ``DetectorConfig(keyframe_every=4)``: each frame voxelized and stemmed once in a keyframe camera kept for 4 pushes
@@ -39,7 +41,7 @@ default (``keyframe_every="auto"``) runs for ``tsgrasp-4``; the ``tsgrasp-4`` ro
 paper's Eq. 5, in every section (``config``).
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps,realtime]
+                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps,realtime,loop]
                                 [--bf16 | --no-bf16] [--busy-rounds 3] [--device cpu|cuda]
 
 bf16 is timed only where the device multiplies it natively (AMX / AVX512-BF16 on a CPU, any recent GPU) unless
@@ -86,7 +88,7 @@ KEYED = {"tsgrasp-4-keyframe": ("tsgrasp-4", 4)}
 """Streams of a listed model with ``DetectorConfig.keyframe_every`` > 1 (name: model, pushes per keyframe); timed
 in sections 1, 2 and 7 beside the model's plain stream."""
 WARMUP = 3
-CPU_ONLY = {"busy", "blas"}
+CPU_ONLY = {"busy", "blas", "loop"}
 """Sections about CPU threads, skipped with ``--device cuda``."""
 TARGETS = [("tsgrasp-4", "tsgrasp-1", 1.5), ("tsgrasp-4", "contact-graspnet", 0.5),
            ("tsgrasp-4-keyframe", "tsgrasp-1", 1.5), ("tsgrasp-4-keyframe", "contact-graspnet", 0.5),
@@ -258,6 +260,53 @@ def back_to_back(model, name, rec, args, out: dict) -> None:
         times.append(time.perf_counter() - t0)
     cores = (time.process_time() - cpu0) / (time.perf_counter() - wall0)
     out[where] = f"{1e3 * np.median(times[2:]):.0f} ({cores:.2f})"
+
+
+def control_loop(bg, rec, duty: float, seconds: float, camera_hz: float) -> list:
+    """A 100 Hz Python control loop on this thread, busy ``duty`` of each 10 ms tick, handing ``bg`` a frame of
+    ``rec`` every 1 / ``camera_hz`` s; returns the results collected by ``bg``'s ``on_result``."""
+    frames = list(rec.frames())
+    t0, sent, x = time.perf_counter(), 0, 0
+    while (now := time.perf_counter()) - t0 < seconds:
+        tick = now
+        if (now - t0) * camera_hz >= sent:
+            bg.submit(*frames[sent % len(frames)][:3], now)
+            sent += 1
+        while time.perf_counter() - tick < 0.01 * duty:  # the loop's own Python work (IK, filters, logging)
+            x += 1
+        time.sleep(max(0.0, 0.01 - (time.perf_counter() - tick)))
+    bg.wait()
+    return bg
+
+
+def loop_section(models, args) -> None:
+    """A Python control loop beside the detector, on a thread of the caller's process or in a process of its
+    own (``stream.ProcessDetector``)."""
+    from tsgrasp.stream import BackgroundDetector, ProcessDetector, detector_in_process
+
+    rec, _ = demo_recording(DemoSceneConfig(frames=30, yaw_step_deg=0.5))
+    print(f"\n## 11. a 100 Hz Python control loop on the main thread (busy 0 / 50 % of each tick) handing a "
+          f"{args.camera_hz:g} Hz camera's frames to the detector on another thread or in its own process, 3 s "
+          "each: median push ms / median ms from a frame's hand-over to its grasps (frames pushed)\n")
+    print("| model | thread, loop idle | thread, loop 50 % | process, loop idle | process, loop 50 % |\n"
+          "|---|---|---|---|---|")
+    for name in ("tsgrasp-1", "tsgrasp-4-keyframe"):
+        cfg = config(name, max_points_per_frame=args.points)
+        cells = []
+        for mode in ("thread", "process"):
+            for duty in (0.0, 0.5):
+                results: list = []
+                received = lambda r: results.append((time.perf_counter(), r))  # noqa: B023, E731 (used at once)
+                if mode == "thread":
+                    bg = BackgroundDetector(GraspDetector(models[name], cfg), on_result=received)
+                else:
+                    bg = ProcessDetector(detector_in_process(KEYED.get(name, (name,))[0], cfg), on_result=received)
+                with bg:
+                    control_loop(bg, rec, duty, 3.0, args.camera_hz)
+                push = np.median([sum(r.timings.values()) for _, r in results[1:]])  # the first push is cold
+                delay = np.median([t - r.stamp for t, r in results[1:]])  # stamps are the loop's submit times
+                cells.append(f"{1e3 * push:.0f} / {1e3 * delay:.0f} ({bg.processed})")
+        print(f"| {name} | " + " | ".join(cells) + " |")
 
 
 def competitor() -> subprocess.Popen:
@@ -616,7 +665,7 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
     ap.add_argument("--camera-hz", type=float, default=30.0, help="camera rate of section 10 (realtime)")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps,realtime",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps,realtime,loop",
                     help="comma-separated subset to run")
     ap.add_argument("--device", default="cpu", help="cpu or cuda: where the models run (CPU-only sections are "
                     "skipped on a GPU)")
@@ -664,6 +713,8 @@ def main() -> None:
         taps_section(models, rec, args)
     if "realtime" in sections:
         realtime_section(with_keyed(models), args)
+    if "loop" in sections:
+        loop_section(with_keyed(models), args)
     if args.decoder:
         decoder_section(rec, args.points)
 

@@ -4,6 +4,7 @@ grasp selection, recorded-video I/O."""
 from .background import BackgroundDetector
 from .clouds import PointClip, read_cloud, write_point_clip
 from .detector import DetectorConfig, GraspDetector, Grasps
+from .process import ProcessDetector, detector_in_process
 from .recording import Recording, read_recording, recording_from_dataset, write_recording
 from .selection import SelectionConfig, select_grasps
 
@@ -13,8 +14,10 @@ __all__ = [
     "GraspDetector",
     "Grasps",
     "PointClip",
+    "ProcessDetector",
     "Recording",
     "SelectionConfig",
+    "detector_in_process",
     "read_cloud",
     "read_recording",
     "recording_from_dataset",
