@@ -89,3 +89,13 @@ def test_a_camera_faster_than_the_detector_drops_frames_but_keeps_the_last():
     assert all(a.stamp < b.stamp for a, b in zip(got, got[1:], strict=False))
     with pytest.raises(ValueError, match="speed"):
         replay_at_rate(det, rec, speed=0.0)
+
+
+def test_a_bad_frame_in_a_real_time_replay_is_named():
+    depths, poses = clip(3)
+    bad = poses[2].copy()
+    bad[:3, :3] *= 2.0  # not a rotation: refused when submitted
+    rec = Recording.from_metres(np.stack(depths), CAM.K, np.stack([poses[0], poses[1], bad]), stamps=[0, 1e-3, 2e-3])
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL, threads=1))
+    with pytest.raises(ValueError, match="frame 2 of 3: T_world_cam"):
+        replay_at_rate(det, rec)

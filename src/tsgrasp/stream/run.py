@@ -73,6 +73,8 @@ def replay_at_rate(detector: GraspDetector, rec: Recording | PointClip, speed: f
             try:
                 submit(*frame)
             except ValueError as err:
+                if any("background push" in n for n in getattr(err, "__notes__", ())):
+                    raise  # an earlier frame's push: its note names that frame's stamp
                 raise ValueError(f"frame {i} of {len(rec)}: {err}") from err
             if on_frame is not None:
                 on_frame(i)
