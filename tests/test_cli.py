@@ -32,6 +32,8 @@ def test_stream_in_real_time_reports_what_it_pushed(tmp_path, tiny_dataset, caps
     assert "real time x1000:" in out and "frames pushed" in out and "dropped" in out
     stamps = np.load(tmp_path / "g.npz")["stamps"]
     assert len(stamps) == 2  # a frame is dropped only when a newer one arrives while it waits: never the last
+    main(["stream", str(clip), "--out", str(tmp_path / "p.npz"), "--model", "tsgrasp-1", "--realtime", "--in-process"])
+    assert len(np.load(tmp_path / "p.npz")["stamps"]) == 2
     with pytest.raises(SystemExit):
         main(["stream", str(clip), "--out", str(tmp_path / "h.npz"), "--realtime", "--speed", "0"])
 

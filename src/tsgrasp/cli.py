@@ -160,6 +160,7 @@ def print_latency(results) -> None:
 def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.stream import PointClip, read_recording
+    from tsgrasp.stream.process import detector_in_process
     from tsgrasp.stream.run import detector_for, replay_at_rate, save_results, stream_recording
 
     rec = read_recording(cfg.input)
@@ -168,7 +169,8 @@ def run_stream(cfg: StreamConfig) -> None:
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
     prepare_output(cfg.out)  # before minutes of streaming, not after
-    detector = detector_for(cfg.model, cfg.detector, training_crop=cfg.training_crop)
+    make = detector_in_process if cfg.realtime and cfg.in_process else detector_for  # the child builds its own
+    detector = make(cfg.model, cfg.detector, training_crop=cfg.training_crop)
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
         if cfg.realtime:

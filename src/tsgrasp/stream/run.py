@@ -41,9 +41,11 @@ def stream_recording(detector: GraspDetector, rec: Recording | PointClip,
     return results
 
 
-def replay_at_rate(detector: GraspDetector, rec: Recording | PointClip, speed: float = 1.0,
-                   on_frame: Callable[[int], None] | None = None) -> tuple[list[Grasps], dict[str, float]]:
-    """Hand ``rec``'s frames to a :class:`BackgroundDetector` at the pace of their stamps (``speed`` times as
+def replay_at_rate(detector: GraspDetector | Callable[[], GraspDetector], rec: Recording | PointClip,
+                   speed: float = 1.0, on_frame: Callable[[int], None] | None = None
+                   ) -> tuple[list[Grasps], dict[str, float]]:
+    """Hand ``rec``'s frames to a :class:`BackgroundDetector` (or, given a picklable factory of the detector
+    instead, a :class:`~tsgrasp.stream.process.ProcessDetector`) at the pace of their stamps (``speed`` times as
     fast), as a live camera would, so the frames the detector cannot keep up with are dropped.
 
     Returns the results of the frames that were pushed, in order, and a summary: frames submitted / pushed /
@@ -61,7 +63,13 @@ def replay_at_rate(detector: GraspDetector, rec: Recording | PointClip, speed: f
         results.append(res)
 
     points = isinstance(rec, PointClip)
-    with BackgroundDetector(detector, on_result=collect) as bg:
+    if isinstance(detector, GraspDetector):
+        background = BackgroundDetector(detector, on_result=collect)
+    else:
+        from .process import ProcessDetector
+
+        background = ProcessDetector(detector, on_result=collect)
+    with background as bg:
         submit = bg.submit_points if points else bg.submit
         t0 = first = None
         for i, frame in enumerate(rec.frames()):
@@ -215,6 +223,9 @@ class StreamConfig:
     stamps say which). The summary adds the share dropped and the delay from a frame's arrival to its grasps."""
     speed: float = 1.0
     """With --realtime: replay this many times as fast as the stamps say (2: a camera at twice the clip's rate)."""
+    in_process: bool = False
+    """With --realtime: run the detector in a process of its own (stream.ProcessDetector) instead of a thread,
+    as a control loop would that must not share the interpreter with it."""
     detector: DetectorConfig = DetectorConfig()
 
     def __post_init__(self) -> None:
