@@ -164,8 +164,9 @@ class Handoff:
 class BackgroundDetector(Handoff):
     """Runs ``detector`` on a worker thread over the newest submitted frame; see the module docstring.
 
-    ``on_result(grasps)`` is called on the worker thread after each push, before :meth:`wait` returns. Use as a
-    context manager, or call :meth:`close` when done (the worker is a daemon thread either way)."""
+    ``on_result(grasps)`` is called on the worker thread after each push, before :meth:`wait` returns (so it must
+    not call :meth:`wait` itself: that push is not over until it returns). Use as a context manager, or call
+    :meth:`close` when done (the worker is a daemon thread either way)."""
 
     def __init__(self, detector: GraspDetector, on_result: Callable[[Grasps], None] | None = None):
         if not isinstance(detector, GraspDetector):

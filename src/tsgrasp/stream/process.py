@@ -77,7 +77,8 @@ def _portable(err: BaseException | None) -> BaseException | None:
 
 class ProcessDetector(Handoff):
     """Runs the detector ``factory()`` builds in a child process over the newest submitted frame (module
-    docstring). ``on_result(grasps)`` is called on a reader thread of this process. Use as a context manager or
+    docstring). ``on_result(grasps)`` is called on a reader thread of this process, before :meth:`wait` returns
+(so, as for ``BackgroundDetector``, it must not call :meth:`wait`). Use as a context manager or
     call :meth:`close`; the child is a daemon process, ended with this one."""
 
     def __init__(self, factory: Callable[[], GraspDetector], on_result: Callable[[Grasps], None] | None = None,
