@@ -200,3 +200,9 @@ def test_info_names_installed_versions_and_missing_modules():
 
     assert installed_version("numpy", "numpy") == numpy.__version__
     assert installed_version("tsgrasp_no_such_module", "tsgrasp-no-such-dist") == "missing"
+
+
+def test_info_says_whether_this_cpu_multiplies_bf16_natively(capsys):
+    main(["info"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "bf16" in out and ("native" in out or "emulated" in out)

@@ -73,14 +73,15 @@ def run_info(cfg: InfoConfig) -> None:
     import numpy
     import torch
 
-    table = Table(title=f"tsgrasp {tsgrasp.__version__}")
-    table.add_column("item")
-    table.add_column("value")
-    table.add_row("python", platform.python_version())
-    table.add_row("torch", torch.__version__)
-    table.add_row("numpy", numpy.__version__)
-    table.add_row("cuda", torch.cuda.get_device_name(0) if torch.cuda.is_available() else "not available")
-    table.add_row("cpu threads", str(torch.get_num_threads()))
+    from tsgrasp.precision import native_bf16
+
+    table = Table("item", "value", title=f"tsgrasp {tsgrasp.__version__}")
+    native = native_bf16(torch.device("cpu"))
+    for row in (("python", platform.python_version()), ("torch", torch.__version__), ("numpy", numpy.__version__),
+                ("cuda", torch.cuda.get_device_name(0) if torch.cuda.is_available() else "not available"),
+                ("cpu threads", str(torch.get_num_threads())),
+                ("bf16", "native (precision=auto may pick it)" if native else "emulated (precision=auto keeps fp32)")):
+        table.add_row(*row)
     if cfg.verbose:
         # mujoco and coacd first: the physics judge and bin / pile settling depend on their versions
         for mod, dist in (("mujoco", "mujoco"), ("coacd", "coacd"), ("trimesh", "trimesh"), ("embreex", "embreex"),
