@@ -40,11 +40,12 @@ START_TIMEOUT_S = 120.0
 
 
 def detector_in_process(model: str, cfg: DetectorConfig = DetectorConfig(), keep_dense: bool = False,
-                        training_crop: bool = False) -> Callable[[], GraspDetector]:
-    """A picklable factory of a shipped model's detector, for :class:`ProcessDetector`."""
+                        training_crop: bool = False, device: str = "cpu") -> Callable[[], GraspDetector]:
+    """A picklable factory of a shipped model's detector on ``device`` ("cuda": the child owns the GPU; spawn
+    is what CUDA needs in a child anyway), for :class:`ProcessDetector`."""
     from .run import detector_for
 
-    return functools.partial(detector_for, model, cfg, keep_dense, training_crop)
+    return functools.partial(detector_for, model, cfg, keep_dense, training_crop, device)
 
 
 def _serve(factory: Callable[[], GraspDetector], frames: Connection, results: Connection) -> None:

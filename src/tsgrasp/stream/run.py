@@ -179,15 +179,16 @@ def demo_recording(cfg: DemoSceneConfig = DemoSceneConfig()) -> tuple[Recording,
 
 
 def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
-                 training_crop: bool = True) -> GraspDetector:
-    """A detector around a shipped model. With ``training_crop`` the points per frame and the world-frame
-    workspace default to what the model was trained on (the generator's table: top at z = 0, centred on
-    the origin) unless ``cfg`` sets a workspace; point density changes the voxel features, so it matters."""
+                 training_crop: bool = True, device: str = "cpu") -> GraspDetector:
+    """A detector around a shipped model on ``device``. With ``training_crop`` the points per frame and the
+    world-frame workspace default to what the model was trained on (the generator's table: top at z = 0,
+    centred on the origin) unless ``cfg`` sets a workspace; point density changes the voxel features, so it
+    matters."""
     import dataclasses
 
     from ..model.pretrained import load_pretrained
 
-    model = load_pretrained(model_name)
+    model = load_pretrained(model_name).to(device)
     data = getattr(model, "training_data", {}) or {}
     if training_crop and data:
         ws = tuple(data["workspace"]) if data.get("workspace") and cfg.workspace is None else cfg.workspace
