@@ -5,7 +5,7 @@ model running in a process of its own (``ProcessDetector``; ``--thread`` for a `
 100 Hz loop reads the newest grasps and prints, once a second, how old they are and where the best one is.
 Replace ``Camera`` with your driver and the print with your controller.
 
-    python examples/control_loop.py [--model tsgrasp-4] [--seconds 5] [--thread]
+    python examples/control_loop.py [--model tsgrasp-4] [--seconds 5] [--thread] [--device cuda]
 """
 
 from __future__ import annotations
@@ -41,12 +41,13 @@ def main() -> None:
     ap.add_argument("--model", default="tsgrasp-4")
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--thread", action="store_true", help="a BackgroundDetector instead of a ProcessDetector")
+    ap.add_argument("--device", default="cpu", help="where the model runs: cpu or cuda")
     args = ap.parse_args()
     cfg = DetectorConfig()  # the generated table's workspace and density come from training_crop below
     if args.thread:
-        detector = BackgroundDetector(detector_for(args.model, cfg, training_crop=True))
+        detector = BackgroundDetector(detector_for(args.model, cfg, training_crop=True, device=args.device))
     else:
-        detector = ProcessDetector(detector_in_process(args.model, cfg, training_crop=True))
+        detector = ProcessDetector(detector_in_process(args.model, cfg, training_crop=True, device=args.device))
     camera = Camera()
     with detector:
         t0 = last_report = time.perf_counter()

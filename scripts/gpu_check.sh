@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Issue 14's CUDA checks in one call of the device tool (a session lent a GPU has 15 minutes of it, all tries
-# together): the CUDA tests, the sparse engine on CUDA, and benchmarks/stream.py sections 1 (fp32 / bf16 per
-# streamed frame, every shipped model) and 3 (a training step per preset) on the GPU. Everything it writes goes
+# together): the CUDA tests, the sparse engine on CUDA, benchmarks/stream.py sections 1 (fp32 / bf16 per
+# streamed frame, every shipped model) and 3 (a training step per preset) on the GPU, and the control-loop example
+# with the shipped (keyed) tsgrasp-4 in a ProcessDetector child on the GPU. Everything it writes goes
 # under $OUT, which the device tool brings back.
 #
 # The device image has Python 3.12 and PyTorch but not all of tsgrasp's dependencies; carry them as wheels. Here,
@@ -40,4 +41,5 @@ timeout 60 python3 -m pytest -q -p no:cacheprovider tests/stream/test_keyed.py t
 timeout 90 python3 benchmarks/sparse_conv.py --device cuda 2>&1 | tee "$OUT/sparse-conv-cuda.md"
 timeout 240 python3 benchmarks/stream.py --device cuda --quick --rounds 5 --sections precision,train 2>&1 \
   | tee "$OUT/stream-cuda.md"
+timeout 60 python3 examples/control_loop.py --seconds 5 --device cuda 2>&1 | tee "$OUT/control-loop-cuda.txt"
 echo "done: $(ls "$OUT")"
