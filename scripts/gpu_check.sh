@@ -18,10 +18,10 @@
 # reports/ hold ~250 MB of evaluation outputs, so move them aside for the call and back after it:
 #
 #   mv reports /tmp/reports-aside      # then: run(command="bash scripts/gpu_check.sh", carry=[".whl"],
-#   ...                                #       timeout_s=540)
+#   ...                                #       timeout_s=450)
 #   mv /tmp/reports-aside reports      # and check `git status` is clean again
 #
-# Each step has its own timeout, so one that hangs leaves the others' output; the whole script stays under ~8 min.
+# Each step has its own timeout, so one that hangs leaves the others' output; the whole script stays under ~7 min (timeout_s=450 leaves a rerun inside 15 minutes of device time).
 set -uo pipefail
 OUT=${OUT:-/tmp/gpu-check}
 mkdir -p "$OUT"
@@ -35,11 +35,11 @@ else
 fi
 { nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv; python3 -c "import torch; print('torch', \
 torch.__version__, torch.cuda.get_device_name(0), 'bf16', torch.cuda.is_bf16_supported())"; } 2>&1 | tee "$OUT/gpu.txt"
-timeout 150 python3 -m pytest -q -p no:cacheprovider -m cuda tests/sparse 2>&1 | tee "$OUT/cuda-tests.log"
-timeout 60 python3 -m pytest -q -p no:cacheprovider tests/stream/test_keyed.py tests/stream/test_detector.py \
+timeout 90 python3 -m pytest -q -p no:cacheprovider -m cuda tests/sparse 2>&1 | tee "$OUT/cuda-tests.log"
+timeout 45 python3 -m pytest -q -p no:cacheprovider tests/stream/test_keyed.py tests/stream/test_detector.py \
   2>&1 | tail -5 | tee "$OUT/cpu-detector-tests.log"
-timeout 90 python3 benchmarks/sparse_conv.py --device cuda 2>&1 | tee "$OUT/sparse-conv-cuda.md"
-timeout 240 python3 benchmarks/stream.py --device cuda --quick --rounds 5 --sections precision,train 2>&1 \
+timeout 60 python3 benchmarks/sparse_conv.py --device cuda 2>&1 | tee "$OUT/sparse-conv-cuda.md"
+timeout 150 python3 benchmarks/stream.py --device cuda --quick --rounds 5 --sections precision,train 2>&1 \
   | tee "$OUT/stream-cuda.md"
-timeout 60 python3 examples/control_loop.py --seconds 5 --device cuda 2>&1 | tee "$OUT/control-loop-cuda.txt"
+timeout 45 python3 examples/control_loop.py --seconds 5 --device cuda 2>&1 | tee "$OUT/control-loop-cuda.txt"
 echo "done: $(ls "$OUT")"
