@@ -44,6 +44,8 @@ def test_the_child_gives_the_direct_pushes_grasps_reports_errors_and_drops():
 def test_a_factory_that_fails_raises_in_the_constructor():
     with pytest.raises(ValueError, match="GraspDetector"):
         ProcessDetector(not_a_detector)
+    with pytest.raises(ValueError, match="picklable"):
+        ProcessDetector(lambda: tiny_detector())
 
 
 def test_a_child_that_dies_is_reported_and_wait_does_not_hang():

@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import logging
 import multiprocessing as mp
+import pickle
 import threading
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -67,8 +68,6 @@ def _portable(err: BaseException | None) -> BaseException | None:
     """``err`` if it survives pickling, else a RuntimeError with its text (the pipe pickles what it carries)."""
     if err is None:
         return None
-    import pickle
-
     try:
         pickle.loads(pickle.dumps(err))
         return err
@@ -90,7 +89,11 @@ class ProcessDetector(Handoff):
         results_out, results_in = ctx.Pipe(duplex=False)
         self._proc = ctx.Process(target=_serve, args=(factory, frames_out, results_in), daemon=True,
                                  name="tsgrasp-detector")
-        self._proc.start()
+        try:
+            self._proc.start()
+        except (pickle.PicklingError, AttributeError, TypeError) as err:  # spawn pickles the factory
+            raise ValueError(f"factory: expected a picklable callable (a module-level function or a functools.partial "
+                             f"of one, e.g. detector_in_process(...)), got {factory!r} ({err})") from err
         frames_out.close()
         results_in.close()
         self._frames, self._results = frames_in, results_out
