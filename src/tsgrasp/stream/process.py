@@ -78,8 +78,8 @@ def _portable(err: BaseException | None) -> BaseException | None:
 class ProcessDetector(Handoff):
     """Runs the detector ``factory()`` builds in a child process over the newest submitted frame (module
     docstring). ``on_result(grasps)`` is called on a reader thread of this process, before :meth:`wait` returns
-(so, as for ``BackgroundDetector``, it must not call :meth:`wait`). Use as a context manager or
-    call :meth:`close`; the child is a daemon process, ended with this one."""
+    (so, as for ``BackgroundDetector``, it must not call :meth:`wait`). Use as a context manager or call
+    :meth:`close`; the child is a daemon process, ended with this one."""
 
     def __init__(self, factory: Callable[[], GraspDetector], on_result: Callable[[Grasps], None] | None = None,
                  start_timeout: float = START_TIMEOUT_S):
@@ -102,7 +102,12 @@ class ProcessDetector(Handoff):
         if not self._results.poll(start_timeout):
             self._proc.kill()
             raise RuntimeError(f"ProcessDetector: the detector process did not start in {start_timeout:g} s")
-        kind, payload = self._results.recv()
+        try:
+            kind, payload = self._results.recv()
+        except EOFError:  # it died before saying anything: an import or memory failure in the child
+            self._proc.join()
+            raise RuntimeError(f"ProcessDetector: the detector process ended while starting (exit code "
+                               f"{self._proc.exitcode})") from None
         if kind == "failed":
             self._proc.join()
             raise payload
@@ -121,14 +126,14 @@ class ProcessDetector(Handoff):
         self._pending = frame
 
     def _stop(self, timeout: float | None) -> None:
-        with self._cond:
+        with self._cond:  # under the lock: the reader sends frames under it too, and two writers would interleave
             if self._pending is not None:
                 self._pending = None
                 self.dropped += 1
-        try:
-            self._frames.send(None)
-        except OSError:  # the child is gone already
-            pass
+            try:
+                self._frames.send(None)
+            except OSError:  # the child is gone already
+                pass
         self._proc.join(timeout)
         if self._proc.is_alive():
             self._proc.kill()
