@@ -65,3 +65,19 @@ def test_a_shipped_models_factory_is_picklable():
 
     factory = detector_in_process("tsgrasp-1", DetectorConfig(threads=1))
     assert isinstance(pickle.loads(pickle.dumps(factory))(), GraspDetector)
+
+
+def test_errors_cross_the_pipe_as_text_and_come_back_as_built_in_types():
+    from tsgrasp.stream.process import _as_text, _rebuilt
+
+    err = ValueError("depth: expected metres")
+    err.add_note("raised by the background push of the frame stamped 1.0")
+    back = _rebuilt(_as_text(err))
+    assert type(back) is ValueError and str(back) == str(err) and back.__notes__ == err.__notes__
+
+    class Custom(Exception):
+        pass
+
+    custom = _rebuilt(_as_text(Custom("x")))
+    assert isinstance(custom, RuntimeError) and "Custom: x" in str(custom)
+    assert _rebuilt(_as_text(None)) is None

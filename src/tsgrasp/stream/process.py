@@ -23,10 +23,10 @@ second pipe; a reader thread records them, so ``latest``, ``wait`` and the count
 
 from __future__ import annotations
 
+import builtins
 import functools
 import logging
 import multiprocessing as mp
-import pickle
 import threading
 from collections.abc import Callable
 from multiprocessing.connection import Connection
@@ -56,23 +56,35 @@ def _serve(factory: Callable[[], GraspDetector], frames: Connection, results: Co
         if not isinstance(detector, GraspDetector):
             raise ValueError(f"factory: expected it to return a GraspDetector, got {type(detector).__name__}")
     except Exception as err:
-        results.send(("failed", _portable(err)))
+        results.send(("failed", _as_text(err)))
         return
     results.send(("ready", None))
     while (frame := frames.recv()) is not None:
         result, error = push_submitted(detector, frame)
-        results.send(("done", (result, _portable(error))))
+        results.send(("done", (result, _as_text(error))))
 
 
-def _portable(err: BaseException | None) -> BaseException | None:
-    """``err`` if it survives pickling, else a RuntimeError with its text (the pipe pickles what it carries)."""
-    if err is None:
+ErrorText = tuple[str, str, tuple[str, ...]]
+"""An error as plain text for the pipe: its type's name, its message, its notes."""
+
+
+def _as_text(err: BaseException | None) -> ErrorText | None:
+    return None if err is None else (type(err).__name__, str(err), tuple(getattr(err, "__notes__", ())))
+
+
+def _rebuilt(text: ErrorText | None) -> BaseException | None:
+    """The error again on this side: a built-in exception of the same type (ValueError, OSError, ...), any other
+    type as a RuntimeError naming it; only text crosses the pipe, never an object to reconstruct."""
+    if text is None:
         return None
-    try:
-        pickle.loads(pickle.dumps(err))
-        return err
-    except Exception:
-        return RuntimeError(f"{type(err).__name__}: {err}")
+    name, message, notes = text
+    kind = getattr(builtins, name, None)
+    builtin = isinstance(kind, type) and issubclass(kind, Exception)
+    err = kind(message) if builtin else RuntimeError(f"{name}: {message}")
+    for note in notes:
+        if hasattr(err, "add_note"):
+            err.add_note(note)
+    return err
 
 
 class ProcessDetector(Handoff):
@@ -91,7 +103,7 @@ class ProcessDetector(Handoff):
                                  name="tsgrasp-detector")
         try:
             self._proc.start()
-        except (pickle.PicklingError, AttributeError, TypeError) as err:  # spawn pickles the factory
+        except Exception as err:  # spawn must serialise the factory: a lambda or a local function cannot be
             raise ValueError(f"factory: expected a picklable callable (a module-level function or a functools.partial "
                              f"of one, e.g. detector_in_process(...)), got {factory!r} ({err})") from err
         frames_out.close()
@@ -110,7 +122,7 @@ class ProcessDetector(Handoff):
                                f"{self._proc.exitcode})") from None
         if kind == "failed":
             self._proc.join()
-            raise payload
+            raise _rebuilt(payload)
         self._reader = threading.Thread(target=self._read, name="tsgrasp-detector-results", daemon=True)
         self._reader.start()
 
@@ -152,6 +164,7 @@ class ProcessDetector(Handoff):
                     self._lost()
                     return
                 kind, (result, error) = self._results.recv()
+                error = _rebuilt(error)
             except (EOFError, OSError):  # the child closed its end: it ended
                 self._lost()
                 return
