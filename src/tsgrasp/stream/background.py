@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..geometry import check_rigid
-from .checks import check_intrinsics, check_stamp
+from .checks import check_depth_image, check_intrinsics, check_points, check_stamp
 from .detector import GraspDetector, Grasps
 
 log = logging.getLogger(__name__)
@@ -74,16 +74,14 @@ class Handoff:
         """Hand over a depth frame (as :meth:`GraspDetector.push` takes it); returns without waiting. The image
         is copied, so the caller may reuse its buffer."""
         depth = np.array(depth, copy=True)
-        if depth.ndim != 2:
-            raise ValueError(f"depth: expected an (H, W) image, got shape {depth.shape}")
+        check_depth_image(depth)
         check_intrinsics(K, depth.shape[1], depth.shape[0])
         self._hand_over(Submitted("depth", depth, np.array(K, dtype=np.float64), *self._pose(T_world_cam, stamp)))
 
     def submit_points(self, points_cam: np.ndarray, T_world_cam: np.ndarray, stamp: float) -> None:
         """Hand over a camera-frame point cloud ``(P, 3)`` (as :meth:`GraspDetector.push_points`); returns at once."""
         points = np.array(points_cam, dtype=np.float32, copy=True)
-        if points.ndim != 2 or points.shape[1] != 3:
-            raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+        check_points(points)
         self._hand_over(Submitted("points", points, None, *self._pose(T_world_cam, stamp)))
 
     def latest(self) -> Grasps | None:

@@ -56,6 +56,18 @@ def check_positive(value: float, name: str, unit: str) -> None:
         raise ValueError(f"{name}: expected a positive finite number of {unit}, got {value!r}")
 
 
+def check_depth_image(depth: np.ndarray) -> None:
+    """A depth frame is one ``(H, W)`` image."""
+    if depth.ndim != 2:
+        raise ValueError(f"depth: expected an (H, W) image, got shape {depth.shape}")
+
+
+def check_points(points: np.ndarray) -> None:
+    """A point cloud is ``(P, 3)``."""
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+
+
 def check_intrinsics(K: np.ndarray, width: int, height: int) -> tuple[np.ndarray, str | None]:
     """``K`` as a float ``(3, 3)`` matrix checked against a ``width × height`` image.
 

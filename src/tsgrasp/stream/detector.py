@@ -41,7 +41,9 @@ from .checks import (
     all_far_warning,
     all_outside_warning,
     check_box,
+    check_depth_image,
     check_intrinsics,
+    check_points,
     check_positive,
     check_range,
     check_stamp,
@@ -222,8 +224,7 @@ class GraspDetector:
     def depth_to_points(self, depth: np.ndarray, K: np.ndarray) -> np.ndarray:
         """Camera-frame points of a depth image; K, dtype and unit are checked (``checks.py``)."""
         depth = np.asarray(depth)
-        if depth.ndim != 2:
-            raise ValueError(f"depth: expected an (H, W) image, got shape {depth.shape}")
+        check_depth_image(depth)
         h, w = depth.shape
         K, k_warning = check_intrinsics(K, w, h)
         metres, unit_warning = depth_in_metres(depth, self.cfg.depth_unit, self.cfg.z_range)
@@ -251,8 +252,7 @@ class GraspDetector:
         with self._transaction():
             t0 = time.perf_counter()
             points = np.asarray(points_cam, dtype=np.float32)
-            if points.ndim != 2 or points.shape[1] != 3:
-                raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+            check_points(points)
             return self._push(points[np.isfinite(points).all(1)], T_world_cam, stamp, t0)
 
     def _push(self, points: np.ndarray, T_world_cam: np.ndarray, stamp: float, t0: float) -> Grasps:
