@@ -233,14 +233,11 @@ def realtime_section(models, args) -> None:
         results, summary = replay_at_rate(det, rec, speed)
         pushed, submitted = summary["pushed"], summary["submitted"]
         push = np.median([sum(r.timings.values()) for r in results[1:]])  # the worker thread's first push is cold
-        threads = {}
-        for where in ("main", "other"):
-            if where == "main":
-                back_to_back(model, name, rec, args, threads)
-            else:
-                t = threading.Thread(target=back_to_back, args=(model, name, rec, args, threads))
-                t.start()
-                t.join()
+        threads: dict[str, str] = {}
+        back_to_back(model, name, rec, args, threads)  # on this, the main thread
+        other = threading.Thread(target=back_to_back, args=(model, name, rec, args, threads))
+        other.start()
+        other.join()
         print(f"| {name} | {pushed} of {submitted} | {pushed / submitted:.2f} | {1e3 * push:.0f} | "
               f"{1e3 * summary['delay_median']:.0f} / {1e3 * summary['delay_p95']:.0f} | {threads['main']} "
               f"| {threads['other']} |")
