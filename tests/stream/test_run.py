@@ -40,6 +40,26 @@ def test_save_results_writes_exactly_the_name_given_and_leaves_no_temp_file(tmp_
     assert sorted(p.name for p in tmp_path.iterdir()) == ["grasps", "grasps.h5"]
 
 
+def test_json_results_hold_the_same_grasps_as_the_npz(tmp_path):
+    import json
+
+    depths, poses = clip(2)
+    det = GraspDetector(tiny_model(1), DetectorConfig(selection=ALL))
+    res = [det.push(d, CAM.K, T, 0.1 * i) for i, (d, T) in enumerate(zip(depths, poses, strict=True))]
+    assert sum(len(r) for r in res) > 0
+    arrays = np.load(save_results(res, tmp_path / "g.npz"))
+    doc = json.loads(save_results(res, tmp_path / "g.JSON").read_text())
+    assert doc["format"] == "tsgrasp-grasps/1" and len(doc["frames"]) == 2
+    assert [f["stamp"] for f in doc["frames"]] == pytest.approx(arrays["stamps"])
+    grasps = [(i, g) for i, f in enumerate(doc["frames"]) for g in f["grasps"]]
+    np.testing.assert_array_equal([i for i, _ in grasps], arrays["frame"])
+    for key, field in (("pose_world", "poses_world"), ("pose_cam", "poses_cam"), ("width", "widths"),
+                       ("confidence", "confidences"), ("contact_cam", "contacts_cam")):
+        np.testing.assert_allclose(np.array([g[key] for _, g in grasps]), arrays[field], rtol=1e-6)
+    np.testing.assert_allclose([f["support_plane_world"] for f in doc["frames"]], arrays["support_planes_world"])
+    assert json.loads(save_results([], tmp_path / "none.json").read_text())["frames"] == []
+
+
 def test_the_demo_scene_goes_through_the_sensor_model_it_names():
     from tsgrasp.stream.run import DemoSceneConfig, demo_recording
 

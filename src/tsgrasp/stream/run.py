@@ -4,6 +4,7 @@ configs of ``tsgrasp stream``, ``demo`` and ``export`` (the CLI imports them onl
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections.abc import Callable
@@ -14,7 +15,7 @@ from typing import Literal
 import numpy as np
 import tyro
 
-from ..atomic import atomic_path
+from ..atomic import atomic_path, write_text_atomic
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
 from .background import BackgroundDetector
@@ -105,13 +106,17 @@ def latency_summary(results: list[Grasps], warmup: int = 1) -> dict[str, dict[st
 
 
 def save_results(results: list[Grasps], path: Path) -> Path:
-    """All frames' grasps in one ``.npz``: ragged per-frame arrays concatenated with a ``frame`` index, and per
-    frame its stamp and the table plane it was checked against (``support_planes_world (F, 4)``, NaN where none).
+    """All frames' grasps in one file: a ``.json`` name gets :func:`results_json`'s per-frame lists, any other
+    name one ``.npz`` of ragged per-frame arrays concatenated with a ``frame`` index, and per frame its stamp
+    and the table plane it was checked against (``support_planes_world (F, 4)``, NaN where none).
 
     Parent directories are created (callers that stream for minutes check the path first with
     ``tsgrasp.atomic.prepare_output``)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix.lower() == ".json":
+        write_text_atomic(path, json.dumps(results_json(results)))
+        return path
     frame = np.concatenate([np.full(len(r), i) for i, r in enumerate(results)]) if results else np.zeros(0)
     def cat(attr: str, shape: tuple[int, ...]) -> np.ndarray:
         parts = [getattr(r, attr) for r in results]
@@ -125,6 +130,26 @@ def save_results(results: list[Grasps], path: Path) -> Path:
                             support_planes_world=np.array([np.full(4, np.nan) if r.support_plane_world is None
                                                            else r.support_plane_world for r in results]).reshape(-1, 4))
     return path
+
+
+JSON_FORMAT = "tsgrasp-grasps/1"
+
+
+def results_json(results: list[Grasps]) -> dict:
+    """The grasps as plain JSON for tools that read no ``.npz`` (a ROS node, a web viewer, another language):
+    ``{"format", "frames": [{"stamp", "support_plane_world" ([n, d] or null), "grasps": [{"pose_world",
+    "pose_cam" (row-major 4 x 4 lists), "width" (m), "confidence", "contact_cam"}]}]}``, most confident first."""
+    def frame(r: Grasps) -> dict:
+        plane = None if r.support_plane_world is None else np.asarray(r.support_plane_world, float).tolist()
+        grasps = [{"pose_world": pw, "pose_cam": pc, "width": w, "confidence": c, "contact_cam": x}
+                  for pw, pc, w, c, x in zip(np.asarray(r.poses_world, float).tolist(),
+                                             np.asarray(r.poses_cam, float).tolist(),
+                                             np.asarray(r.widths, float).tolist(),
+                                             np.asarray(r.confidences, float).tolist(),
+                                             np.asarray(r.contacts_cam, float).tolist(), strict=True)]
+        return {"stamp": float(r.stamp), "support_plane_world": plane, "grasps": grasps}
+
+    return {"format": JSON_FORMAT, "frames": [frame(r) for r in results]}
 
 
 @dataclass(frozen=True)
@@ -208,7 +233,8 @@ class StreamConfig:
     """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording), or a
     directory with cameras.json + per-frame point clouds, PLY / PCD / .npy (tsgrasp.stream.clouds)."""
     out: Path = Path("grasps.npz")
-    """Where to write every frame's grasps (parent directories are created; checked before streaming)."""
+    """Where to write every frame's grasps: ``.npz`` arrays, or per-frame lists of poses, widths and confidences
+    for a name ending in ``.json`` (parent directories are created; checked before streaming)."""
     model: ModelName = "tsgrasp-4"
     """Shipped model."""
     training_crop: bool = True

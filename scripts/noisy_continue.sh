@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Issue 13, reports/noisy-training/continued: all three shipped noisy models (tsgrasp-4-noisy, tsgrasp-1-noisy,
+# contact-graspnet-noisy, 435-436 min each) continued MINUTES more on noisy depth, side by side, one thread each, so
+# their budgets stay equal: --sensor random (clean, structured-light or underwater-stereo per example), each with its
+# own preset's loss (all three keep the hardest quarter of the BCE terms), Adam lr 1e-4, 50-step warm-up. The 4-D
+# net continues as the 4-D net it is.
+# Rule, fixed before any number was read (as in ../hard-bce): a continued model replaces its shipped predecessor if
+# its validation AP under the underwater-stereo model (big-train's held-out objects, 100 frames) is at least the
+# predecessor's; the test sets are read once, after that choice (TEST=1, scripts/noisy_test_sets.sh).
+#   bash scripts/noisy_continue.sh [DATA_ROOT] [MINUTES]        # train (a rerun resumes) + validation
+#   TRAIN=0 TEST=1 bash scripts/noisy_continue.sh [DATA_ROOT]    # the one test evaluation
+set -euo pipefail
+root=${1:-data}
+minutes=${2:-50}
+tag=${TAG:-nc}
+weights=runs/$tag-weights
+out=${OUT:-reports/noisy-training/continued}
+mkdir -p "$weights"
+for m in tsgrasp-4-noisy tsgrasp-1-noisy contact-graspnet-noisy; do
+    for ext in json safetensors md; do
+        [ -f "$weights/shipped-$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"
+    done
+done
+export OMP_NUM_THREADS=1
+if [ "${TRAIN:-1}" = 1 ]; then
+    for arm in t4:tsgrasp-4-cpu:shipped-tsgrasp-4-noisy t1:tsgrasp-1-cpu:shipped-tsgrasp-1-noisy \
+               cgn:cgn-cpu:shipped-contact-graspnet-noisy; do
+        IFS=: read -r name preset from <<< "$arm"
+        run=runs/$tag-$name
+        flags=(--data "$root/big-train" --preset "$preset" --init-from "$from" --init-weights-dir "$weights"
+               --out "$run" --checkpoint-every 100 --val-examples 32 --lr 0.0001 --warmup-steps 50 --num-workers 0
+               --max-minutes "$minutes" --sensor random)
+        [ -d "$run/checkpoints" ] && flags+=(--resume)
+        tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+    done
+    wait
+    python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
+        --made-by '`scripts/noisy_continue.sh` makes all three' \
+        --run "$tag-t4=runs/$tag-t4" --run "$tag-t1=runs/$tag-t1" --run "$tag-cgn=runs/$tag-cgn"
+fi
+export OMP_NUM_THREADS=2
+new=$tag-t4,$tag-t1,$tag-cgn
+old=shipped-tsgrasp-4-noisy,shipped-tsgrasp-1-noisy,shipped-contact-graspnet-noisy
+if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
+    val=(--data "$root/big-train" --split val --scenes 100 --consistency.no-enabled --physics.no-enabled
+         --weights-dir "$weights" --methods "$new,$old")
+    tsgrasp evaluate "${val[@]}" --sensor underwater-stereo --out "$out/val-underwater"
+    tsgrasp evaluate "${val[@]}" --out "$out/val-clean"
+fi
+if [ "${TEST:-0}" = 1 ]; then
+    bash scripts/noisy_test_sets.sh "$root" "$weights" "${METHODS:-$new,$old}" "$out" \
+        "none underwater-stereo structured-light"
+fi
