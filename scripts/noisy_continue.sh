@@ -6,7 +6,10 @@
 # net continues as the 4-D net it is.
 # Rule, fixed before any number was read (as in ../hard-bce): a continued model replaces its shipped predecessor if
 # its validation AP under the underwater-stereo model (big-train's held-out objects, 100 frames) is at least the
-# predecessor's; the test sets are read once, after that choice (TEST=1, scripts/noisy_test_sets.sh).
+# predecessor's; the test sets are read once, after that choice (TEST=1, scripts/noisy_test_sets.sh: many-test through
+# the underwater-stereo model and clean with the continued models and their predecessors, then through the
+# structured-light model, and the 400-scene large-test underwater and clean, with the continued models alone).
+# ARMS (default "t4 t1 cgn"): which of the three to continue (scripts/noisy_hard_bce.sh: the two TSGrasp models).
 #   bash scripts/noisy_continue.sh [DATA_ROOT] [MINUTES]        # train (a rerun resumes) + validation
 #   TRAIN=0 TEST=1 bash scripts/noisy_continue.sh [DATA_ROOT]    # the one test evaluation
 set -euo pipefail
@@ -15,17 +18,22 @@ minutes=${2:-50}
 tag=${TAG:-nc}
 weights=runs/$tag-weights
 out=${OUT:-reports/noisy-training/continued}
+arms=${ARMS:-t4 t1 cgn}
+declare -A PRESET=([t4]=tsgrasp-4-cpu [t1]=tsgrasp-1-cpu [cgn]=cgn-cpu)
+declare -A MODEL=([t4]=tsgrasp-4-noisy [t1]=tsgrasp-1-noisy [cgn]=contact-graspnet-noisy)
+new=$(for a in $arms; do printf '%s,' "$tag-$a"; done) new=${new%,}
+old=$(for a in $arms; do printf '%s,' "shipped-${MODEL[$a]}"; done) old=${old%,}
 mkdir -p "$weights"
-for m in tsgrasp-4-noisy tsgrasp-1-noisy contact-graspnet-noisy; do
+for a in $arms; do
+    m=${MODEL[$a]}
     for ext in json safetensors md; do
         [ -f "$weights/shipped-$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"
     done
 done
 export OMP_NUM_THREADS=1
 if [ "${TRAIN:-1}" = 1 ]; then
-    for arm in t4:tsgrasp-4-cpu:shipped-tsgrasp-4-noisy t1:tsgrasp-1-cpu:shipped-tsgrasp-1-noisy \
-               cgn:cgn-cpu:shipped-contact-graspnet-noisy; do
-        IFS=: read -r name preset from <<< "$arm"
+    for name in $arms; do
+        preset=${PRESET[$name]} from=shipped-${MODEL[$name]}
         run=runs/$tag-$name
         flags=(--data "$root/big-train" --preset "$preset" --init-from "$from" --init-weights-dir "$weights"
                --out "$run" --checkpoint-every 100 --val-examples 32 --lr 0.0001 --warmup-steps 50 --num-workers 0
@@ -34,13 +42,12 @@ if [ "${TRAIN:-1}" = 1 ]; then
         tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
     done
     wait
+    runs=()
+    for a in $arms; do runs+=(--run "$tag-$a=runs/$tag-$a"); done
     python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
-        --made-by '`scripts/noisy_continue.sh` makes all three' \
-        --run "$tag-t4=runs/$tag-t4" --run "$tag-t1=runs/$tag-t1" --run "$tag-cgn=runs/$tag-cgn"
+        --made-by "\`scripts/${MADE_BY:-noisy_continue.sh}\` makes them" "${runs[@]}"
 fi
 export OMP_NUM_THREADS=2
-new=$tag-t4,$tag-t1,$tag-cgn
-old=shipped-tsgrasp-4-noisy,shipped-tsgrasp-1-noisy,shipped-contact-graspnet-noisy
 if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
     val=(--data "$root/big-train" --split val --scenes 100 --consistency.no-enabled --physics.no-enabled
          --weights-dir "$weights" --methods "$new,$old")
@@ -48,6 +55,6 @@ if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
     tsgrasp evaluate "${val[@]}" --out "$out/val-clean"
 fi
 if [ "${TEST:-0}" = 1 ]; then
-    bash scripts/noisy_test_sets.sh "$root" "$weights" "${METHODS:-$new,$old}" "$out" \
-        "none underwater-stereo structured-light"
+    FEW=${FEW-$new} bash scripts/noisy_test_sets.sh "$root" "$weights" "$new,$old" "$out" \
+        "${SENSORS:-underwater-stereo none structured-light}"
 fi

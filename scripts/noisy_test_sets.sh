@@ -4,18 +4,24 @@
 # the deciding large-test (400 scenes, no physics) through the underwater-stereo model, then clean.
 #   bash scripts/noisy_test_sets.sh DATA_ROOT WEIGHTS_DIR METHODS OUT [SENSORS]
 # SENSORS (default "none underwater-stereo"): the sensor models of the many-test reports, written to OUT/test-clean,
-# OUT/test-underwater, OUT/test-structured-light.
+# OUT/test-underwater, OUT/test-structured-light. FEW (default METHODS): the methods of the 400-scene reports and of the
+# many-test sensors after the first two, e.g. continued models alone where their predecessors' numbers on those sets
+# are in earlier reports (the first two many-test reports keep METHODS, for paired continued / previous ratios).
 set -euo pipefail
 root=$1 weights=$2 methods=$3 out=$4
 sensors=${5:-none underwater-stereo}
+few=${FEW:-$methods}
 export OMP_NUM_THREADS=1
-common=(--consistency.no-enabled --weights-dir "$weights" --methods "$methods")
-large=("${common[@]}" --physics.no-enabled --data "$root/large-test" --scenes 400)
+common=(--consistency.no-enabled --weights-dir "$weights")
+large=("${common[@]}" --methods "$few" --physics.no-enabled --data "$root/large-test" --scenes 400)
 (tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/test-large-underwater" &&
  tsgrasp evaluate "${large[@]}" --out "$out/test-large-clean") &
 many=("${common[@]}" --physics.top-k 1 --data "$root/many-test" --scenes 100)
+n=0
 for sensor in $sensors; do
     case $sensor in none) name=clean ;; underwater-stereo) name=underwater ;; *) name=$sensor ;; esac
-    tsgrasp evaluate "${many[@]}" --sensor "$sensor" --out "$out/test-$name"
+    n=$((n + 1))
+    tsgrasp evaluate "${many[@]}" --methods "$([ "$n" -le 2 ] && echo "$methods" || echo "$few")" --sensor "$sensor" \
+        --out "$out/test-$name"
 done
 wait
