@@ -55,6 +55,7 @@ if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
     tsgrasp evaluate "${val[@]}" --out "$out/val-clean"
 fi
 if [ "${TEST:-0}" = 1 ]; then
-    FEW=${FEW-$new} bash scripts/noisy_test_sets.sh "$root" "$weights" "$new,$old" "$out" \
+    FEW=${FEW-$new} LARGE_SENSORS=${LARGE_SENSORS:-underwater-stereo none structured-light} \
+        bash scripts/noisy_test_sets.sh "$root" "$weights" "$new,$old" "$out" \
         "${SENSORS:-underwater-stereo none structured-light}"
 fi

@@ -12,5 +12,5 @@
 #   TRAIN=0 TEST=1 bash scripts/noisy_hard_bce.sh [DATA_ROOT]    # the one test evaluation
 set -euo pipefail
 export TAG=nhb OUT=reports/noisy-training/hard-bce ARMS="t4 t1" MADE_BY=noisy_hard_bce.sh
-export FEW="" SENSORS="none underwater-stereo structured-light"  # every test report with all four models
+export FEW="" SENSORS="none underwater-stereo structured-light" LARGE_SENSORS="underwater-stereo none"  # every test report with all four models
 exec bash "$(dirname "$0")/noisy_continue.sh" "${1:-data}" "${2:-50}"

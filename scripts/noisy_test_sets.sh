@@ -7,6 +7,7 @@
 # OUT/test-underwater, OUT/test-structured-light. FEW (default METHODS): the methods of the 400-scene reports and of the
 # many-test sensors after the first two, e.g. continued models alone where their predecessors' numbers on those sets
 # are in earlier reports (the first two many-test reports keep METHODS, for paired continued / previous ratios).
+# LARGE_SENSORS (default "underwater-stereo none"): the sensor models of the 400-scene reports, in turn.
 set -euo pipefail
 root=$1 weights=$2 methods=$3 out=$4
 sensors=${5:-none underwater-stereo}
@@ -14,8 +15,10 @@ few=${FEW:-$methods}
 export OMP_NUM_THREADS=1
 common=(--consistency.no-enabled --weights-dir "$weights")
 large=("${common[@]}" --methods "$few" --physics.no-enabled --data "$root/large-test" --scenes 400)
-(tsgrasp evaluate "${large[@]}" --sensor underwater-stereo --out "$out/test-large-underwater" &&
- tsgrasp evaluate "${large[@]}" --out "$out/test-large-clean") &
+(for sensor in ${LARGE_SENSORS:-underwater-stereo none}; do
+    case $sensor in none) name=clean ;; underwater-stereo) name=underwater ;; *) name=$sensor ;; esac
+    tsgrasp evaluate "${large[@]}" --sensor "$sensor" --out "$out/test-large-$name"
+ done) &
 many=("${common[@]}" --physics.top-k 1 --data "$root/many-test" --scenes 100)
 n=0
 for sensor in $sensors; do
