@@ -123,33 +123,32 @@ def save_results(results: list[Grasps], path: Path) -> Path:
         return np.concatenate(parts) if parts else np.zeros((0, *shape))
     # through a file object: np.savez appends ".npz" to a bare name, which the rename would then miss
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, frame=frame.astype(np.int64), poses_cam=cat("poses_cam", (4, 4)),
-                            poses_world=cat("poses_world", (4, 4)), widths=cat("widths", ()),
-                            confidences=cat("confidences", ()), contacts_cam=cat("contacts_cam", (3,)),
+        np.savez_compressed(f, frame=frame.astype(np.int64),
+                            **{attr: cat(attr, shape) for attr, _, shape in GRASP_FIELDS},
                             stamps=np.array([r.stamp for r in results]),
                             support_planes_world=np.array([np.full(4, np.nan) if r.support_plane_world is None
                                                            else r.support_plane_world for r in results]).reshape(-1, 4))
     return path
 
 
+GRASP_FIELDS = (("poses_cam", "pose_cam", (4, 4)), ("poses_world", "pose_world", (4, 4)), ("widths", "width", ()),
+                ("confidences", "confidence", ()), ("contacts_cam", "contact_cam", (3,)))
+"""Per-grasp arrays of :class:`Grasps` as saved: the attribute (the ``.npz`` key), its JSON key, one grasp's shape."""
+
 JSON_FORMAT = "tsgrasp-grasps/1"
 
 
 def results_json(results: list[Grasps]) -> dict:
     """The grasps as plain JSON for tools that read no ``.npz`` (a ROS node, a web viewer, another language):
-    ``{"format", "frames": [{"stamp", "support_plane_world" ([n, d] or null), "grasps": [{"pose_world",
-    "pose_cam" (row-major 4 x 4 lists), "width" (m), "confidence", "contact_cam"}]}]}``, most confident first."""
-    def frame(r: Grasps) -> dict:
+    ``{"format", "frames": [{"stamp", "support_plane_world" ([n, d] or null), "grasps": [{"pose_cam",
+    "pose_world" (row-major 4 x 4 lists), "width" (m), "confidence", "contact_cam"}]}]}``, most confident first."""
+    def frame_entry(r: Grasps) -> dict:
         plane = None if r.support_plane_world is None else np.asarray(r.support_plane_world, float).tolist()
-        grasps = [{"pose_world": pw, "pose_cam": pc, "width": w, "confidence": c, "contact_cam": x}
-                  for pw, pc, w, c, x in zip(np.asarray(r.poses_world, float).tolist(),
-                                             np.asarray(r.poses_cam, float).tolist(),
-                                             np.asarray(r.widths, float).tolist(),
-                                             np.asarray(r.confidences, float).tolist(),
-                                             np.asarray(r.contacts_cam, float).tolist(), strict=True)]
+        columns = {key: np.asarray(getattr(r, attr), float).tolist() for attr, key, _ in GRASP_FIELDS}
+        grasps = [dict(zip(columns, row, strict=True)) for row in zip(*columns.values(), strict=True)]
         return {"stamp": float(r.stamp), "support_plane_world": plane, "grasps": grasps}
 
-    return {"format": JSON_FORMAT, "frames": [frame(r) for r in results]}
+    return {"format": JSON_FORMAT, "frames": [frame_entry(r) for r in results]}
 
 
 @dataclass(frozen=True)
