@@ -193,6 +193,18 @@ def test_demo_checks_the_rerun_extra_and_the_clip_target_before_building_the_sce
     assert "not a clip" in capsys.readouterr().err
 
 
+def test_demo_refuses_a_figure_name_without_an_image_suffix_before_building_the_scene(tmp_path, monkeypatch, capsys):
+    import tsgrasp.stream.run as run
+
+    monkeypatch.setattr(run, "demo_recording", lambda *a, **k: pytest.fail("built the scene before checking"))
+    for name, told in (("out", "no suffix"), ("out.tmp1", "suffix '.tmp1'")):
+        with pytest.raises(SystemExit):
+            main(["demo", "--out", str(tmp_path / name)])
+        err = capsys.readouterr().err
+        assert ".png" in err and told in err
+    assert not list(tmp_path.iterdir())
+
+
 def test_info_names_installed_versions_and_missing_modules():
     import numpy
 

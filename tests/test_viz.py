@@ -50,3 +50,25 @@ def test_the_rerun_logger_names_the_extra_it_needs(monkeypatch):
     monkeypatch.setitem(sys.modules, "rerun", None)  # import rerun raises ImportError
     with pytest.raises(ValueError, match="tsgrasp\\[viz\\]"):
         rerun_frame_logger("x.rrd")
+
+
+@pytest.mark.parametrize("suffix, magic", [(".png", b"\x89PNG"), (".pdf", b"%PDF"), (".svg", b"<?xml")])
+def test_a_figure_is_written_in_the_format_its_suffix_names_and_nothing_else_is_left(tmp_path, suffix, magic):
+    import matplotlib.pyplot as plt
+
+    from tsgrasp.viz import save_figure
+
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [0, 1])
+    out = save_figure(fig, tmp_path / f"f{suffix}")
+    assert out.read_bytes()[: len(magic)] == magic and [p.name for p in tmp_path.iterdir()] == [out.name]
+
+
+def test_a_figure_name_without_an_image_suffix_is_refused(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from tsgrasp.viz import save_figure
+
+    with pytest.raises(ValueError, match="expected a figure file name ending in .png"):
+        save_figure(plt.figure(), tmp_path / "figure")
+    assert not list(tmp_path.iterdir())

@@ -59,6 +59,19 @@ def prepare_output(path: Path, directory: bool = False) -> Path:
     return path
 
 
+FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def check_figure_path(path: Path) -> Path:
+    """Refuse a figure name without a known image suffix before any work is done: matplotlib takes the format
+    from the suffix, so ``--out demo`` would otherwise fail only when the figure is saved. Raises ``ValueError``."""
+    path = Path(path)
+    if path.suffix.lower() not in FIGURE_SUFFIXES:
+        raise ValueError(f"{path}: expected a figure file name ending in {', '.join(FIGURE_SUFFIXES)}, "
+                         f"got {'suffix ' + repr(path.suffix) if path.suffix else 'no suffix'}")
+    return path
+
+
 @contextmanager
 def removed_if_left_empty(directory: Path) -> Iterator[None]:
     """Around a job that writes into ``directory``: if the job fails, remove the directory where the job created

@@ -13,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from .atomic import atomic_path  # noqa: E402
+from .atomic import atomic_path, check_figure_path  # noqa: E402
 from .geometry import PANDA_DEPTH, transform_points  # noqa: E402
 
 
@@ -66,8 +66,9 @@ def plot_cloud_with_grasps(ax, points: np.ndarray, values: np.ndarray, grasps: n
 
 
 def save_figure(fig, path: Path) -> Path:
-    """Save as PNG under a temp name, then rename, so a half-written figure never has the final name."""
-    path = Path(path)
+    """Save under a temp name, then rename, so a half-written figure never has the final name; the format is the
+    suffix's (``check_figure_path``)."""
+    path = check_figure_path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=110, bbox_inches="tight")

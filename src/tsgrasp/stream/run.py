@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 import tyro
 
-from ..atomic import atomic_path, write_text_atomic
+from ..atomic import atomic_path, check_figure_path, write_text_atomic
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
 from .background import BackgroundDetector
@@ -277,6 +277,9 @@ class DemoConfig:
     """Where --viz rerun saves its recording."""
     scene: DemoSceneConfig = DemoSceneConfig()
     detector: DetectorConfig = DetectorConfig()
+
+    def __post_init__(self) -> None:
+        check_figure_path(self.out)
 
 
 @dataclass(frozen=True)
