@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # Issue 13, reports/noisy-training/continued2: the one test evaluation after the validation choice (notes.md), two
-# streams side by side, one core each. The models that would ship (NEW: nc2-t4 and nc2-cgn replaced their
+# streams side by side, one core each. The models that ship (nc2-t4 and nc2-cgn replaced their
 # predecessors, the shipped tsgrasp-1-noisy was kept) are scored on the deciding 400-scene set through the
-# underwater-stereo model with physics top-1 in the same run, then clean; many-test (100 scenes, physics top-1)
+# underwater-stereo model with physics top-1 in the same run, then clean, then
+# through the structured-light model; many-test (100 scenes, physics top-1)
 # scores all six (continued and shipped) through the underwater-stereo model, then clean.
 #   bash scripts/noisy_continue2_tests.sh DATA_ROOT
+# (For the reports in continued2 the two later 400-scene runs were started by hand, with these arguments, on the
+# core the many-test stream had freed.)
 set -euo pipefail
 root=${1:-data}
 out=reports/noisy-training/continued2
@@ -14,7 +17,8 @@ all=nc2-t4,nc2-t1,nc2-cgn,shipped-tsgrasp-4-noisy,shipped-tsgrasp-1-noisy,shippe
 export OMP_NUM_THREADS=1
 large=("${common[@]}" --methods "$ship" --data "$root/large-test" --scenes 400)
 (tsgrasp evaluate "${large[@]}" --physics.top-k 1 --sensor underwater-stereo --out "$out/test-large-underwater"
- tsgrasp evaluate "${large[@]}" --physics.no-enabled --out "$out/test-large-clean") &
+ tsgrasp evaluate "${large[@]}" --physics.no-enabled --out "$out/test-large-clean"
+ tsgrasp evaluate "${large[@]}" --physics.no-enabled --sensor structured-light --out "$out/test-large-structured-light") &
 many=("${common[@]}" --methods "$all" --physics.top-k 1 --data "$root/many-test" --scenes 100)
 tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/test-underwater"
 tsgrasp evaluate "${many[@]}" --out "$out/test-clean"
