@@ -30,8 +30,12 @@ def test_stream_in_real_time_reports_what_it_pushed(tmp_path, tiny_dataset, caps
           "1000"])
     out = " ".join(capsys.readouterr().out.split())
     assert "real time x1000:" in out and "frames pushed" in out and "dropped" in out
-    stamps = np.load(tmp_path / "g.npz")["stamps"]
-    assert len(stamps) == 2  # a frame is dropped only when a newer one arrives while it waits: never the last
+    from tsgrasp.stream import read_recording
+
+    stamps, clip_stamps = np.load(tmp_path / "g.npz")["stamps"], read_recording(clip).stamps
+    # a frame is dropped only when a newer one arrives while it waits, so never the last; at x1000 the second frame
+    # comes microseconds after the first, which may still be waiting for the worker to wake: then it is replaced
+    assert len(stamps) in (1, 2) and stamps[-1] == clip_stamps[-1]
     main(["stream", str(clip), "--out", str(tmp_path / "p.npz"), "--model", "tsgrasp-1", "--realtime", "--in-process"])
     assert len(np.load(tmp_path / "p.npz")["stamps"]) == 2
     with pytest.raises(SystemExit):
@@ -123,6 +127,10 @@ def test_outputs_are_checked_before_the_work(tmp_path, tiny_dataset, monkeypatch
     with pytest.raises(SystemExit):
         main(["stream", str(clip), "--out", str(tmp_path / "taken"), "--model", "tsgrasp-1"])
     assert "is a directory" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # a suffix naming another format would get an .npz under its name
+        main(["stream", str(clip), "--out", str(tmp_path / "grasps.csv"), "--model", "tsgrasp-1"])
+    err = " ".join(capsys.readouterr().err.replace("│", " ").split())  # tyro wraps its message in a box
+    assert ".npz (arrays) or .json" in err and not (tmp_path / "grasps.csv").exists()
 
 
 def test_evaluate_objects_builds_its_scenes_with_progress_and_library_options(tmp_path, monkeypatch):

@@ -259,6 +259,9 @@ class StreamConfig:
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
         if not 0 < self.speed < float("inf"):
             raise ValueError(f"speed: expected a positive replay rate, got {self.speed}")
+        if self.out.suffix.lower() not in ("", ".npz", ".json"):  # else `--out grasps.csv` would hold an .npz
+            raise ValueError(f"out: expected a file name ending in .npz (arrays) or .json (per-frame lists), "
+                             f"got {str(self.out)!r}")
 
 
 @dataclass(frozen=True)
