@@ -59,17 +59,22 @@ def prepare_output(path: Path, directory: bool = False) -> Path:
     return path
 
 
+def check_suffix(path: Path, suffixes: tuple[str, ...], expected: str) -> Path:
+    """Refuse an output name whose suffix is not one of ``suffixes`` (``""``: no suffix) before any work is done,
+    so a long job neither fails at its end nor writes one format under another's name. Raises ``ValueError``."""
+    path = Path(path)
+    if path.suffix.lower() not in suffixes:
+        raise ValueError(f"{path}: expected {expected}, "
+                         f"got {'suffix ' + repr(path.suffix) if path.suffix else 'no suffix'}")
+    return path
+
+
 FIGURE_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 
 def check_figure_path(path: Path) -> Path:
-    """Refuse a figure name without a known image suffix before any work is done: matplotlib takes the format
-    from the suffix, so ``--out demo`` would otherwise fail only when the figure is saved. Raises ``ValueError``."""
-    path = Path(path)
-    if path.suffix.lower() not in FIGURE_SUFFIXES:
-        raise ValueError(f"{path}: expected a figure file name ending in {', '.join(FIGURE_SUFFIXES)}, "
-                         f"got {'suffix ' + repr(path.suffix) if path.suffix else 'no suffix'}")
-    return path
+    """A figure's name must carry an image suffix: matplotlib takes the format from it (``check_suffix``)."""
+    return check_suffix(path, FIGURE_SUFFIXES, f"a figure file name ending in {', '.join(FIGURE_SUFFIXES)}")
 
 
 @contextmanager

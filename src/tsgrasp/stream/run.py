@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 import tyro
 
-from ..atomic import atomic_path, check_figure_path, write_text_atomic
+from ..atomic import atomic_path, check_figure_path, check_suffix, write_text_atomic
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
 from .background import BackgroundDetector
@@ -259,9 +259,8 @@ class StreamConfig:
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
         if not 0 < self.speed < float("inf"):
             raise ValueError(f"speed: expected a positive replay rate, got {self.speed}")
-        if self.out.suffix.lower() not in ("", ".npz", ".json"):  # else `--out grasps.csv` would hold an .npz
-            raise ValueError(f"out: expected a file name ending in .npz (arrays) or .json (per-frame lists), "
-                             f"got {str(self.out)!r}")
+        # a bare name gets an .npz too (save_results); `--out grasps.csv` would hold one under another format's name
+        check_suffix(self.out, ("", ".npz", ".json"), "a file name ending in .npz (arrays) or .json (per-frame lists)")
 
 
 @dataclass(frozen=True)
