@@ -226,3 +226,16 @@ def test_info_says_whether_this_cpu_multiplies_bf16_natively(capsys):
     main(["info"])
     out = " ".join(capsys.readouterr().out.split())
     assert "bf16" in out and ("native" in out or "emulated" in out)
+
+
+def test_stream_a_float_depth_clip_and_refuse_a_unit_for_it(tmp_path, tiny_dataset, capsys):
+    from tests.stream.test_recording import write_float_clip
+    from tsgrasp.stream import read_recording
+
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "clip"), "--split", "train"])
+    clip = write_float_clip(tmp_path, read_recording(tmp_path / "clip"), ".tiff")
+    main(["stream", str(clip), "--out", str(tmp_path / "g.npz"), "--model", "tsgrasp-1"])
+    assert len(np.load(tmp_path / "g.npz")["stamps"]) == 2
+    with pytest.raises(SystemExit) as exit_info:
+        main(["stream", str(clip), "--out", str(tmp_path / "g2.npz"), "--depth-unit", "0.001"])
+    assert exit_info.value.code == 2 and "holds float depth, read as metres" in capsys.readouterr().err

@@ -167,6 +167,9 @@ def run_stream(cfg: StreamConfig) -> None:
     rec = read_recording(cfg.input)
     if cfg.depth_unit is not None and isinstance(rec, PointClip):
         raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
+    if cfg.depth_unit is not None and rec.from_float:
+        raise ValueError(f"--depth-unit: {cfg.input} holds float depth, read as metres; the unit applies to "
+                         "integer depth only (convert a float image in another unit to metres first)")
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
     prepare_output(cfg.out)  # before minutes of streaming, not after

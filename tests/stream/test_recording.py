@@ -178,3 +178,74 @@ def test_exporting_from_a_directory_that_is_not_a_data_set_says_so(tmp_path):
         recording_from_dataset(tmp_path / "nope")
     with pytest.raises(ValueError, match="expected a data set .*found no shards"):
         recording_from_dataset(tmp_path)
+
+
+def write_float_clip(tmp_path, rec, suffix, scale=1.0, name="float-clip"):
+    """``rec`` rewritten as a clip of float depth files (``.tiff`` or ``.npy``), no return as NaN."""
+    import json
+
+    from PIL import Image
+
+    clip = write_recording(rec, tmp_path / name)
+    meta = json.loads((clip / "cameras.json").read_text())
+    for (depth_m, *_), frame in zip(rec.frames(), meta["frames"], strict=True):
+        depth_m = np.where(depth_m > 0, depth_m * scale, np.nan).astype(np.float32)
+        (clip / frame["depth"]).unlink()
+        frame["depth"] = frame["depth"].replace(".png", suffix)
+        if suffix == ".npy":
+            np.save(clip / frame["depth"], depth_m)
+        else:
+            Image.fromarray(depth_m, mode="F").save(clip / frame["depth"])
+    (clip / "cameras.json").write_text(json.dumps(meta))
+    return clip
+
+
+@pytest.mark.parametrize("suffix", [".tiff", ".npy"])
+def test_float_depth_files_are_read_as_metres(tmp_path, suffix):
+    rec = make_rec()
+    back = read_recording(write_float_clip(tmp_path, rec, suffix))
+    assert back.from_float and back.depth_unit == 1e-4 and back.depth[0, 0, 0] == 0  # NaN: no return
+    for (a, *_), (b, *_) in zip(back.frames(), rec.frames(), strict=True):
+        np.testing.assert_allclose(a, b, atol=6e-5)  # within the 0.1 mm counts
+    np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams)
+    again = read_recording(write_recording(back, tmp_path / "again"))  # an exported float clip is a PNG clip
+    np.testing.assert_array_equal(again.depth, back.depth)
+    assert again.depth_unit == 1e-4
+
+
+def test_float_depth_past_the_fine_range_is_read_in_millimetres(tmp_path):
+    rec = make_rec()
+    far = read_recording(write_float_clip(tmp_path, rec, ".npy", scale=5.0))  # up to 10 m: past 6.55 m
+    assert far.depth_unit == 1e-3
+    for (a, *_), (b, *_) in zip(far.frames(), rec.frames(), strict=True):
+        np.testing.assert_allclose(a, 5 * b, atol=6e-4)
+
+
+def test_float_depth_in_millimetres_and_mixed_kinds_are_refused(tmp_path):
+    rec = make_rec()
+    with pytest.raises(ValueError, match=r"frame 0: depth: float depth must be metres.*if millimetres"):
+        read_recording(write_float_clip(tmp_path, rec, ".npy", scale=1000.0, name="mm"))
+    clip = write_float_clip(tmp_path, rec, ".npy", name="mixed")
+    from PIL import Image
+
+    Image.fromarray(rec.depth[1]).save(clip / "depth" / "000001.png")
+    meta = (clip / "cameras.json").read_text().replace("000001.npy", "000001.png")
+    (clip / "cameras.json").write_text(meta)
+    with pytest.raises(ValueError, match="one kind; 000000.npy holds float metres but 000001.png holds integer"):
+        read_recording(clip)
+    np.save(clip / "depth" / "000001.npy", np.zeros((24, 32, 3), np.float32))
+    (clip / "cameras.json").write_text(meta.replace("000001.png", "000001.npy"))
+    with pytest.raises(ValueError, match=r"000001.npy: expected an \(H, W\) depth array, got shape \(24, 32, 3\)"):
+        read_recording(clip)
+    np.save(clip / "depth" / "000001.npy", np.full((24, 32), 70_000, np.int32))
+    with pytest.raises(ValueError, match=r"000001.npy: expected 16-bit depth counts \(0-65535\), got values"):
+        read_recording(clip)
+
+
+def test_a_float_npz_is_metres(tmp_path):
+    rec = make_rec()
+    depth_m = np.stack([d for d, *_ in rec.frames()])
+    np.savez(tmp_path / "f.npz", depth=depth_m, K=rec.K, T_world_cams=rec.T_world_cams, stamps=rec.stamps)
+    back = read_recording(tmp_path / "f.npz")
+    assert back.from_float
+    np.testing.assert_allclose(np.stack([d for d, *_ in back.frames()]), depth_m, atol=6e-5)

@@ -8,12 +8,19 @@ Directory form (readable by any image tool; depth in millimetres, 0 = no return)
                       "frames": [{"depth": "depth/000000.png", "stamp": 0.0, "T_world_cam": [[4x4]]}, ...]}
       depth/000000.png ...
 
+A clip's depth files may instead be float metres (0, NaN or inf = no return), as ROS ``32FC1`` images and
+simulators give them: single-channel 32-bit float TIFFs or ``.npy`` ``(H, W)`` arrays (integer ``.npy`` are
+counts like the PNGs). Such a clip is read into 0.1 mm counts (millimetres where the depth reaches past 6.5 m),
+so its ``depth_unit`` does not apply; every frame of a clip is of one kind.
+
 ``.npz`` form: ``depth (T, H, W) uint16``, ``K (3, 3)``, ``T_world_cams (T, 4, 4)``, ``stamps (T,)``,
-``depth_unit ()``. Both are written atomically (temp name, then rename).
+``depth_unit ()``; a float ``depth`` is metres, read as above. Both are written atomically (temp name, then
+rename).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -31,12 +38,16 @@ from ..atomic import atomic_path
 from ..files import read_json as read_json_file
 from ..files import resolve_inside
 from ..geometry import depth_from_uint16, depth_to_uint16
-from .checks import check_intrinsics, check_positive
+from .checks import check_intrinsics, check_positive, depth_in_metres
 
 if TYPE_CHECKING:
     from .clouds import PointClip
 
 log = logging.getLogger(__name__)
+
+DEPTH_SUFFIXES = {".png", ".tif", ".tiff", ".npy"}
+FINE_UNIT = 1e-4  # metres per count for float depth: 0.1 mm, far below a 5 mm voxel, up to 6.55 m
+FAR_UNIT = 1e-3  # beyond that, millimetres (up to 65.5 m)
 
 FORMAT = "tsgrasp-recording"
 
@@ -50,6 +61,7 @@ class Recording:
     T_world_cams: np.ndarray  # (T, 4, 4)
     stamps: np.ndarray  # (T,) seconds
     depth_unit: float = 0.001
+    from_float: bool = False  # read from float metres (counts of a unit the reader chose, no sensor's unit)
 
     def __post_init__(self) -> None:
         n = len(self.depth)
@@ -84,7 +96,7 @@ def is_clip_directory(path: Path) -> bool:
     entries = {p.name for p in path.iterdir()}
     if not entries <= {"cameras.json", "depth", "points"} or "cameras.json" not in entries:
         return False
-    suffixes = {"depth": {".png"}, "points": {".ply", ".pcd", ".npy"}}
+    suffixes = {"depth": DEPTH_SUFFIXES, "points": {".ply", ".pcd", ".npy"}}
     return all(holds_only(path / d, ok) for d, ok in suffixes.items())
 
 
@@ -172,6 +184,8 @@ def read_npz(path: Path) -> Recording:
             unit = float(z["depth_unit"]) if "depth_unit" in z.files else None
     except (OSError, zipfile.BadZipFile, EOFError) as err:
         raise ValueError(f"{path}: the .npz archive is corrupt or truncated ({err})") from err
+    if np.issubdtype(arrays["depth"].dtype, np.floating):
+        return build_from_metres(path, arrays["depth"], arrays["K"], arrays["T_world_cams"], arrays["stamps"])
     return build(path, arrays["depth"], arrays["K"], arrays["T_world_cams"], arrays["stamps"],
                  default_unit(path, unit))
 
@@ -193,17 +207,46 @@ def build(source: Path, depth, K, T_world_cams, stamps, depth_unit) -> Recording
         raise ValueError(f"{source}: {err}") from err
 
 
+def build_from_metres(source: Path, depth_m, K, T_world_cams, stamps) -> Recording:
+    """A ``Recording`` of float-metre depth ``(T, H, W)`` as counts of :data:`FINE_UNIT` (:data:`FAR_UNIT` when
+    the depth reaches past what 16 bits of the fine unit hold); depth that looks like millimetres is refused."""
+    depth_m = np.asarray(depth_m)
+    for i, frame in enumerate(depth_m):
+        try:
+            depth_in_metres(frame, FINE_UNIT, (0.0, np.inf))
+        except ValueError as err:
+            raise ValueError(f"{source}: frame {i}: {err}") from err
+    valid = depth_m[np.isfinite(depth_m) & (depth_m > 0)]
+    unit = FINE_UNIT if len(valid) == 0 or valid.max() <= np.iinfo(np.uint16).max * FINE_UNIT else FAR_UNIT
+    beyond = np.count_nonzero(valid > np.iinfo(np.uint16).max * unit)
+    if beyond:
+        log.warning("%s: %d depth pixels lie beyond %.1f m and are read as no return", source, beyond,
+                    np.iinfo(np.uint16).max * unit)
+    rec = build(source, depth_to_uint16(depth_m, unit), K, T_world_cams, stamps, unit)
+    return dataclasses.replace(rec, from_float=True)
+
+
 def read_directory(path: Path, meta: dict) -> Recording:
     """A depth clip directory, ``meta`` its parsed ``cameras.json`` (:func:`read_json`)."""
     meta_path = path / "cameras.json"
     check_depth_meta(meta_path, meta)
     intr = meta["intrinsics"]
     K = np.array([[intr["fx"], intr.get("skew", 0.0), intr["cx"]], [0, intr["fy"], intr["cy"]], [0, 0, 1.0]])
-    depth = [read_depth_png(resolve_inside(path, f["depth"], meta_path), intr) for f in meta["frames"]]
+    files = [resolve_inside(path, f["depth"], meta_path) for f in meta["frames"]]
+    depth = [read_depth_file(file, intr) for file in files]
+    poses = [f["T_world_cam"] for f in meta["frames"]] or np.zeros((0, 4, 4))
+    stamps = [f["stamp"] for f in meta["frames"]]
+    floats = [np.issubdtype(d.dtype, np.floating) for d in depth]
+    if any(floats) and not all(floats):
+        kinds = {True: "float metres", False: "integer counts"}
+        raise ValueError(f"{meta_path}: every frame's depth must be of one kind; {files[0].name} holds "
+                         f"{kinds[floats[0]]} but {files[floats.index(not floats[0])].name} holds "
+                         f"{kinds[not floats[0]]}")
+    if any(floats):
+        return build_from_metres(meta_path, np.stack(depth), K, poses, stamps)
     shape = (0, int(intr["height"]), int(intr["width"]))
-    return build(meta_path, np.stack(depth) if depth else np.zeros(shape, np.uint16), K,
-                 [f["T_world_cam"] for f in meta["frames"]] or np.zeros((0, 4, 4)),
-                 [f["stamp"] for f in meta["frames"]], default_unit(meta_path, meta.get("depth_unit")))
+    return build(meta_path, np.stack(depth) if depth else np.zeros(shape, np.uint16), K, poses, stamps,
+                 default_unit(meta_path, meta.get("depth_unit")))
 
 
 def read_json(meta_path: Path) -> dict:
@@ -240,22 +283,49 @@ def check_frames(meta_path: Path, frames: list, file_key: str, expected: str) ->
                              "expected (4, 4)")
 
 
-def read_depth_png(file: Path, intr: dict) -> np.ndarray:
-    try:
-        img = np.asarray(Image.open(file))
-    except FileNotFoundError as err:
-        raise ValueError(f"{file}: listed in cameras.json but missing") from err
-    except (OSError, Image.DecompressionBombError) as err:
-        raise ValueError(f"{file}: expected a 16-bit depth PNG, could not read it ({err})") from err
-    if img.ndim != 2:
-        raise ValueError(f"{file}: expected a single-channel 16-bit depth PNG, got {img.shape[2]} channels "
-                         f"({Image.open(file).mode}, a colour or grey-alpha picture; save the raw depth instead)")
+def read_depth_file(file: Path, intr: dict) -> np.ndarray:
+    """One frame's depth, ``(H, W)``: integer counts (16-bit PNG or TIFF, integer ``.npy``) or float metres
+    (32-bit float TIFF, float ``.npy``)."""
+    if file.suffix.lower() not in DEPTH_SUFFIXES:
+        raise ValueError(f"{file}: expected a depth image ending in {sorted(DEPTH_SUFFIXES)} (16-bit PNG counts, "
+                         f"float TIFF or .npy metres), got {file.suffix or 'no suffix'}")
+    img = read_npy_depth(file) if file.suffix.lower() == ".npy" else read_image_depth(file)
     if img.shape != (intr["height"], intr["width"]):
         raise ValueError(f"{file}: expected {intr['width']}x{intr['height']} like the intrinsics, "
                          f"got {img.shape[1] if img.ndim > 1 else '?'}x{img.shape[0] if img.ndim else '?'}")
+    if np.issubdtype(img.dtype, np.floating):
+        return img.astype(np.float32)
     if not np.issubdtype(img.dtype, np.integer) or img.dtype.itemsize < 2:
-        raise ValueError(f"{file}: expected a 16-bit depth PNG, got dtype {img.dtype}")
+        raise ValueError(f"{file}: expected 16-bit depth counts or float metres, got dtype {img.dtype}")
+    if img.size and (img.min() < 0 or img.max() > np.iinfo(np.uint16).max):
+        raise ValueError(f"{file}: expected 16-bit depth counts (0-65535), got values {img.min()}-{img.max()}")
     return img.astype(np.uint16)
+
+
+def read_image_depth(file: Path) -> np.ndarray:
+    try:
+        with Image.open(file) as im:
+            img, mode = np.asarray(im), im.mode
+    except FileNotFoundError as err:
+        raise ValueError(f"{file}: listed in cameras.json but missing") from err
+    except (OSError, Image.DecompressionBombError) as err:
+        raise ValueError(f"{file}: expected a 16-bit depth PNG or float TIFF, could not read it ({err})") from err
+    if img.ndim != 2:
+        raise ValueError(f"{file}: expected a single-channel 16-bit depth PNG, got {img.shape[2]} channels "
+                         f"({mode}, a colour or grey-alpha picture; save the raw depth instead)")
+    return img
+
+
+def read_npy_depth(file: Path) -> np.ndarray:
+    try:
+        img = np.load(file, allow_pickle=False)
+    except FileNotFoundError as err:
+        raise ValueError(f"{file}: listed in cameras.json but missing") from err
+    except (OSError, ValueError, EOFError) as err:
+        raise ValueError(f"{file}: expected an (H, W) depth array in .npy format, could not read it ({err})") from err
+    if img.ndim != 2:
+        raise ValueError(f"{file}: expected an (H, W) depth array, got shape {img.shape}")
+    return img
 
 
 def recording_from_dataset(data_dir: Path, index: int = 0, split: str | None = "test") -> Recording:
