@@ -239,3 +239,6 @@ def test_stream_a_float_depth_clip_and_refuse_a_unit_for_it(tmp_path, tiny_datas
     with pytest.raises(SystemExit) as exit_info:
         main(["stream", str(clip), "--out", str(tmp_path / "g2.npz"), "--depth-unit", "0.001"])
     assert exit_info.value.code == 2 and "holds float depth, read as metres" in capsys.readouterr().err
+    with pytest.raises(SystemExit):  # the grasps streamed just now, passed back in by mistake
+        main(["stream", str(tmp_path / "g.npz"), "--out", str(tmp_path / "g3.npz")])
+    assert "holds grasps written by `tsgrasp stream --out`" in capsys.readouterr().err

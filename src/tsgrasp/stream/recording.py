@@ -178,6 +178,9 @@ def read_npz(path: Path) -> Recording:
     try:
         with np.load(path, allow_pickle=False) as z:
             missing = {"depth", "K", "T_world_cams", "stamps"} - set(z.files)
+            if missing and "poses_cam" in z.files:
+                raise ValueError(f"{path}: holds grasps written by `tsgrasp stream --out` (poses_cam, widths, ...), "
+                                 "not a recording; expected arrays depth, K, T_world_cams, stamps")
             if missing:
                 raise ValueError(f"{path}: expected arrays depth, K, T_world_cams, stamps; missing {sorted(missing)}")
             arrays = {k: z[k] for k in ("depth", "K", "T_world_cams", "stamps")}
