@@ -17,6 +17,19 @@ def test_methods_run_in_the_evaluation_precision():
         assert 0 < float((pa.grasp_conf - pb.grasp_conf).abs().max()) < 0.02
 
 
+def test_a_still_method_sees_its_newest_frame_in_every_slot_of_the_window():
+    torch.manual_seed(0)
+    window = [torch.rand(3000, 3) * torch.tensor([0.4, 0.4, 0.1]) + torch.tensor([-0.2, -0.2, 1.0]) for _ in range(4)]
+    plain, still = load_methods(("tsgrasp-4", "tsgrasp-4@still"))
+    assert still.name == "tsgrasp-4@still" and still.still and not plain.still
+    moving, held, repeated = plain.predict(window), still.predict(window), plain.predict([window[-1]] * 4)
+    assert torch.equal(held.positions, window[-1]) and torch.equal(held.grasp_conf, repeated.grasp_conf)
+    assert float((held.grasp_conf - moving.grasp_conf).abs().max()) > 1e-3  # the older frames do change it
+    for one_frame in ("tsgrasp-1@still", "contact-graspnet@still"):
+        with pytest.raises(ValueError, match=f"methods: {one_frame}: @still repeats the newest frame"):
+            load_methods((one_frame,))
+
+
 def test_evaluate_config_names_a_bad_precision():
     with pytest.raises(ValueError, match="EvaluateConfig.precision: expected one of"):
         EvaluateConfig(precision="fp16")

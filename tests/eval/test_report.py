@@ -163,3 +163,14 @@ def test_the_timing_sentence_names_the_threads_each_prediction_ran_with():
     assert threads_clause({}) == ""
     with pytest.raises(ValueError, match="threads"):
         EvaluateConfig(threads=0)
+
+
+def test_a_still_window_is_evaluated_beside_the_moving_one_and_said_so(tmp_path, test_set):
+    cfg = EvaluateConfig(data=test_set, out=tmp_path / "report", methods=("tsgrasp-4,tsgrasp-4@still",), scenes=2,
+                         points_per_frame=1500, workspace=None, warmup=0, n_thresholds=50,
+                         consistency=ConsistencyConfig(enabled=False), physics=PhysicsEvalConfig(enabled=False))
+    results = [r for *_, r in run_evaluation(cfg, load_methods(cfg.methods, tiny_loader))][-1]
+    moving, still = results["methods"]["tsgrasp-4"], results["methods"]["tsgrasp-4@still"]
+    assert moving["ap"] != still["ap"]  # the same weights: only the older frames differ
+    text = write_report(results, cfg.out).read_text()
+    assert "| tsgrasp-4@still |" in text and "A name ending in @still is that model on its window's newest" in text

@@ -38,7 +38,7 @@ from ..threads import ThreadPolicy
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
-from .methods import Method, Prediction
+from .methods import STILL_SUFFIX, Method, Prediction
 from .metrics import (
     calibration_counts,
     coverage_counts,
@@ -64,7 +64,8 @@ class EvaluateConfig:
     out: Path = Path("report")
     """Report directory: report.md, PNG figures, CSV/JSON numbers."""
     methods: tuple[str, ...] = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
-    """Shipped models to compare."""
+    """Shipped models to compare; ``NAME@still`` runs a multi-frame model on its window's newest frame repeated, which
+    measures what the older frames add (``methods.Method.still``)."""
     weights_dir: Path | None = None
     """Load the methods from this directory of model records (``<name>.json`` + ``.safetensors``, as
     ``export_pretrained`` writes them) instead of the shipped weights."""
@@ -177,9 +178,13 @@ def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module
     from ..model.pretrained import load_pretrained
 
     loader = loader or load_pretrained
-    models = [(n, loader(n)) for n in names]
-    return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device), threads=threads)
-            for n, m in models]
+    models = [(n, loader(n.removesuffix(STILL_SUFFIX))) for n in names]
+    for n, m in models:
+        if n.endswith(STILL_SUFFIX) and m.cfg.frames == 1:
+            raise ValueError(f"methods: {n}: {STILL_SUFFIX} repeats the newest frame across a multi-frame "
+                             f"window, but {n.removesuffix(STILL_SUFFIX)} sees one frame")
+    return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device), threads=threads,
+                   still=n.endswith(STILL_SUFFIX)) for n, m in models]
 
 
 def dataset_for(cfg: EvaluateConfig) -> GraspDataset:

@@ -1,7 +1,8 @@
 """The methods under evaluation behind one call: grasps at the method's own prediction points, then selection.
 
 TSGrasp-N sees the last N frames of the window (already in the newest camera frame) and predicts at every
-newest-frame point; Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its
+newest-frame point (``NAME@still``: the newest frame repeated N times instead, as a still camera without the
+noise's variation from frame to frame would give it, which measures what the older frames add); Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its
 own (fewer) points. Each method is timed from raw points to *selected* grasps — the streaming API's
 selection (``stream.selection``), the same for every method — with nothing dropped inside the timer (CGN's
 own FPS selection is not run) and nothing auxiliary: carrying CGN's confidences to every scored point by
@@ -25,6 +26,9 @@ from ..threads import ThreadPolicy
 #: method is judged on its best grasps whatever its calibration, and without the hand and table checks,
 #: which ``physics.physics_ranking`` adds at the trials' opening.
 RANKING = SelectionConfig(threshold=0.0, collision_check=False, fit_support=False)
+
+#: A method name ending so runs the model on its window's newest frame repeated (``Method.still``).
+STILL_SUFFIX = "@still"
 
 
 @dataclass
@@ -51,9 +55,11 @@ class Method:
     """A named model with the window length it consumes."""
 
     def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING,
-                 dtype: torch.dtype = torch.float32, threads: int | str = "auto") -> None:
+                 dtype: torch.dtype = torch.float32, threads: int | str = "auto", still: bool = False) -> None:
         self.name, self.model, self.selection = name, model.eval(), selection
         self.frames = model.cfg.frames
+        self.still = still
+        """The newest frame stands for every frame of the window (``STILL_SUFFIX``)."""
         self.dtype = dtype
         """bf16: the network runs in a bf16 autocast region (``tsgrasp.precision``)."""
         self.threads = ThreadPolicy(threads)
@@ -79,6 +85,9 @@ class Method:
     def _predict(self, window: list[torch.Tensor], generator: torch.Generator | None, poses: list | None,
                  selection: SelectionConfig | None, T_world_cam: np.ndarray | None) -> Prediction:
         t0 = time.perf_counter()
+        if self.still:
+            window = [window[-1]] * self.frames
+            poses = None if poses is None else [np.eye(4)] * self.frames
         if self.dense:
             pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
                                                      poses=poses)

@@ -168,7 +168,10 @@ def write_report(results: dict, out: Path) -> Path:
         + ".",
         "TSGrasp-4 sees the 4-frame window, TSGrasp-1 and Contact-GraspNet the newest frame; all are scored on the "
         "newest frame's points (labels: within 5 mm of a contact of a positive scene grasp). Curves sum counts over "
-        "frames (micro average).",
+        "frames (micro average)."
+        + (" A name ending in @still is that model on its window's newest frame repeated in every slot (the "
+           "same points, no older frame): what the older frames add is its ratio to the plain name."
+           if any(m.endswith("@still") for m in results["methods"]) else ""),
         "",
         "| method | AP | AP 95 % interval | success @ 0.5 | coverage @ 0.5 | time per frame (s) "
         "| consistency RMSE (all cells) | RMSE (shared cells) |",
