@@ -31,19 +31,45 @@ def test_broken_library_files_are_named(tmp_path, tiny_dataset):
         load_library_object(other)
 
 
-def test_acronym_mesh_paths_stay_inside_the_tree(tmp_path):
-    root = tmp_path / "acronym"
-    (root / "grasps").mkdir(parents=True)
-    trimesh.creation.box(extents=[0.04, 0.05, 0.06]).export(tmp_path / "outside.obj")
-    with h5py.File(root / "grasps" / "Box_x_1.h5", "w") as f:
-        f["object/file"] = np.bytes_("../outside.obj")
+def write_acronym_file(path, mesh_file: str) -> None:
+    with h5py.File(path, "w") as f:
+        f["object/file"] = np.bytes_(mesh_file)
         f["object/scale"] = 1.0
         f["grasps/transforms"] = np.tile(np.eye(4), (1, 1, 1))
         f["grasps/qualities/flex/object_in_gripper"] = np.array([1])
+
+
+def test_acronym_mesh_paths_stay_inside_the_tree(tmp_path, caplog):
+    root = tmp_path / "acronym"
+    (root / "grasps").mkdir(parents=True)
+    trimesh.creation.box(extents=[0.04, 0.05, 0.06]).export(tmp_path / "outside.obj")
+    write_acronym_file(root / "grasps" / "Box_x_1.h5", "../outside.obj")
     out = tmp_path / "objects"
     out.mkdir()
-    with pytest.raises(ValueError, match=r"Box_x_1.h5: object/file: names '../outside.obj', which resolves outside"):
+    with pytest.raises(ValueError, match="none of the 1 ACRONYM grasp files under .* could be imported"):
         list(import_acronym(LibraryConfig(acronym_dir=root), out))
+    assert "Box_x_1.h5: object/file: names '../outside.obj', which resolves outside" in caplog.text
+    assert not list(out.iterdir())
+
+
+def test_unreadable_acronym_files_are_skipped_by_name_and_the_rest_imported(tmp_path, caplog):
+    root = tmp_path / "acronym"
+    (root / "grasps").mkdir(parents=True)
+    (root / "meshes").mkdir()
+    trimesh.creation.box(extents=[0.04, 0.05, 0.06]).export(root / "meshes" / "box.obj")
+    write_acronym_file(root / "grasps" / "Box_a_1.h5", "meshes/box.obj")
+    write_acronym_file(root / "grasps" / "Box_b_1.h5", "meshes/not-downloaded.obj")  # a partial ShapeNetSem
+    (root / "grasps" / "Box_c_1.h5").write_text("truncated")
+    with h5py.File(root / "grasps" / "Box_d_1.h5", "w") as f:
+        f["object/file"] = np.bytes_("meshes/box.obj")  # no object/scale
+    out = tmp_path / "objects"
+    out.mkdir()
+    assert list(import_acronym(LibraryConfig(acronym_dir=root), out)) == ["Box_a_1", None, None, None]
+    assert sorted(p.name for p in out.glob("*.h5")) == ["Box_a_1.h5"]
+    for name in ("not-downloaded.obj", "Box_c_1.h5: expected an ACRONYM grasp file (HDF5) but cannot open it",
+                 "Box_d_1.h5: expected an ACRONYM grasp file with object/file and object/scale"):
+        assert name in caplog.text
+    assert "remade by re-running" not in caplog.text  # that remedy is for generated shards, not a user's files
 
 
 def test_mesh_import_runs_on_workers_with_progress_and_named_logs(tmp_path, caplog):

@@ -211,29 +211,48 @@ def collect_logs(source: str) -> Iterator[list[tuple[int, str]]]:
         lines.extend((logging.WARNING, f"{source}: {w.category.__name__}: {w.message}") for w in caught)
 
 
-def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str]:
-    """Copy real ACRONYM objects (grasps + scaled ShapeNet mesh) into the library."""
+def import_acronym(cfg: LibraryConfig, out_dir: Path) -> Iterator[str | None]:
+    """Copy real ACRONYM objects (grasps + scaled ShapeNet mesh) into the library, yielding each grasp file's
+    object id. A file that cannot be read, or whose mesh cannot, is skipped with a warning naming it (a partial
+    ShapeNetSem download is the common case) and yields None; none readable at all is an error."""
     files = sorted((Path(cfg.acronym_dir) / "grasps").glob("*.h5"))
     if not files:
         raise ValueError(f"expected ACRONYM grasp files under {cfg.acronym_dir}/grasps/*.h5, found none")
+    imported = 0
     for path in files:
         object_id = path.stem
-        if (out_dir / f"{object_id}.h5").exists():
-            yield object_id
-            continue
-        with open_h5(path, "an ACRONYM grasp file") as f:
-            if "object/file" not in f or "object/scale" not in f:
-                raise ValueError(f"{path}: expected an ACRONYM grasp file with object/file and object/scale")
-            mesh_file = f["object/file"][()]
-            scale = float(f["object/scale"][()])
-        mesh_file = mesh_file.decode() if isinstance(mesh_file, bytes) else str(mesh_file)
-        mesh = load_mesh(resolve_inside(cfg.acronym_dir, mesh_file, f"{path}: object/file"), scale)
-        if mesh is None:
-            continue
-        # ACRONYM grasps are in the mesh's own frame; re-centring would move them, so keep the frame as is
-        grasps, _, _ = read_acronym(path, mesh)
-        save_object(out_dir, object_id, mesh, grasps, family_from_id(object_id))  # ACRONYM: Category_hash_scale
+        if not (out_dir / f"{object_id}.h5").exists():
+            try:
+                acronym_object = read_acronym_object(cfg, path)
+            except ValueError as err:
+                log.warning("skipping %s", err)
+                acronym_object = None
+            if acronym_object is None:
+                yield None
+                continue
+            mesh, grasps = acronym_object
+            save_object(out_dir, object_id, mesh, grasps, family_from_id(object_id))  # ACRONYM: Category_hash_scale
+        imported += 1
         yield object_id
+    if not imported:
+        raise ValueError(f"none of the {len(files)} ACRONYM grasp files under {cfg.acronym_dir}/grasps could be "
+                         "imported (each is named in a warning above)")
+
+
+def read_acronym_object(cfg: LibraryConfig, path: Path) -> tuple[trimesh.Trimesh, ObjectGrasps] | None:
+    """The scaled mesh and grasps of one ACRONYM file; None (with load_mesh's warning) for an unreadable mesh."""
+    with open_h5(path, "an ACRONYM grasp file", remedy="") as f:
+        if "object/file" not in f or "object/scale" not in f:
+            raise ValueError(f"{path}: expected an ACRONYM grasp file with object/file and object/scale")
+        mesh_file = f["object/file"][()]
+        scale = float(f["object/scale"][()])
+    mesh_file = mesh_file.decode() if isinstance(mesh_file, bytes) else str(mesh_file)
+    mesh = load_mesh(resolve_inside(cfg.acronym_dir, mesh_file, f"{path}: object/file"), scale)
+    if mesh is None:
+        return None
+    # ACRONYM grasps are in the mesh's own frame; re-centring would move them, so keep the frame as is
+    grasps, _, _ = read_acronym(path, mesh)
+    return mesh, grasps
 
 
 def load_library_object(h5_path: Path) -> LibraryObject:

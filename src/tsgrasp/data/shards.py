@@ -89,14 +89,17 @@ def data_set_shards(root: Path) -> list[Path]:
     return shards
 
 
-def open_h5(path: Path, what: str = f"a {FORMAT} file") -> h5py.File:
-    """``h5py.File(path, "r")``; a file h5py cannot open (not HDF5, truncated) raises ``ValueError`` naming it."""
+REMAKE_SHARD = " (a generated shard can be deleted and remade by re-running `tsgrasp generate`)"
+
+
+def open_h5(path: Path, what: str = f"a {FORMAT} file", remedy: str = REMAKE_SHARD) -> h5py.File:
+    """``h5py.File(path, "r")``; a file h5py cannot open (not HDF5, truncated) raises ``ValueError`` naming it,
+    with ``remedy`` (the default suits files tsgrasp generated) after the cause."""
     try:
         return h5py.File(path, "r")
     except OSError as err:
         raise ValueError(f"{path}: expected {what} (HDF5) but cannot open it ({err}); the file is corrupt or "
-                         "truncated (a generated shard can be deleted and remade by re-running `tsgrasp generate`)"
-                         ) from err
+                         f"truncated{remedy}") from err
 
 
 def list_examples(path: Path, split: str | None, with_tags: bool = False) -> list[tuple]:

@@ -2,11 +2,12 @@
 
 TSGrasp-N sees the last N frames of the window (already in the newest camera frame) and predicts at every
 newest-frame point (``NAME@still``: the newest frame repeated N times instead, as a still camera without the
-noise's variation from frame to frame would give it, which measures what the older frames add); Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its
-own (fewer) points. Each method is timed from raw points to *selected* grasps — the streaming API's
-selection (``stream.selection``), the same for every method — with nothing dropped inside the timer (CGN's
-own FPS selection is not run) and nothing auxiliary: carrying CGN's confidences to every scored point by
-nearest neighbour (``Prediction.spread_to``) is a second, separately timed column.
+noise's variation from frame to frame would give it, which measures what the older frames add);
+Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its own (fewer) points. Each
+method is timed from raw points to *selected* grasps — the streaming API's selection (``stream.selection``), the
+same for every method — with nothing dropped inside the timer (CGN's own FPS selection is not run) and nothing
+auxiliary: carrying CGN's confidences to every scored point by nearest neighbour (``Prediction.spread_to``) is a
+second, separately timed column.
 """
 
 from __future__ import annotations
