@@ -83,6 +83,31 @@ def test_npy_clouds_and_a_clip_that_mixes_formats(tmp_path):
         np.testing.assert_allclose(a, b, rtol=1e-6)
 
 
+def test_npy_clouds_with_more_channels_organised_or_structured_keep_x_y_z(tmp_path):
+    pts = make_clip().points[0]
+    rows = np.c_[pts, np.arange(len(pts))]  # x, y, z, intensity
+    organised = np.full((8, len(pts) // 8 + 1, 4), np.nan, np.float32)
+    organised.reshape(-1, 4)[: len(pts)] = rows
+    structured = np.zeros(len(pts), dtype=[("intensity", "<f4"), ("z", "<f4"), ("x", "<f4"), ("y", "<f4")])
+    structured["x"], structured["y"], structured["z"] = pts.T
+    for name, array in (("rows", rows), ("organised", organised), ("structured", structured)):
+        np.save(tmp_path / f"{name}.npy", array)
+        np.testing.assert_allclose(read_cloud(tmp_path / f"{name}.npy"), pts, rtol=1e-6)  # holes dropped
+    np.save(tmp_path / "xy.npy", pts[:, :2])
+    with pytest.raises(ValueError, match=r"xy.npy: .*expected an array of shape \(P, 3\).*got \(\d+, 2\)"):
+        read_cloud(tmp_path / "xy.npy")
+    np.save(tmp_path / "fields.npy", structured[["intensity", "x"]])
+    with pytest.raises(ValueError, match=r"fields.npy: .*expected fields x, y, z, got \['intensity', 'x'\]"):
+        read_cloud(tmp_path / "fields.npy")
+
+
+def test_an_empty_ply_is_a_frame_without_points(tmp_path):
+    empty = tmp_path / "empty.ply"
+    empty.write_text("ply\nformat ascii 1.0\nelement vertex 0\nproperty float x\nproperty float y\n"
+                     "property float z\nend_header\n")
+    assert read_cloud(empty).shape == (0, 3)
+
+
 @pytest.mark.parametrize(
     "name, content, message",
     [

@@ -8,8 +8,10 @@ lidar, ROS ``PointCloud2`` dumps): a directory of per-frame clouds beside ``came
 
 Each cloud holds its frame's points in that frame's camera coordinates (OpenCV axes: x right, y down,
 z forward), in metres. PLY (ASCII or binary, as Open3D, PCL, CloudCompare and trimesh write it), PCD
-(``ascii`` or ``binary``, fields x y z) and ``.npy`` ``(P, 3)`` are read; non-finite points (an organised
-cloud's holes) are dropped. :func:`write_point_clip` writes binary little-endian PLY, atomically.
+(``ascii`` or ``binary``, fields x y z) and ``.npy`` (``(P, 3)``, x/y/z first of more channels, organised
+``(H, W, C)``, or fields x, y, z of a structured array) are read; non-finite points (an organised cloud's holes)
+are dropped, and a cloud with no points is a frame without grasps. :func:`write_point_clip` writes binary
+little-endian PLY, atomically.
 """
 
 from __future__ import annotations
@@ -89,10 +91,18 @@ def read_cloud(file: Path) -> np.ndarray:
 
 
 def read_npy(file: Path) -> np.ndarray:
+    """``(P, 3)`` points of a ``.npy``: a structured array with fields x, y, z (as ros_numpy and pypcd give a
+    ``PointCloud2``), or plain ``(P, C)`` / organised ``(H, W, C)`` with ``C >= 3`` whose first three channels are
+    x, y, z (further ones, such as intensity, are ignored)."""
     points = np.load(file, allow_pickle=False)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise ValueError(f"expected an array of shape (P, 3), got {points.shape}")
-    return points
+    if points.dtype.names is not None:
+        if not {"x", "y", "z"} <= set(points.dtype.names):
+            raise ValueError(f"expected fields x, y, z, got {list(points.dtype.names)}")
+        return np.stack([points[a].reshape(-1) for a in "xyz"], axis=1)
+    if points.ndim not in (2, 3) or points.shape[-1] < 3:
+        raise ValueError(f"expected an array of shape (P, 3) (or (P, C) / (H, W, C) with x, y, z first), "
+                         f"got {points.shape}")
+    return points.reshape(-1, points.shape[-1])[:, :3]
 
 
 def read_ply(file: Path) -> np.ndarray:
@@ -100,9 +110,18 @@ def read_ply(file: Path) -> np.ndarray:
 
     loaded = trimesh.load(file, process=False)
     vertices = getattr(loaded, "vertices", None)
+    if vertices is None and declares_no_vertices(file):
+        return np.zeros((0, 3))  # a frame in which the sensor returned nothing: no grasps, not an error
     if vertices is None:
         raise ValueError(f"trimesh read a {type(loaded).__name__} without vertices")
     return np.asarray(vertices)
+
+
+def declares_no_vertices(file: Path) -> bool:
+    """The PLY header says ``element vertex 0``."""
+    with open(file, "rb") as f:
+        head = f.read(4096).split(b"end_header")[0].decode("ascii", errors="replace").split()
+    return any(head[i:i + 3] == ["element", "vertex", "0"] for i in range(len(head)))
 
 
 def read_pcd(file: Path) -> np.ndarray:
