@@ -242,3 +242,19 @@ def test_stream_a_float_depth_clip_and_refuse_a_unit_for_it(tmp_path, tiny_datas
     with pytest.raises(SystemExit):  # the grasps streamed just now, passed back in by mistake
         main(["stream", str(tmp_path / "g.npz"), "--out", str(tmp_path / "g3.npz")])
     assert "holds grasps written by `tsgrasp stream --out`" in capsys.readouterr().err
+
+
+def test_stream_draws_the_last_frame_of_a_depth_or_a_point_clip(tmp_path, tiny_dataset, capsys):
+    for kind in ("depth", "points"):
+        clip = tmp_path / f"{kind}-clip"
+        main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train",
+              *(["--points"] if kind == "points" else [])])
+        figure = tmp_path / "figs" / f"{kind}.png"
+        main(["stream", str(clip), "--out", str(tmp_path / f"{kind}.npz"), "--model", "tsgrasp-1", "--figure",
+              str(figure)])
+        assert figure.read_bytes()[:4] == b"\x89PNG" and f"figure of the last frame written to {figure}" in " ".join(
+            capsys.readouterr().out.split())
+    with pytest.raises(SystemExit):  # refused before streaming
+        main(["stream", str(clip), "--out", str(tmp_path / "x.npz"), "--figure", str(tmp_path / "fig")])
+    assert "expected a figure file name ending in .png" in " ".join(capsys.readouterr().err.replace("│", " ").split())
+    assert not (tmp_path / "x.npz").exists()

@@ -38,6 +38,8 @@ import tsgrasp
 from tsgrasp.heap import retain_freed_memory
 
 if TYPE_CHECKING:  # annotations only: importing these at run time would pull torch into `tsgrasp --help`
+    from pathlib import Path
+
     from tsgrasp.data.generate import GenerateConfig
     from tsgrasp.eval.evaluate import EvaluateConfig
     from tsgrasp.sim.audit import AuditConfig
@@ -172,23 +174,51 @@ def run_stream(cfg: StreamConfig) -> None:
                          "integer depth only (convert a float image in another unit to metres first)")
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
-    prepare_output(cfg.out)  # before minutes of streaming, not after
+    for path in (cfg.out, cfg.figure):  # before minutes of streaming, not after
+        if path is not None:
+            prepare_output(path)
     make = detector_in_process if cfg.realtime and cfg.in_process else detector_for  # the child builds its own
-    detector = make(cfg.model, cfg.detector, training_crop=cfg.training_crop)
+    dense = cfg.figure is not None  # the figure colours every point of the last frame by its confidence
+    detector = make(cfg.model, cfg.detector, keep_dense=dense, training_crop=cfg.training_crop)
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
         if cfg.realtime:
             results, summary = replay_at_rate(detector, rec, cfg.speed, lambda i: bar.update(task, completed=i + 1))
         else:
-            results = stream_recording(detector, rec, lambda i, r: bar.update(task, completed=i + 1))
+            previous: list = []
+
+            def on_frame(i, res) -> None:
+                bar.update(task, completed=i + 1)
+                if previous:  # only the last frame's dense arrays are drawn: a long clip must not keep them all
+                    previous[0].all_points_cam = previous[0].all_confidences = None
+                previous[:] = [res]
+
+            results = stream_recording(detector, rec, on_frame)
     save_results(results, cfg.out)
     console.print(f"{len(results)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
+    if cfg.figure is not None:
+        console.print(f"figure of the last frame written to {draw_last_frame(rec, results[-1], cfg)}")
     if cfg.realtime:
         delay = (f"; arrival to grasps median {1000 * summary['delay_median']:.0f} ms, p95 "
                  f"{1000 * summary['delay_p95']:.0f} ms" if "delay_median" in summary else "")
         console.print(f"real time x{cfg.speed:g}: {summary['pushed']} of {summary['submitted']} frames pushed, "
                       f"{summary['dropped']} dropped{delay}")
     print_latency(results)
+
+
+def draw_last_frame(rec, last, cfg: StreamConfig) -> Path:
+    """``tsgrasp stream --figure``: the last frame's points and grasps, beside the depth images it fused (none for
+    a point-cloud clip)."""
+    import numpy as np
+
+    from tsgrasp.stream import PointClip
+    from tsgrasp.viz import plot_detections
+
+    n = last.frames_fused
+    depth = np.zeros((0, 1, 1)) if isinstance(rec, PointClip) else rec.depth[-n:].astype(np.float32) * rec.depth_unit
+    return plot_detections(depth, last.all_points_cam, last.all_confidences, last.poses_cam, last.widths, cfg.figure,
+                           T_world_cam=rec.T_world_cams[-1],
+                           title=f"{cfg.model}: last frame coloured by confidence, top {min(40, len(last))} grasps")
 
 
 def run_demo(cfg: DemoConfig) -> None:

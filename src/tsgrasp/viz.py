@@ -77,8 +77,12 @@ def save_figure(fig, path: Path) -> Path:
 
 
 def depth_grid_with_3d(depth_frames: np.ndarray):
-    """A figure with the depth frames in a grid on the left and a 3-D axis on the right; returns both."""
+    """A figure with the depth frames in a grid on the left and a 3-D axis on the right; returns both (no frames,
+    as a point-cloud clip has: the 3-D axis alone)."""
     n = len(depth_frames)
+    if n == 0:
+        fig = plt.figure(figsize=(9, 8.4))
+        return fig, fig.add_subplot(projection="3d")
     cols = int(np.ceil(np.sqrt(n)))
     rows = int(np.ceil(n / cols))
     fig = plt.figure(figsize=(4.5 * cols + 9, 4.2 * max(rows, 2)))

@@ -252,9 +252,15 @@ class StreamConfig:
     in_process: bool = False
     """With --realtime: run the detector in a process of its own (stream.ProcessDetector) instead of a thread,
     as a control loop would that must not share the interpreter with it."""
+    figure: Path | None = None
+    """Also draw the last frame: its points coloured by confidence and its most confident grasps in the world
+    frame, beside the window's depth images (PNG, PDF, SVG or JPEG by the name's suffix; checked before
+    streaming), to see at a glance whether poses and units are right."""
     detector: DetectorConfig = DetectorConfig()
 
     def __post_init__(self) -> None:
+        if self.figure is not None:
+            check_figure_path(self.figure)
         if self.depth_unit is not None and not 0 < self.depth_unit < float("inf"):
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
         if not 0 < self.speed < float("inf"):
