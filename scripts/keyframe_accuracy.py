@@ -23,8 +23,8 @@ import torch
 
 from tsgrasp.atomic import atomic_path
 from tsgrasp.data.dataset import DatasetConfig, GraspDataset, poses_of
-from tsgrasp.eval.evaluate import window_of
 from tsgrasp.eval.metrics import bootstrap_ap, pooled_ap, pr_counts, thresholds
+from tsgrasp.eval.scoring import window_of
 from tsgrasp.geometry import transform_points
 from tsgrasp.model.keyframe import check_keyed
 from tsgrasp.model.net import predict_newest

@@ -13,8 +13,9 @@ import argparse
 import torch
 
 from tsgrasp.data.dataset import poses_of
-from tsgrasp.eval.evaluate import EvaluateConfig, dataset_for, load_methods, scene_of, window_of
+from tsgrasp.eval.evaluate import EvaluateConfig, dataset_for, load_methods
 from tsgrasp.eval.physics import PhysicsEvalConfig, physics_ranking
+from tsgrasp.eval.scoring import scene_of, window_of
 from tsgrasp.model.pretrained import load_pretrained
 
 

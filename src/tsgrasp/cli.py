@@ -289,6 +289,7 @@ def evaluate_and_report(cfg: EvaluateConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.eval.evaluate import load_methods, objects_generate_config, run_evaluation
     from tsgrasp.eval.report import number, summary_rows, timing, why_undefined, write_clutter_report, write_report
+    from tsgrasp.eval.resume import clear_cache
     from tsgrasp.model.pretrained import load_pretrained
 
     prepare_output(cfg.out, directory=True)
@@ -318,6 +319,7 @@ def evaluate_and_report(cfg: EvaluateConfig) -> None:
         console.print(f"report written to {path}")
         return
     path = write_report(results, cfg.out)
+    clear_cache(cfg.out)  # the report holds what the kept frames were kept for
     table = Table(title=f"{results['frames']} test frames")
     ks = [k for k in next(iter(summary_rows(results)), {}) if k.startswith("physics_")]
     for col in ("method", "AP", "time (s)", "consistency RMSE", *[k.removeprefix("physics_") for k in ks]):

@@ -2,10 +2,8 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from tsgrasp.eval.evaluate import selected_widths, width_summary
 from tsgrasp.eval.methods import Prediction
-
-from .test_report import test_set  # noqa: F401  (the two-scene test set fixture)
+from tsgrasp.eval.scoring import selected_widths, width_summary
 
 
 def _prediction(positions, widths, selected):
@@ -35,7 +33,7 @@ def test_width_summary_counts_openings_narrower_than_the_object():
     assert width_summary([]) == {"n": 0}
 
 
-def test_a_sensor_model_changes_the_test_frames_and_not_the_labels(test_set):  # noqa: F811
+def test_a_sensor_model_changes_the_test_frames_and_not_the_labels(test_set):
     import pytest
 
     from tsgrasp.eval.evaluate import EvaluateConfig, dataset_for

@@ -4,7 +4,6 @@ import numpy as np
 import pytest
 import torch
 
-from tsgrasp.data.generate import generate
 from tsgrasp.eval.consistency import ConsistencyConfig, cell_means, rmse_between
 from tsgrasp.eval.evaluate import EvaluateConfig, load_methods, run_evaluation
 from tsgrasp.eval.physics import PhysicsEvalConfig
@@ -14,8 +13,6 @@ from tsgrasp.model.heads import HeadConfig
 from tsgrasp.model.net import TSGraspConfig, TSGraspNet
 from tsgrasp.model.pointnet2 import PointNet2MSGConfig
 from tsgrasp.model.unet import UNetConfig
-
-from ..conftest import tiny_config
 
 
 def tiny_loader(name: str) -> torch.nn.Module:
@@ -29,14 +26,6 @@ def tiny_loader(name: str) -> torch.nn.Module:
     frames = 4 if name == "tsgrasp-4" else 1
     unet = UNetConfig(widths=(8,) * 8, init_dim=8, out_dim=16, stem_kernel=3, D=4 if frames > 1 else 3)
     return TSGraspNet(TSGraspConfig(frames=frames, unet=unet, heads=heads))
-
-
-@pytest.fixture(scope="module")
-def test_set(tmp_path_factory):
-    cfg = tiny_config(tmp_path_factory.mktemp("eval") / "data", scenes=2, frames=4, split_fractions=(0, 0, 1.0))
-    for _ in generate(cfg):
-        pass
-    return cfg.out
 
 
 def test_report_builds_on_two_scenes(tmp_path, test_set):

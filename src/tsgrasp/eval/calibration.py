@@ -17,9 +17,9 @@ import torch
 from torch import Tensor
 
 from ..data.dataset import GraspDataset, poses_of
-from .evaluate import window_of
 from .methods import Method
 from .metrics import calibration_counts, expected_calibration_error, labels_at
+from .scoring import window_of
 
 log = logging.getLogger(__name__)
 

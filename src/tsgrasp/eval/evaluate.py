@@ -26,30 +26,22 @@ from typing import Literal
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
-from ..data.dataset import DatasetConfig, GraspDataset, poses_of
+from ..data.dataset import DatasetConfig, GraspDataset
 from ..data.library import LibraryConfig
 from ..data.sensors import SensorName
-from ..data.shards import read_scene_objects
 from ..precision import Precision, check_precision, resolve_precision
 from ..sim import SceneObjects
 from ..threads import ThreadPolicy
 from ..train.presets import TABLETOP_WORKSPACE
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
-from .methods import STILL_SUFFIX, Method, Prediction
-from .metrics import (
-    calibration_counts,
-    coverage_counts,
-    coverage_upper_bound,
-    expected_calibration_error,
-    labels_at,
-    pr_counts,
-    thresholds,
-)
+from .methods import STILL_SUFFIX, Method
+from .metrics import expected_calibration_error, thresholds
 from .physics import PhysicsEvalConfig, frame_job, physics_ranking, success_at_k
 from .provenance import command_for, data_format, generate_command, hash_dataset
+from .resume import CACHE_DIR, FrameCache, evaluation_key
+from .scoring import MethodStats, add_record, entry_names, scene_of, score_frame, width_summary
 
 log = logging.getLogger(__name__)
 
@@ -104,6 +96,9 @@ class EvaluateConfig:
     precision: Precision = "fp32"
     """fp32, bf16 or auto (tsgrasp.precision) for every method's network; the report's timings and scores
     are for this precision."""
+    resume: bool = True
+    """Go on from the frames and physics trials a killed run with the same settings left in OUT/.frames
+    (``eval/resume.py``); --no-resume scores every frame again."""
     threads: int | Literal["auto"] = "auto"
     """Torch threads per prediction of every protocol (``Method.threads``): a count, or auto: the cores other
     processes leave free (tsgrasp.threads), at most torch's own setting. Beside two 1-thread trainings on 2 cores,
@@ -124,53 +119,6 @@ class EvaluateConfig:
         if self.protocol == "clutter" and self.sensor != "none":
             raise ValueError(f"sensor applies to the scenes protocol (stored test frames); the clutter protocol "
                              f"renders its own frames, got sensor={self.sensor!r} with protocol='clutter'")
-
-
-@dataclass
-class MethodStats:
-    pr: np.ndarray
-    cov: np.ndarray
-    times: list[float] = field(default_factory=list)
-    calib: np.ndarray = field(default_factory=lambda: np.zeros((10, 3)))
-    physics: list = field(default_factory=list)
-    widths: list = field(default_factory=list)
-    """Per frame ``(2, n)``: predicted and ground-truth width of the selected grasps at positive points."""
-    frame_pr: list = field(default_factory=list)
-    """Per frame its own ``pr_counts`` (the bootstrap intervals resample them)."""
-
-    def add(self, conf: np.ndarray, labels: np.ndarray, points: np.ndarray, contacts: np.ndarray,
-            ths: np.ndarray, seconds: float) -> None:
-        counts = pr_counts(conf, labels, ths)
-        self.pr += counts
-        self.frame_pr.append(counts)
-        self.cov += coverage_counts(points, conf, contacts, ths)
-        self.calib += calibration_counts(conf, labels, len(self.calib))
-        self.times.append(seconds)
-
-
-def selected_widths(pred: Prediction, labels: np.ndarray, gt_width: np.ndarray, tree: cKDTree | None) -> np.ndarray:
-    """``(2, n)`` predicted and ground-truth widths of a prediction's selected grasps whose point is a positive
-    newest-frame point (a sparse method's points are matched to their nearest newest-frame point by ``tree``)."""
-    sel = pred.selected.numpy()
-    idx = sel if tree is None else tree.query(pred.positions[sel].numpy())[1]
-    keep = labels[idx].astype(bool)
-    return np.stack([pred.widths[sel].double().numpy()[keep], gt_width[idx][keep].astype(np.float64)])
-
-
-def width_summary(pairs: list[np.ndarray]) -> dict:
-    """Width error of selected positive grasps and the share opened narrower than the object at its contacts."""
-    w = np.concatenate(pairs, axis=1) if pairs else np.zeros((2, 0))
-    if w.shape[1] == 0:
-        return {"n": 0}
-    err = np.abs(w[0] - w[1])
-    return {"n": int(w.shape[1]), "median_abs_error_mm": float(np.median(err) * 1000),
-            "mean_abs_error_mm": float(err.mean() * 1000), "narrower_share": float((w[0] < w[1]).mean()),
-            "median_pred_mm": float(np.median(w[0]) * 1000), "median_gt_mm": float(np.median(w[1]) * 1000)}
-
-
-def spread_name(name: str) -> str:
-    """The entry of a sparse method's confidences spread to every point by nearest neighbour."""
-    return f"{name} (nn-spread)"
 
 
 def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module] | None = None,
@@ -239,21 +187,10 @@ def evaluate_command(cfg: EvaluateConfig) -> str:
     return " ".join(["tsgrasp", "evaluate", *command_for(cfg, EvaluateConfig(data=cfg.data))])
 
 
-def scene_of(ds: GraspDataset, i: int) -> dict:
-    """Object ids and world poses of example ``i``'s scene, and its newest camera pose (float64); reads no
-    depth (the example itself was read already)."""
-    path, scene_key, traj_key, start = ds.index[i]
-    g = ds._file(path)[scene_key]
-    newest = g[traj_key]["T_world_cams"][start + ds.cfg.frames - 1]
-    return {**read_scene_objects(g), "T_world_latest": np.asarray(newest, dtype=np.float64)}
-
-
-def window_of(example: dict) -> list[torch.Tensor]:
-    return [example["points"][t][example["point_valid"][t]] for t in range(len(example["points"]))]
-
-
 def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple[str, int, int, dict | None]]:
-    """Evaluate; yields ``(stage, done, total, result)`` progress, the last item carrying the results dict."""
+    """Evaluate; yields ``(stage, done, total, result)`` progress, the last item carrying the results dict. The
+    scored frames and physics trials are kept in ``cfg.out/.frames`` as they are made (``resume.py``), so a rerun
+    of a killed evaluation with the same settings goes on where it stopped."""
     from ..sim import iter_jobs
 
     if cfg.protocol == "clutter":
@@ -262,59 +199,55 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
     ds = dataset_for(cfg)
     n = min(cfg.scenes, len(ds))
     ths = thresholds(cfg.n_thresholds)
-    names = [m.name for m in methods] + [spread_name(m.name) for m in methods if not m.dense]
+    names = entry_names(methods)
     stats = {k: MethodStats(np.zeros((len(ths), 4), np.int64), np.zeros((len(ths), 2), np.int64)) for k in names}
     scene_objects = SceneObjects(ds.root, cfg.physics.parts) if cfg.physics.enabled else None
+    data_sha256 = hash_dataset(ds.root)
+    cache = FrameCache(cfg.out / CACHE_DIR, evaluation_key(cfg, methods, data_sha256), fresh=not cfg.resume)
     jobs, owners = [], []
     bound = np.zeros(2, np.int64)
-    n_points = n_pos = 0
+    n_points = n_pos = resumed = 0
     test_objects: set[str] = set()
     ranking = physics_ranking(cfg.physics)
     for i in range(n):
-        ex = ds[i]
-        window = window_of(ex)
-        labels = ex["labels"][-1][ex["point_valid"][-1]].numpy()
-        newest = window[-1].numpy()
-        gt_width = ex["width"][-1][ex["point_valid"][-1]].numpy()
-        tree = cKDTree(newest) if not all(m.dense for m in methods) else None  # sparse methods' point matching
-        contacts = ex["contacts"].numpy()
-        bound += coverage_upper_bound(newest, contacts)
-        n_points += len(labels)
-        n_pos += int(labels.sum())
-        scene = scene_of(ds, i)
-        T_world_latest = scene["T_world_latest"]
-        test_objects.update(str(o) for o in scene["object_ids"])
-        if scene_objects is None:
-            scene = None
-        poses = poses_of(ex)
-        for m in methods:
-            pred = m.predict(window, torch.Generator().manual_seed(cfg.seed + i), poses, ranking, T_world_latest)
-            conf, pts = pred.grasp_conf.numpy(), pred.positions.numpy()
-            own_labels = labels if m.dense else labels_at(pts, contacts)
-            stats[m.name].add(conf, own_labels, pts, contacts, ths, pred.seconds)
-            stats[m.name].widths.append(selected_widths(pred, labels, gt_width, None if m.dense else tree))
-            if not m.dense:
-                spread, seconds = pred.spread_to(window[-1])
-                stats[spread_name(m.name)].add(spread.numpy(), labels, newest, contacts, ths, pred.seconds + seconds)
-            if scene is not None:
-                objects = scene_objects(scene["object_ids"], scene["T_world_objs"])
-                jobs.append(frame_job(objects, pred, scene["T_world_latest"], cfg.physics, cfg.seed, i))
+        record = cache.load_frame(i)
+        resumed += record is not None
+        if record is None:
+            record = score_frame(ds, i, methods, ths, ranking, cfg.physics if cfg.physics.enabled else None, cfg.seed)
+            cache.save_frame(i, record)
+        add_record(stats, names, record)
+        bound += record["bound"]
+        n_points += int(record["n_points"])
+        n_pos += int(record["n_pos"])
+        test_objects.update(str(o) for o in record["object_ids"])
+        if scene_objects is not None:
+            scene = scene_of(ds, i)
+            objects = scene_objects(scene["object_ids"], scene["T_world_objs"])
+            for m in methods:
+                k = names.index(m.name)
+                jobs.append(frame_job(objects, record[f"e{k}_grasps"], record.get(f"e{k}_openings"), cfg.seed, i))
                 owners.append(m.name)
         yield "scenes", i + 1, n, None
-    for k, (owner, res) in enumerate(zip(owners, iter_jobs(jobs, cfg.physics.sim, cfg.physics.workers),
-                                         strict=True)):
+    trials = [cache.load_trials(k) for k in range(len(jobs))]
+    todo = [k for k, t in enumerate(trials) if t is None]
+    for done, (k, res) in enumerate(zip(todo, iter_jobs([jobs[k] for k in todo], cfg.physics.sim,
+                                                         cfg.physics.workers), strict=True)):
+        cache.save_trials(k, res)
+        trials[k] = res
+        yield "physics trials", len(jobs) - len(todo) + done + 1, len(jobs), None
+    for owner, res in zip(owners, trials, strict=True):
         stats[owner].physics.append(res)
-        yield "physics trials", k + 1, len(jobs), None
     results = summarize(stats, ths, bound, cfg, n, n_points, n_pos)
     results["test_objects"] = len(test_objects)
     for m in methods:  # a shipped temperature changes the confidences (ECE), not the rankings
         results["methods"][m.name]["temperature"] = float(getattr(m.model.heads, "temperature", 1.0))
-    results["provenance"] = {"data": str(ds.root), "data_sha256": hash_dataset(ds.root), "seed": cfg.seed,
+    results["provenance"] = {"data": str(ds.root), "data_sha256": data_sha256, "seed": cfg.seed,
                              "scenes": n, "command": evaluate_command(cfg),
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
                              "threads": torch.get_num_threads(),
                              "threads_used": sorted(set().union(*(m.threads_used for m in methods))),
-                             "load_average": os.getloadavg()[0]}
+                             "load_average": os.getloadavg()[0],
+                             "resumed_frames": resumed, "resumed_trials": len(jobs) - len(todo)}
     if cfg.consistency.enabled:
         table: dict = {}
         for done, total, table in consistency_rmse(ds, methods, min(cfg.consistency.scenes, n), cfg):  # noqa: B007

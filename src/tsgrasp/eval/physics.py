@@ -66,15 +66,22 @@ def physics_ranking(cfg: PhysicsEvalConfig) -> SelectionConfig:
                                fit_support=cfg.fit_table)
 
 
-def frame_job(objects: list[SimObject], pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig,
-              seed: int, index: int) -> TrialJob:
-    """The first ``max(top_k)`` selected grasps of a prediction, in the world, as one job."""
+def job_grasps(pred: Prediction, T_world_latest: np.ndarray, cfg: PhysicsEvalConfig
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+    """The first ``max(top_k)`` selected grasps of a prediction in the world ``(M, 4, 4)``, and their openings
+    ``(M,)`` (None: open fully)."""
     idx = pred.selected[: max(cfg.top_k)]
     grasps = np.asarray(T_world_latest, np.float64) @ pred.poses[idx].double().numpy()
     openings = None
     if cfg.opening == "predicted":
         openings = np.minimum(pred.widths[idx].double().numpy() + cfg.extra_opening, cfg.sim.gripper.max_width)
-    return TrialJob(objects, grasps.reshape(-1, 4, 4), openings, seed, index * 1000)
+    return grasps.reshape(-1, 4, 4), openings
+
+
+def frame_job(objects: list[SimObject], grasps: np.ndarray, openings: np.ndarray | None, seed: int,
+              index: int) -> TrialJob:
+    """Test frame ``index``'s grasps as one job, its trials seeded apart from every other frame's."""
+    return TrialJob(objects, grasps, openings, seed, index * 1000)
 
 
 def success_at_k(frames: list[list[TrialResult]], top_k: tuple[int, ...]) -> dict:

@@ -206,7 +206,8 @@ def write_report(results: dict, out: Path) -> Path:
            "processes running, these times are not representative; `benchmarks/` measures speed on an idle machine)"
            if results.get("provenance", {}).get("load_average", 0) > 1.0 else "")
         + ("." if min_timed(results) >= MIN_TIMED_FRAMES else f"; fewer than {MIN_TIMED_FRAMES} timed frames are "
-           "flagged as too few to trust."),
+           "flagged as too few to trust.")
+        + resumed_clause(results.get("provenance", {})),
     ]
     lines += physics_section(results)
     lines += calibration_section(results)
@@ -252,6 +253,15 @@ def write_report(results: dict, out: Path) -> Path:
     path = out / "report.md"
     write_text_atomic(path, "\n".join(lines) + "\n")
     return path
+
+
+def resumed_clause(prov: dict) -> str:
+    """Say so when part of the run was read back from an interrupted one (``eval/resume.py``)."""
+    if not prov.get("resumed_frames"):
+        return ""
+    return (f" {prov['resumed_frames']} of the {prov['scenes']} frames were scored by an earlier, interrupted run "
+            "with the same settings and read back (their times are that run's; every score is what an "
+            "uninterrupted run gives).")
 
 
 def min_timed(results: dict) -> int:
