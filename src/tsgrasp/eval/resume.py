@@ -98,7 +98,7 @@ class FrameCache:
 
     def save_frame(self, i: int, record: dict[str, np.ndarray]) -> None:
         with atomic_path(self.frame_path(i)) as tmp, open(tmp, "wb") as f:
-            np.savez(f, **record)
+            np.savez_compressed(f, **record)  # the counts of 1 000 thresholds are mostly runs of one value
 
     def load_trials(self, k: int) -> list[TrialResult] | None:
         """Physics job ``k``'s results, or None if it has not run."""
