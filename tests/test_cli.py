@@ -258,3 +258,26 @@ def test_stream_draws_the_last_frame_of_a_depth_or_a_point_clip(tmp_path, tiny_d
         main(["stream", str(clip), "--out", str(tmp_path / "x.npz"), "--figure", str(tmp_path / "fig")])
     assert "expected a figure file name ending in .png" in " ".join(capsys.readouterr().err.replace("│", " ").split())
     assert not (tmp_path / "x.npz").exists()
+
+
+def test_stream_a_ros_bag_gives_the_clips_grasps(tmp_path, tiny_dataset, capsys):
+    pytest.importorskip("rosbags")
+    from tests.stream.test_rosbag import write_bag
+    from tsgrasp.stream import Recording, read_recording, write_recording
+
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "export.npz"), "--split", "train"])
+    rec = read_recording(tmp_path / "export.npz")  # 0.1 mm counts; a ROS driver publishes millimetres
+    mm = np.round(rec.depth * (rec.depth_unit / 1e-3)).astype(np.uint16)
+    rec = Recording(mm, rec.K, rec.T_world_cams, rec.stamps, 1e-3)
+    write_recording(rec, tmp_path / "clip.npz")
+    bag = write_bag(tmp_path / "bag", rec)
+    main(["stream", str(tmp_path / "clip.npz"), "--out", str(tmp_path / "clip-grasps.npz"), "--model", "tsgrasp-1"])
+    main(["stream", str(bag), "--out", str(tmp_path / "bag-grasps.npz"), "--model", "tsgrasp-1"])
+    clip, from_bag = np.load(tmp_path / "clip-grasps.npz"), np.load(tmp_path / "bag-grasps.npz")
+    np.testing.assert_allclose(from_bag["stamps"], clip["stamps"], atol=1e-6)
+    assert len(from_bag["confidences"]) > 0
+    np.testing.assert_allclose(from_bag["confidences"], clip["confidences"], atol=1e-5)
+    np.testing.assert_allclose(from_bag["poses_cam"], clip["poses_cam"], atol=1e-5)
+    with pytest.raises(SystemExit):
+        main(["stream", str(bag), "--out", str(tmp_path / "x.npz"), "--bag.topic", "/tf"])
+    assert "topic /tf is tf2_msgs/msg/TFMessage" in " ".join(capsys.readouterr().err.replace("│", " ").split())

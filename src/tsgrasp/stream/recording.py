@@ -42,6 +42,7 @@ from .checks import check_intrinsics, check_positive, depth_in_metres
 
 if TYPE_CHECKING:
     from .clouds import PointClip
+    from .rosbag import BagConfig
 
 log = logging.getLogger(__name__)
 
@@ -150,16 +151,25 @@ def write_recording(rec: Recording, path: Path) -> Path:
     return path
 
 
-def read_recording(path: Path) -> Recording | PointClip:
-    """Read any form (a depth clip directory or ``.npz``, or a point-cloud clip directory,
-    ``tsgrasp.stream.clouds``); every error names the file and what was expected there.
+def read_recording(path: Path, bag: BagConfig | None = None) -> Recording | PointClip:
+    """Read any form (a depth clip directory or ``.npz``, a point-cloud clip directory, ``tsgrasp.stream.clouds``,
+    or a ROS bag, ``tsgrasp.stream.rosbag``, whose topics and frames ``bag`` picks); every error names the file and
+    what was expected there.
 
     Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.files``).
     """
+    from .rosbag import is_bag, read_bag
+
     path = Path(path)
     if not path.exists():
-        raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json or a .npz)")
-    if path.is_file():
+        raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json, a .npz or a "
+                         "ROS bag)")
+    if is_bag(path):
+        rec = read_bag(path, bag) if bag is not None else read_bag(path)
+    elif bag is not None and not bag.is_default():
+        raise ValueError(f"--bag.* options apply to ROS bags (a ROS 1 .bag, a ROS 2 bag directory with "
+                         f"metadata.yaml); {path} is not one")
+    elif path.is_file():
         rec = read_npz(path)
     else:
         from .clouds import is_point_clip_meta, read_point_clip

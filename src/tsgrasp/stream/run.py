@@ -22,6 +22,7 @@ from .background import BackgroundDetector
 from .clouds import PointClip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
+from .rosbag import BagConfig
 
 log = logging.getLogger(__name__)
 
@@ -229,8 +230,9 @@ class StreamConfig:
     """Run streaming grasp detection over a recorded depth video and save the grasps."""
 
     input: tyro.conf.Positional[Path]
-    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording), or a
-    directory with cameras.json + per-frame point clouds, PLY / PCD / .npy (tsgrasp.stream.clouds)."""
+    """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording), a
+    directory with cameras.json + per-frame point clouds, PLY / PCD / .npy (tsgrasp.stream.clouds), or a ROS bag
+    (ROS 1 .bag, ROS 2 bag directory; --bag.* picks topic and frames, tsgrasp.stream.rosbag)."""
     out: Path = Path("grasps.npz")
     """Where to write every frame's grasps: ``.npz`` arrays, or per-frame lists of poses, widths and confidences
     for a name ending in ``.json`` (parent directories are created; checked before streaming)."""
@@ -256,6 +258,7 @@ class StreamConfig:
     """Also draw the last frame: its points coloured by confidence and its most confident grasps in the world
     frame, beside the window's depth images (PNG, PDF, SVG or JPEG by the name's suffix; checked before
     streaming), to see at a glance whether poses and units are right."""
+    bag: BagConfig = BagConfig()
     detector: DetectorConfig = DetectorConfig()
 
     def __post_init__(self) -> None:

@@ -1,0 +1,367 @@
+"""ROS bags as clips, read with the pure-Python ``rosbags`` package (extra ``[ros]``), no ROS installation:
+ROS 1 ``.bag`` files and ROS 2 bags (the directory holding ``metadata.yaml``, sqlite3 or MCAP storage).
+
+One topic gives the frames: a depth ``sensor_msgs/Image`` (``16UC1`` / ``mono16`` millimetres, REP 118, or
+``32FC1`` metres), its ``compressedDepth`` ``sensor_msgs/CompressedImage`` (PNG), or a ``sensor_msgs/PointCloud2``
+(x, y, z fields, in a camera frame with OpenCV axes, as a depth camera's optical frame has). A depth topic takes its
+intrinsics from the ``sensor_msgs/CameraInfo`` beside it. Each frame's camera pose is looked up in ``/tf`` and
+``/tf_static`` at the message's stamp, from its ``header.frame_id`` to the world frame (by default the root of the
+tree that frame hangs from), interpolating moving links between their samples (linear translation, slerp);
+frames whose stamp lies outside a moving link's samples are skipped, with a warning saying how many.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import struct
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image
+from scipy.spatial.transform import Rotation, Slerp
+
+from .clouds import PointClip
+from .recording import Recording, build, build_from_metres
+
+log = logging.getLogger(__name__)
+
+IMAGE, COMPRESSED, CLOUD, INFO = (f"sensor_msgs/msg/{t}" for t in ("Image", "CompressedImage", "PointCloud2",
+                                                                   "CameraInfo"))
+TF = "tf2_msgs/msg/TFMessage"
+DEPTH_ENCODINGS = {"16uc1": "u2", "mono16": "u2", "32fc1": "f4"}
+FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}  # sensor_msgs/PointField
+ROS_DEPTH_UNIT = 0.001  # REP 118: integer depth images are millimetres
+
+
+@dataclass(frozen=True)
+class BagConfig:
+    """Which parts of a ROS bag make the clip (``tsgrasp stream BAG``); every default is found in the bag."""
+
+    topic: str | None = None
+    """The depth image (Image or compressedDepth CompressedImage) or PointCloud2 topic; default: the only one in the
+    bag (Image topics count when their name says depth)."""
+    info_topic: str | None = None
+    """The CameraInfo topic of a depth topic; default: camera_info beside it, else the bag's only one."""
+    world_frame: str | None = None
+    """The TF frame the poses are in; default: the root of the tree holding the camera's frame. Give the camera's
+    own frame for a camera that never moves (poses are then the identity, no TF needed)."""
+    camera_frame: str | None = None
+    """The camera's TF frame; default: each message's header.frame_id (set it when the driver leaves that empty)."""
+    every: int = 1
+    """Keep every N-th message of the topic (a 30 Hz camera with --bag.every 3 gives 10 Hz)."""
+    max_frames: int | None = None
+    """Stop after this many frames."""
+    tf_tolerance: float = 0.05
+    """Seconds a frame's stamp may lie beyond a moving link's first or last TF sample (the nearest is used)."""
+
+    def __post_init__(self) -> None:
+        if self.every < 1:
+            raise ValueError(f"every: expected a positive message stride, got {self.every}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise ValueError(f"max_frames: expected a positive number of frames or None, got {self.max_frames}")
+        if not 0 <= self.tf_tolerance < float("inf"):
+            raise ValueError(f"tf_tolerance: expected seconds >= 0, got {self.tf_tolerance}")
+
+    def is_default(self) -> bool:
+        return self == BagConfig()
+
+
+def is_bag(path: Path) -> bool:
+    """A ROS 1 ``.bag`` file, a ROS 2 bag directory (``metadata.yaml``) or one of its storage files."""
+    path = Path(path)
+    if path.is_file():
+        return path.suffix == ".bag" or (path.suffix in (".db3", ".mcap") and is_bag(path.parent))
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def read_bag(path: Path, cfg: BagConfig = BagConfig()) -> Recording | PointClip:
+    """The clip ``cfg`` picks out of the bag at ``path``; errors name the bag, the topic and what was expected."""
+    try:
+        from rosbags.highlevel import AnyReader
+        from rosbags.typesys import Stores, get_typestore
+    except ImportError as err:
+        raise ValueError(f"{path}: reading a ROS bag needs the rosbags package: pip install 'tsgrasp[ros]'") from err
+    path = Path(path)
+    if path.suffix in (".db3", ".mcap"):  # a ROS 2 bag is its directory: metadata.yaml lists the storage files
+        path = path.parent
+    try:
+        with AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE)) as reader:
+            return read_open_bag(reader, path, cfg)
+    except ValueError:
+        raise
+    except Exception as err:  # rosbags raises its own types for unreadable storage
+        raise ValueError(f"{path}: not a readable ROS bag ({type(err).__name__}: {err})") from err
+
+
+def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
+    topics = {c.topic: c.msgtype for c in reader.connections}
+    topic = pick_topic(path, topics, cfg.topic)
+    msgs = list(read_messages(reader, topic, cfg))
+    if not msgs:
+        raise ValueError(f"{path}: topic {topic} holds no messages")
+    tf = TfTree.from_messages(m for _, _, m in messages_of(reader, [t for t, k in topics.items() if k == TF]))
+    stamps = [message_stamp(m, t) for t, m in msgs]
+    frames = [cfg.camera_frame or m.header.frame_id.lstrip("/") for _, m in msgs]
+    if not all(frames):
+        raise ValueError(f"{path}: messages on {topic} name no header.frame_id; set --bag.camera-frame")
+    if cfg.world_frame is None and frames[0] not in tf.parent:  # no silent identity poses for a moving camera
+        raise ValueError(f"{path}: no camera pose for {topic}: {tf.explain(frames[0], frames[0])}")
+    world = cfg.world_frame or tf.root(frames[0])
+    poses = [tf.lookup(world, f, s, cfg.tf_tolerance) for f, s in zip(frames, stamps, strict=True)]
+    keep = [i for i, p in enumerate(poses) if p is not None]
+    if not keep:
+        raise ValueError(f"{path}: no message on {topic} has a camera pose: {tf.explain(world, frames[0])}")
+    if len(keep) < len(msgs):
+        log.warning("%s: %d of %d messages on %s skipped: their stamps lie outside the TF samples from %s to %s",
+                    path, len(msgs) - len(keep), len(msgs), topic, frames[0], world)
+    T_world_cams = np.stack([poses[i] for i in keep])
+    stamp_array = np.array([stamps[i] for i in keep])
+    if topics[topic] == CLOUD:
+        return PointClip([cloud_points(msgs[i][1], f"{path}: {topic}") for i in keep], T_world_cams, stamp_array)
+    depth = np.stack([decode_depth(msgs[i][1], f"{path}: {topic}") for i in keep])
+    K = camera_matrix(reader, path, topics, topic, cfg.info_topic, depth.shape[1:])
+    if np.issubdtype(depth.dtype, np.floating):
+        return build_from_metres(path, depth, K, T_world_cams, stamp_array)
+    return build(path, depth, K, T_world_cams, stamp_array, ROS_DEPTH_UNIT)
+
+
+def pick_topic(path: Path, topics: dict[str, str], topic: str | None) -> str:
+    if topic is not None:
+        if topic not in topics:
+            raise ValueError(f"{path}: no topic {topic}; the bag has {describe(topics)}")
+        if topics[topic] not in (IMAGE, COMPRESSED, CLOUD):
+            raise ValueError(f"{path}: topic {topic} is {topics[topic]}; expected {IMAGE}, {COMPRESSED} "
+                             f"(compressedDepth) or {CLOUD}")
+        return topic
+    found = [t for t, kind in topics.items() if kind == CLOUD or (kind == IMAGE and "depth" in t.lower())
+             or (kind == COMPRESSED and "compresseddepth" in t.lower())]
+    if len(found) == 1:
+        return found[0]
+    what = f"{len(found)}: {', '.join(sorted(found))}" if found else f"none; the bag has {describe(topics)}"
+    raise ValueError(f"{path}: expected one depth image or PointCloud2 topic, found {what}; choose one with "
+                     "--bag.topic")
+
+
+def describe(topics: dict[str, str]) -> str:
+    return ", ".join(f"{t} ({k})" for t, k in sorted(topics.items())) or "no topics"
+
+
+def messages_of(reader, topics: Iterable[str]):
+    """``(topic, receive time in ns, message)`` of ``topics`` in bag order."""
+    conns = [c for c in reader.connections if c.topic in set(topics)]
+    if not conns:
+        return
+    for conn, t_ns, raw in reader.messages(connections=conns):
+        yield conn.topic, t_ns, reader.deserialize(raw, conn.msgtype)
+
+
+def read_messages(reader, topic: str, cfg: BagConfig):
+    """``(receive time in ns, message)`` of every ``cfg.every``-th message on ``topic``, up to ``cfg.max_frames``."""
+    n = 0
+    for i, (_, t_ns, msg) in enumerate(messages_of(reader, [topic])):
+        if i % cfg.every:
+            continue
+        yield t_ns, msg
+        n += 1
+        if cfg.max_frames is not None and n >= cfg.max_frames:
+            return
+
+
+def message_stamp(msg, receive_ns: int) -> float:
+    """The header's stamp in seconds; a driver that leaves it zero gets the time the bag received the message."""
+    s = msg.header.stamp
+    return s.sec + 1e-9 * s.nanosec if (s.sec or s.nanosec) else 1e-9 * receive_ns
+
+
+def decode_depth(msg, where: str) -> np.ndarray:
+    """``(H, W)`` uint16 millimetres or float32 metres of an Image or compressedDepth CompressedImage."""
+    if hasattr(msg, "format"):
+        return decode_compressed_depth(msg, where)
+    code = DEPTH_ENCODINGS.get(msg.encoding.lower())
+    if code is None:
+        raise ValueError(f"{where}: image encoding {msg.encoding!r}; expected depth, one of 16UC1, mono16, 32FC1")
+    dtype = np.dtype(code).newbyteorder(">" if msg.is_bigendian else "<")
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if msg.step < msg.width * dtype.itemsize or len(data) < msg.height * msg.step:
+        raise ValueError(f"{where}: {msg.width}x{msg.height} {msg.encoding} image with step {msg.step} needs "
+                         f"{msg.height * msg.step} bytes, got {len(data)}")
+    rows = data[: msg.height * msg.step].reshape(msg.height, msg.step)[:, : msg.width * dtype.itemsize]
+    return np.ascontiguousarray(rows).view(dtype).astype(dtype.newbyteorder("="))
+
+
+def decode_compressed_depth(msg, where: str) -> np.ndarray:
+    """compressed_depth_image_transport's layout: a 12-byte header (format, two quantisation parameters), then a
+    16-bit PNG of millimetres (``16UC1``) or of quantised inverse depth (``32FC1``: depth = a / (q - b))."""
+    fmt = msg.format.lower().replace(" ", "")
+    if "compresseddepth" not in fmt or (fmt.split(";")[-1] not in ("compresseddepth", "compresseddepthpng")):
+        raise ValueError(f"{where}: CompressedImage format {msg.format!r}; expected compressedDepth PNG "
+                         "(e.g. '16UC1; compressedDepth png'), not a colour image or another codec")
+    data = bytes(np.asarray(msg.data, dtype=np.uint8))
+    try:
+        png = np.asarray(Image.open(io.BytesIO(data[12:])))
+    except Exception as err:
+        raise ValueError(f"{where}: compressedDepth data is not a PNG after its 12-byte header ({err})") from err
+    if fmt.startswith("16uc1") or fmt.startswith("mono16"):
+        return png.astype(np.uint16)
+    if not fmt.startswith("32fc1"):
+        raise ValueError(f"{where}: compressedDepth of {msg.format.split(';')[0]!r}; expected 16UC1 or 32FC1")
+    _, a, b = struct.unpack("<iff", data[:12])
+    q = png.astype(np.float32)
+    with np.errstate(divide="ignore"):
+        return np.where(q > 0, a / (q - b), 0.0).astype(np.float32)
+
+
+def cloud_points(msg, where: str) -> np.ndarray:
+    """``(P, 3)`` float32 finite x, y, z of a PointCloud2, whatever other fields and padding it carries."""
+    fields = {f.name: f for f in msg.fields}
+    missing = [n for n in "xyz" if n not in fields]
+    if missing:
+        raise ValueError(f"{where}: PointCloud2 without field(s) {missing}; it has {sorted(fields)}")
+    bad = [n for n in "xyz" if fields[n].datatype not in FIELD_TYPES]
+    if bad:
+        raise ValueError(f"{where}: PointCloud2 field(s) {bad} of unknown datatype")
+    order = ">" if msg.is_bigendian else "<"
+    dtype = np.dtype({"names": list("xyz"), "formats": [order + FIELD_TYPES[fields[n].datatype] for n in "xyz"],
+                      "offsets": [fields[n].offset for n in "xyz"], "itemsize": msg.point_step})
+    data = np.asarray(msg.data, dtype=np.uint8)
+    if len(data) < msg.height * msg.row_step or msg.row_step < msg.width * msg.point_step:
+        raise ValueError(f"{where}: PointCloud2 of {msg.width}x{msg.height} points, row_step {msg.row_step}, "
+                         f"holds {len(data)} bytes")
+    rows = data[: msg.height * msg.row_step].reshape(msg.height, msg.row_step)[:, : msg.width * msg.point_step]
+    arr = np.ascontiguousarray(rows).view(dtype).reshape(-1)
+    points = np.stack([arr[n] for n in "xyz"], axis=1).astype(np.float32)
+    return points[np.isfinite(points).all(axis=1)]
+
+
+def camera_matrix(reader, path: Path, topics: dict[str, str], topic: str, info_topic: str | None,
+                  shape: tuple[int, int]) -> np.ndarray:
+    """The one ``(3, 3)`` K of the depth topic's CameraInfo; a change of intrinsics or size is refused."""
+    info_topic = info_topic or find_info_topic(path, topics, topic)
+    if topics.get(info_topic) != INFO:
+        raise ValueError(f"{path}: --bag.info-topic {info_topic} is {topics.get(info_topic, 'not in the bag')}; "
+                         f"expected {INFO}")
+    Ks = []
+    for _, _, info in messages_of(reader, [info_topic]):
+        if (info.height, info.width) != shape:
+            raise ValueError(f"{path}: {info_topic} describes {info.width}x{info.height} images; {topic} holds "
+                             f"{shape[1]}x{shape[0]}")
+        Ks.append(np.asarray(getattr(info, "k", None) if hasattr(info, "k") else info.K, dtype=float).reshape(3, 3))
+        distortion = np.asarray(getattr(info, "d", None) if hasattr(info, "d") else info.D, dtype=float)
+        if np.any(distortion != 0) and len(Ks) == 1:
+            log.warning("%s: %s lists lens distortion; tsgrasp uses the pinhole K alone, so stream a rectified "
+                        "depth topic (image_rect)", path, info_topic)
+    if not Ks:
+        raise ValueError(f"{path}: {info_topic} holds no messages")
+    if any(not np.allclose(k, Ks[0]) for k in Ks):
+        raise ValueError(f"{path}: the intrinsics on {info_topic} change during the bag; expected one camera matrix")
+    return Ks[0]
+
+
+def find_info_topic(path: Path, topics: dict[str, str], topic: str) -> str:
+    infos = [t for t, kind in topics.items() if kind == INFO]
+    base = topic.rstrip("/")
+    for _ in range(3):  # /cam/depth/image_rect_raw/compressedDepth -> /cam/depth/camera_info
+        base = base.rsplit("/", 1)[0]
+        if f"{base}/camera_info" in infos:
+            return f"{base}/camera_info"
+    if len(infos) == 1:
+        return infos[0]
+    raise ValueError(f"{path}: expected one CameraInfo topic for {topic}, found {len(infos)}"
+                     f"{': ' + ', '.join(sorted(infos)) if infos else ''}; choose one with --bag.info-topic")
+
+
+class TfTree:
+    """Every link of ``/tf`` and ``/tf_static``: a child frame's parent and its pose there, fixed or sampled."""
+
+    def __init__(self) -> None:
+        self.parent: dict[str, str] = {}
+        self.samples: dict[str, list[tuple[float, np.ndarray, np.ndarray]]] = {}
+        self.interp: dict[str, tuple[np.ndarray, Slerp | None, np.ndarray, Rotation]] = {}
+
+    @classmethod
+    def from_messages(cls, messages: Iterable) -> TfTree:
+        tree = cls()
+        for msg in messages:
+            for t in msg.transforms:
+                tree.add(t)
+        return tree
+
+    def add(self, t) -> None:
+        parent, child = t.header.frame_id.lstrip("/"), t.child_frame_id.lstrip("/")
+        if self.parent.setdefault(child, parent) != parent:
+            raise ValueError(f"TF frame {child} has two parents, {self.parent[child]} and {parent}")
+        r, p = t.transform.rotation, t.transform.translation
+        stamp = t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec
+        self.samples.setdefault(child, []).append((stamp, np.array([r.x, r.y, r.z, r.w]), np.array([p.x, p.y, p.z])))
+
+    def chain(self, frame: str) -> list[str]:
+        """``frame`` and its ancestors up to its root."""
+        out = [frame]
+        while out[-1] in self.parent and len(out) <= len(self.parent):
+            out.append(self.parent[out[-1]])
+        return out
+
+    def root(self, frame: str) -> str:
+        return self.chain(frame)[-1]
+
+    def lookup(self, world: str, frame: str, stamp: float, tolerance: float) -> np.ndarray | None:
+        """``T_world_frame`` at ``stamp``, or None where a moving link has no sample near enough."""
+        if world == frame:
+            return np.eye(4)
+        up, down = self.chain(frame), self.chain(world)
+        if up[-1] != down[-1]:
+            return None
+        T_root_frame, T_root_world = (self.to_root(c, stamp, tolerance) for c in (up, down))
+        if T_root_frame is None or T_root_world is None:
+            return None
+        return np.linalg.inv(T_root_world) @ T_root_frame
+
+    def to_root(self, chain: list[str], stamp: float, tolerance: float) -> np.ndarray | None:
+        T = np.eye(4)
+        for child in chain[:-1]:
+            link = self.link(child, stamp, tolerance)
+            if link is None:
+                return None
+            T = link @ T
+        return T
+
+    def link(self, child: str, stamp: float, tolerance: float) -> np.ndarray | None:
+        """``T_parent_child`` at ``stamp``: a link sampled once (``/tf_static``, or a fixed link) holds always."""
+        if child not in self.interp:
+            samples = sorted(self.samples[child], key=lambda s: s[0])
+            times = np.array([s[0] for s in samples])
+            rots = Rotation.from_quat(np.stack([s[1] for s in samples]))
+            slerp = Slerp(times, rots) if len(times) > 1 and np.all(np.diff(times) > 0) else None
+            self.interp[child] = (times, slerp, np.stack([s[2] for s in samples]), rots)
+        times, slerp, trans, rots = self.interp[child]
+        if len(times) == 1:
+            return pose(rots[0], trans[0])
+        if stamp < times[0] - tolerance or stamp > times[-1] + tolerance:
+            return None
+        t = float(np.clip(stamp, times[0], times[-1]))
+        if slerp is None:  # repeated stamps: the nearest sample
+            i = int(np.argmin(np.abs(times - t)))
+            return pose(rots[i], trans[i])
+        position = np.array([np.interp(t, times, trans[:, k]) for k in range(3)])
+        return pose(slerp([t])[0], position)
+
+    def explain(self, world: str, frame: str) -> str:
+        up, down = self.chain(frame), self.chain(world)
+        still = f"for a camera that never moves set --bag.world-frame {frame}"
+        if not self.parent:
+            return f"the bag has no /tf or /tf_static transforms ({still})"
+        if frame not in self.parent:
+            return f"frame {frame} is in no /tf or /tf_static transform ({still})"
+        if up[-1] != down[-1]:
+            return f"frame {frame} (chain {' -> '.join(up)}) is not connected to world frame {world} in TF"
+        return f"the TF samples from {frame} to {world} never cover the messages' stamps"
+
+
+def pose(rotation: Rotation, translation: np.ndarray) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rotation.as_matrix()
+    T[:3, 3] = translation
+    return T

@@ -1,0 +1,286 @@
+"""ROS bags written with rosbags' own writers (ROS 1 and ROS 2, sqlite3 and MCAP), read back as clips."""
+
+import io
+import struct
+
+import numpy as np
+import pytest
+from PIL import Image
+from scipy.spatial.transform import Rotation
+
+from tsgrasp.geometry import PinholeCamera, look_at
+from tsgrasp.stream import PointClip, Recording, read_recording
+from tsgrasp.stream.rosbag import BagConfig, TfTree, read_bag
+
+rosbags = pytest.importorskip("rosbags")
+from rosbags.typesys import Stores, get_typestore  # noqa: E402
+
+T_WORLD_BASE = look_at([0.3, -0.2, 0.5], [0, 0, 0])  # a static link above the moving one
+
+
+def make_rec(n: int = 4) -> Recording:
+    cam = PinholeCamera.from_fov(32, 24, 45.0)
+    rng = np.random.default_rng(0)
+    depth = rng.uniform(0.5, 2.0, (n, 24, 32)).astype(np.float32)
+    depth[:, 0, 0] = 0
+    poses = np.stack([look_at([1.0, 0.1 * i, 1.0], [0, 0, 0]) for i in range(n)])
+    return Recording.from_metres(depth, cam.K, poses, stamps=100.0 + 0.1 * np.arange(n))
+
+
+class BagWriter:
+    """Messages of one typestore into a ROS 1 or ROS 2 bag."""
+
+    def __init__(self, path, ros1: bool, mcap: bool = False):
+        self.ros1 = ros1
+        self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+        if ros1:  # noetic's store lacks tf2_msgs; a ROS 1 bag carries its definitions, so the reader needs none
+            from rosbags.typesys import get_types_from_msg
+
+            tf = get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage")
+            self.ts.register(tf)
+        if ros1:
+            from rosbags.rosbag1 import Writer
+
+            self.writer = Writer(path)
+        else:
+            from rosbags.rosbag2 import StoragePlugin, Writer
+
+            self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if mcap else StoragePlugin.SQLITE3)
+        self.writer.open()
+        self.conns = {}
+
+    def t(self, name):
+        return self.ts.types[name]
+
+    def header(self, stamp: float, frame: str):
+        sec = int(stamp)
+        time = self.t("builtin_interfaces/msg/Time")(sec=sec, nanosec=round((stamp - sec) * 1e9))
+        extra = {"seq": 0} if self.ros1 else {}
+        return self.t("std_msgs/msg/Header")(stamp=time, frame_id=frame, **extra)
+
+    def write(self, topic: str, msgtype: str, msg, stamp: float):
+        if topic not in self.conns:
+            self.conns[topic] = self.writer.add_connection(topic, msgtype, typestore=self.ts)
+        raw = self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype)
+        self.writer.write(self.conns[topic], int(stamp * 1e9), raw)
+
+    def image(self, depth: np.ndarray, stamp: float, frame: str = "camera_optical", encoding="16UC1"):
+        data = np.frombuffer(depth.tobytes(), np.uint8)
+        h, w = depth.shape
+        return self.t("sensor_msgs/msg/Image")(header=self.header(stamp, frame), height=h, width=w,
+                                               encoding=encoding, is_bigendian=0, step=w * depth.itemsize, data=data)
+
+    def info(self, K: np.ndarray, w: int, h: int, stamp: float, distortion=(0.0,) * 5):
+        roi = self.t("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
+        P = np.zeros((3, 4))
+        P[:, :3] = K
+        arrays = dict(zip("dkrp", (np.array(distortion, float), K.reshape(-1).astype(float), np.eye(3).reshape(-1),
+                                    P.reshape(-1)), strict=True))
+        if self.ros1:
+            arrays = {k.upper(): v for k, v in arrays.items()}
+        return self.t("sensor_msgs/msg/CameraInfo")(header=self.header(stamp, "camera_optical"), height=h, width=w,
+                                                    distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi,
+                                                    **arrays)
+
+    def tf(self, parent: str, child: str, T: np.ndarray, stamp: float):
+        q = Rotation.from_matrix(T[:3, :3]).as_quat()
+        vec = self.t("geometry_msgs/msg/Vector3")(x=T[0, 3], y=T[1, 3], z=T[2, 3])
+        quat = self.t("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2], w=q[3])
+        ts = self.t("geometry_msgs/msg/TransformStamped")(
+            header=self.header(stamp, parent), child_frame_id=child,
+            transform=self.t("geometry_msgs/msg/Transform")(translation=vec, rotation=quat))
+        return self.t("tf2_msgs/msg/TFMessage")(transforms=[ts])
+
+    def close(self):
+        self.writer.close()
+
+
+def write_bag(path, rec: Recording, ros1=False, mcap=False, tf_offset=0.0, compressed=False, clouds=False):
+    """``rec`` as a bag: depth in mm on /camera/depth/image_rect_raw, /camera/depth/camera_info, a static
+    world -> base link and base -> camera_optical on /tf, sampled ``tf_offset`` s after each frame."""
+    bag = BagWriter(path, ros1, mcap)
+    bag.write("/tf_static", "tf2_msgs/msg/TFMessage", bag.tf("world", "base", T_WORLD_BASE, 0.0), rec.stamps[0])
+    T_base_cams = np.linalg.inv(T_WORLD_BASE) @ rec.T_world_cams
+    h, w = rec.depth.shape[1:]
+    for i, stamp in enumerate(rec.stamps):
+        bag.write("/tf", "tf2_msgs/msg/TFMessage", bag.tf("base", "camera_optical", T_base_cams[i],
+                                                          stamp + tf_offset), stamp)
+        mm = np.round(rec.depth[i] * rec.depth_unit / 1e-3).astype(np.uint16)
+        if clouds:
+            bag.write("/camera/points", "sensor_msgs/msg/PointCloud2", cloud_msg(bag, rec, i), stamp)
+        elif compressed:
+            png = io.BytesIO()
+            Image.fromarray(mm).save(png, format="PNG")
+            data = np.frombuffer(struct.pack("<iff", 0, 0.0, 0.0) + png.getvalue(), np.uint8)
+            msg = bag.t("sensor_msgs/msg/CompressedImage")(header=bag.header(stamp, "camera_optical"),
+                                                            format="16UC1; compressedDepth png", data=data)
+            bag.write("/camera/depth/image_rect_raw/compressedDepth", "sensor_msgs/msg/CompressedImage", msg, stamp)
+        else:
+            bag.write("/camera/depth/image_rect_raw", "sensor_msgs/msg/Image", bag.image(mm, stamp), stamp)
+        bag.write("/camera/depth/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(rec.K, w, h, stamp), stamp)
+    bag.close()
+    return path
+
+
+def cloud_msg(bag: BagWriter, rec: Recording, i: int):
+    """Frame ``i`` back-projected, x y z float32 and an intensity float32 between, organised with a NaN hole."""
+    pts = PointClip.from_recording(Recording(rec.depth[i : i + 1], rec.K, rec.T_world_cams[i : i + 1],
+                                             rec.stamps[i : i + 1], rec.depth_unit)).points[0]
+    rec_dtype = np.dtype([("x", "<f4"), ("intensity", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    arr = np.zeros(len(pts) + 1, rec_dtype)
+    arr["x"][:-1], arr["y"][:-1], arr["z"][:-1] = pts.T
+    arr["x"][-1] = np.nan
+    field = bag.t("sensor_msgs/msg/PointField")
+    fields = [field(name=n, offset=rec_dtype.fields[n][1], datatype=7, count=1) for n in rec_dtype.names]
+    return bag.t("sensor_msgs/msg/PointCloud2")(
+        header=bag.header(float(rec.stamps[i]), "camera_optical"), height=1, width=len(arr), fields=fields,
+        is_bigendian=False, point_step=rec_dtype.itemsize, row_step=rec_dtype.itemsize * len(arr),
+        data=np.frombuffer(arr.tobytes(), np.uint8), is_dense=False)
+
+
+def assert_same_clip(back: Recording, rec: Recording):
+    np.testing.assert_allclose(back.depth * back.depth_unit, np.round(rec.depth * rec.depth_unit, 3), atol=1e-9)
+    np.testing.assert_allclose(back.K, rec.K)
+    np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams, atol=1e-9)
+    np.testing.assert_allclose(back.stamps, rec.stamps, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["ros1", "ros2", "mcap", "compressed"])
+def test_depth_bag_reads_as_the_clip(tmp_path, kind):
+    rec = make_rec()
+    path = tmp_path / ("clip.bag" if kind == "ros1" else "clip")
+    write_bag(path, rec, ros1=kind == "ros1", mcap=kind == "mcap", compressed=kind == "compressed")
+    back = read_recording(path)
+    assert isinstance(back, Recording) and back.depth_unit == 1e-3
+    assert_same_clip(back, rec)
+
+
+def test_float_depth_bag_is_metres(tmp_path):
+    rec = make_rec(2)
+    bag = BagWriter(tmp_path / "clip", ros1=False)
+    h, w = rec.depth.shape[1:]
+    for i, stamp in enumerate(rec.stamps):
+        metres = (rec.depth[i] * rec.depth_unit).astype(np.float32)
+        bag.write("/depth", "sensor_msgs/msg/Image", bag.image(metres, stamp, encoding="32FC1"), stamp)
+        bag.write("/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(rec.K, w, h, stamp), stamp)
+    bag.close()
+    back = read_recording(tmp_path / "clip", BagConfig(world_frame="camera_optical"))
+    assert back.from_float
+    np.testing.assert_allclose(back.depth * back.depth_unit, rec.depth * rec.depth_unit, atol=1e-4)
+    np.testing.assert_allclose(back.T_world_cams, np.broadcast_to(np.eye(4), (2, 4, 4)))
+
+
+def test_poses_between_tf_samples_are_interpolated_and_outside_them_skipped(tmp_path):
+    rec = make_rec(5)
+    T = rec.T_world_cams.copy()
+    T[:, :3, :3] = T[0, :3, :3]  # a camera sliding without turning: linear interpolation is exact
+    T[:, :3, 3] = [0.2, 0.0, 1.0] + 0.05 * np.arange(5)[:, None]
+    rec = Recording(rec.depth, rec.K, T, rec.stamps, rec.depth_unit)
+    write_bag(tmp_path / "clip", rec, tf_offset=0.05)  # TF sampled half-way between frames
+    back = read_recording(tmp_path / "clip", BagConfig(tf_tolerance=0.0))
+    assert len(back) == 4  # the first frame comes before the first sample
+    # frame i + 1 lies half-way between the samples taken for frames i and i + 1
+    np.testing.assert_allclose(back.T_world_cams[:, :3, 3], (T[:-1, :3, 3] + T[1:, :3, 3]) / 2, atol=1e-9)
+    np.testing.assert_allclose(back.T_world_cams[:, :3, :3], T[1:, :3, :3], atol=1e-9)
+    assert len(read_recording(tmp_path / "clip", BagConfig(tf_tolerance=0.06))) == 5
+
+
+def test_slerp_between_turning_samples():
+    tree = TfTree()
+
+    class Msg:
+        def __init__(self, T, stamp):
+            q, p = Rotation.from_matrix(T[:3, :3]).as_quat(), T[:3, 3]
+            ns = type("N", (), {})
+            self.header = ns()
+            self.header.frame_id, self.child_frame_id = "world", "cam"
+            self.header.stamp = ns()
+            self.header.stamp.sec, self.header.stamp.nanosec = int(stamp), round((stamp % 1) * 1e9)
+            self.transform = ns()
+            self.transform.rotation = ns()
+            self.transform.translation = ns()
+            for k, v in zip("xyzw", q, strict=True):
+                setattr(self.transform.rotation, k, v)
+            for k, v in zip("xyz", p, strict=True):
+                setattr(self.transform.translation, k, v)
+
+    a, b = np.eye(4), np.eye(4)
+    b[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
+    b[:3, 3] = [1.0, 2.0, 0.0]
+    tree.add(Msg(a, 10.0))
+    tree.add(Msg(b, 11.0))
+    mid = tree.lookup("world", "cam", 10.5, 0.0)
+    np.testing.assert_allclose(mid[:3, 3], [0.5, 1.0, 0.0])
+    np.testing.assert_allclose(Rotation.from_matrix(mid[:3, :3]).as_euler("xyz", degrees=True), [0, 0, 45],
+                               atol=1e-9)
+    assert tree.lookup("world", "cam", 11.2, 0.1) is None
+    np.testing.assert_allclose(tree.lookup("world", "cam", 11.05, 0.1), b)
+
+
+def test_point_cloud_bag_is_a_point_clip(tmp_path):
+    rec = make_rec(3)
+    write_bag(tmp_path / "clip", rec, clouds=True)
+    back = read_recording(tmp_path / "clip")
+    want = PointClip.from_recording(rec)
+    assert isinstance(back, PointClip) and len(back) == 3
+    for got, exp in zip(back.points, want.points, strict=True):
+        np.testing.assert_allclose(got, exp, atol=1e-6)  # the NaN point dropped, intensity ignored
+    np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams, atol=1e-9)
+
+
+def test_every_and_max_frames(tmp_path):
+    rec = make_rec(5)
+    write_bag(tmp_path / "clip", rec)
+    back = read_recording(tmp_path / "clip", BagConfig(every=2, max_frames=2))
+    np.testing.assert_allclose(back.stamps, rec.stamps[[0, 2]], atol=1e-6)
+
+
+def test_world_frame_below_the_root(tmp_path):
+    rec = make_rec(2)
+    write_bag(tmp_path / "clip", rec)
+    back = read_recording(tmp_path / "clip", BagConfig(world_frame="base"))
+    np.testing.assert_allclose(back.T_world_cams, np.linalg.inv(T_WORLD_BASE) @ rec.T_world_cams, atol=1e-9)
+
+
+def test_bad_bags_are_named(tmp_path):
+    rec = make_rec(2)
+    write_bag(tmp_path / "clip", rec)
+    with pytest.raises(ValueError, match=r"no topic /nope; the bag has /camera/depth/camera_info"):
+        read_bag(tmp_path / "clip", BagConfig(topic="/nope"))
+    with pytest.raises(ValueError, match=r"topic /tf is tf2_msgs/msg/TFMessage; expected sensor_msgs/msg/Image"):
+        read_bag(tmp_path / "clip", BagConfig(topic="/tf"))
+    with pytest.raises(ValueError, match=r"frame camera_optical \(chain camera_optical -> base -> world\) is not "
+                                         r"connected to world frame map"):
+        read_bag(tmp_path / "clip", BagConfig(world_frame="map"))
+    db3, = (tmp_path / "clip").glob("*.db3")
+    assert len(read_recording(db3)) == 2  # the storage file names its bag
+    np.savez(tmp_path / "clip.npz", depth=rec.depth, K=rec.K, T_world_cams=rec.T_world_cams, stamps=rec.stamps)
+    with pytest.raises(ValueError, match=r"--bag.\* options apply to ROS bags .*clip.npz is not one"):
+        read_recording(tmp_path / "clip.npz", BagConfig(topic="/x"))
+
+
+def test_two_depth_topics_ask_for_one(tmp_path):
+    rec = make_rec(1)
+    bag = BagWriter(tmp_path / "clip", ros1=False)
+    mm = rec.depth[0]
+    for topic in ("/left/depth", "/right/depth"):
+        bag.write(topic, "sensor_msgs/msg/Image", bag.image(mm, 1.0), 1.0)
+    bag.write("/rgb/image", "sensor_msgs/msg/Image", bag.image(mm, 1.0, encoding="rgb8"), 1.0)
+    bag.close()
+    with pytest.raises(ValueError, match=r"expected one depth image or PointCloud2 topic, found 2: /left/depth, "
+                                         r"/right/depth; choose one with --bag.topic"):
+        read_bag(tmp_path / "clip")
+    with pytest.raises(ValueError, match=r"image encoding 'rgb8'; expected depth"):
+        read_bag(tmp_path / "clip", BagConfig(topic="/rgb/image", world_frame="camera_optical"))
+    with pytest.raises(ValueError, match=r"expected one CameraInfo topic for /left/depth, found 0"):
+        read_bag(tmp_path / "clip", BagConfig(topic="/left/depth", world_frame="camera_optical"))
+    with pytest.raises(ValueError, match=r"no /tf or /tf_static transforms \(for a camera that never moves set "
+                                         r"--bag.world-frame camera_optical\)"):
+        read_bag(tmp_path / "clip", BagConfig(topic="/left/depth"))
+
+
+def test_config_is_checked():
+    with pytest.raises(ValueError, match="every: expected a positive"):
+        BagConfig(every=0)
+    with pytest.raises(ValueError, match="tf_tolerance"):
+        BagConfig(tf_tolerance=-1)
