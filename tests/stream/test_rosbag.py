@@ -284,3 +284,29 @@ def test_config_is_checked():
         BagConfig(every=0)
     with pytest.raises(ValueError, match="tf_tolerance"):
         BagConfig(tf_tolerance=-1)
+
+
+def test_compressed_float_depth_is_decoded_from_quantised_inverse_depth(tmp_path):
+    rec = make_rec(2)
+    bag = BagWriter(tmp_path / "clip", ros1=False)
+    a, b = 30000.0, -5.0  # compressed_depth_image_transport stores q = a / depth + b in a 16-bit PNG
+    h, w = rec.depth.shape[1:]
+    for i, stamp in enumerate(rec.stamps):
+        metres = rec.depth[i] * rec.depth_unit
+        q = np.where(metres > 0, np.round(a / np.maximum(metres, 1e-6) + b), 0).astype(np.uint16)
+        png = io.BytesIO()
+        Image.fromarray(q).save(png, format="PNG")
+        data = np.frombuffer(struct.pack("<iff", 0, a, b) + png.getvalue(), np.uint8)
+        msg = bag.t("sensor_msgs/msg/CompressedImage")(header=bag.header(stamp, "cam"),
+                                                        format="32FC1; compressedDepth png", data=data)
+        bag.write("/depth/compressedDepth", "sensor_msgs/msg/CompressedImage", msg, stamp)
+        bag.write("/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(rec.K, w, h, stamp), stamp)
+        rvl = bag.t("sensor_msgs/msg/CompressedImage")(header=bag.header(stamp, "cam"),
+                                                        format="16UC1; compressedDepth rvl", data=data)
+        bag.write("/other/compressedDepth", "sensor_msgs/msg/CompressedImage", rvl, stamp)
+    bag.close()
+    back = read_bag(tmp_path / "clip", BagConfig(topic="/depth/compressedDepth", world_frame="cam"))
+    np.testing.assert_allclose(back.depth * back.depth_unit, rec.depth * rec.depth_unit, atol=2e-4)
+    assert back.depth[0, 0, 0] == 0  # q = 0: no return
+    with pytest.raises(ValueError, match=r"format '16UC1; compressedDepth rvl'; expected compressedDepth PNG"):
+        read_bag(tmp_path / "clip", BagConfig(topic="/other/compressedDepth", world_frame="cam"))
