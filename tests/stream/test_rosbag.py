@@ -310,3 +310,17 @@ def test_compressed_float_depth_is_decoded_from_quantised_inverse_depth(tmp_path
     assert back.depth[0, 0, 0] == 0  # q = 0: no return
     with pytest.raises(ValueError, match=r"format '16UC1; compressedDepth rvl'; expected compressedDepth PNG"):
         read_bag(tmp_path / "clip", BagConfig(topic="/other/compressedDepth", world_frame="cam"))
+
+
+def test_empty_frame_ids_need_the_camera_frame_and_sizes_must_agree(tmp_path):
+    rec = make_rec(2)
+    write_bag(tmp_path / "clip", rec)
+    bag = BagWriter(tmp_path / "blank", ros1=False)
+    for i, stamp in enumerate(rec.stamps):
+        image = rec.depth[i] if i == 0 else rec.depth[i, :20]
+        bag.write("/depth", "sensor_msgs/msg/Image", bag.image(image, stamp, frame=""), stamp)
+    bag.close()
+    with pytest.raises(ValueError, match="name no header.frame_id; set --bag.camera-frame"):
+        read_bag(tmp_path / "blank")
+    with pytest.raises(ValueError, match=r"images of sizes \[\(20, 32\), \(24, 32\)\]; expected one size"):
+        read_bag(tmp_path / "blank", BagConfig(camera_frame="cam", world_frame="cam"))

@@ -99,33 +99,48 @@ def read_bag(path: Path, cfg: BagConfig = BagConfig()) -> Recording | PointClip:
 def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     topics = {c.topic: c.msgtype for c in reader.connections}
     topic = pick_topic(path, topics, cfg.topic)
-    msgs = list(read_messages(reader, topic, cfg))
-    if not msgs:
-        raise ValueError(f"{path}: topic {topic} holds no messages")
     tf = TfTree.from_messages(m for _, _, m in messages_of(reader, [t for t, k in topics.items() if k == TF]))
-    stamps = [message_stamp(m, t) for t, m in msgs]
-    frames = [cfg.camera_frame or m.header.frame_id.lstrip("/") for _, m in msgs]
-    if not all(frames):
-        raise ValueError(f"{path}: messages on {topic} name no header.frame_id; set --bag.camera-frame")
-    if cfg.world_frame is None and frames[0] not in tf.parent:  # no silent identity poses for a moving camera
-        raise ValueError(f"{path}: no camera pose for {topic}: {tf.explain(frames[0], frames[0])}")
-    world = cfg.world_frame or tf.root(frames[0])
-    poses = [tf.lookup(world, f, s, cfg.tf_tolerance) for f, s in zip(frames, stamps, strict=True)]
-    keep = [i for i, p in enumerate(poses) if p is not None]
-    if not keep:
-        raise ValueError(f"{path}: no message on {topic} has a camera pose: {tf.explain(world, frames[0])}")
-    if len(keep) < len(msgs):
+    where = f"{path}: {topic}"
+    decode = cloud_points if topics[topic] == CLOUD else decode_depth
+    frames, poses, stamps, seen, camera = [], [], [], 0, None
+    for t_ns, msg in read_messages(reader, topic, cfg):
+        seen += 1
+        if camera is None:
+            camera = cfg.camera_frame or msg.header.frame_id.lstrip("/")
+            world = check_frames(path, topic, tf, camera, cfg.world_frame)
+        stamp = message_stamp(msg, t_ns)
+        T_world_cam = tf.lookup(world, camera, stamp, cfg.tf_tolerance)
+        if T_world_cam is not None:  # decoded at once: a long bag's raw and decoded frames never coexist
+            frames.append(decode(msg, where))
+            poses.append(T_world_cam)
+            stamps.append(stamp)
+    if not seen:
+        raise ValueError(f"{where} holds no messages")
+    if not frames:
+        raise ValueError(f"{path}: no message on {topic} has a camera pose: {tf.explain(world, camera)}")
+    if len(frames) < seen:
         log.warning("%s: %d of %d messages on %s skipped: their stamps lie outside the TF samples from %s to %s",
-                    path, len(msgs) - len(keep), len(msgs), topic, frames[0], world)
-    T_world_cams = np.stack([poses[i] for i in keep])
-    stamp_array = np.array([stamps[i] for i in keep])
+                    path, seen - len(frames), seen, topic, camera, world)
+    T_world_cams, stamp_array = np.stack(poses), np.array(stamps)
     if topics[topic] == CLOUD:
-        return PointClip([cloud_points(msgs[i][1], f"{path}: {topic}") for i in keep], T_world_cams, stamp_array)
-    depth = np.stack([decode_depth(msgs[i][1], f"{path}: {topic}") for i in keep])
+        return PointClip(frames, T_world_cams, stamp_array)
+    shapes = sorted({f.shape for f in frames})
+    if len(shapes) > 1:
+        raise ValueError(f"{where}: images of sizes {shapes}; expected one size for the whole clip")
+    depth = np.stack(frames)
     K = camera_matrix(reader, path, topics, topic, cfg.info_topic, depth.shape[1:])
     if np.issubdtype(depth.dtype, np.floating):
         return build_from_metres(path, depth, K, T_world_cams, stamp_array)
     return build(path, depth, K, T_world_cams, stamp_array, ROS_DEPTH_UNIT)
+
+
+def check_frames(path: Path, topic: str, tf: TfTree, camera: str, world: str | None) -> str:
+    """The world frame the poses are taken in: ``world`` or the root of ``camera``'s tree."""
+    if not camera:
+        raise ValueError(f"{path}: messages on {topic} name no header.frame_id; set --bag.camera-frame")
+    if world is None and camera not in tf.parent:  # no silent identity poses for a moving camera
+        raise ValueError(f"{path}: no camera pose for {topic}: {tf.explain(camera, camera)}")
+    return world or tf.root(camera)
 
 
 def pick_topic(path: Path, topics: dict[str, str], topic: str | None) -> str:
