@@ -281,3 +281,22 @@ def test_stream_a_ros_bag_gives_the_clips_grasps(tmp_path, tiny_dataset, capsys)
     with pytest.raises(SystemExit):
         main(["stream", str(bag), "--out", str(tmp_path / "x.npz"), "--bag.topic", "/tf"])
     assert "topic /tf is tf2_msgs/msg/TFMessage" in " ".join(capsys.readouterr().err.replace("│", " ").split())
+
+
+def test_export_converts_a_bag_into_a_clip(tmp_path, capsys):
+    pytest.importorskip("rosbags")
+    from tests.stream.test_rosbag import assert_same_clip, make_rec, write_bag
+    from tsgrasp.stream import PointClip, read_recording
+
+    rec = make_rec()
+    bag = write_bag(tmp_path / "bag", rec)
+    main(["export", "--data", str(bag), "--out", str(tmp_path / "clip")])
+    assert_same_clip(read_recording(tmp_path / "clip"), rec)  # PNGs in millimetres, as the bag held them
+    main(["export", "--data", str(bag), "--out", str(tmp_path / "points"), "--points"])
+    assert isinstance(read_recording(tmp_path / "points"), PointClip)
+    for args, message in ((["--data", str(tmp_path / "points"), "--out", str(tmp_path / "x")], "add --points"),
+                          (["--data", str(bag), "--out", str(tmp_path / "y"), "--index", "2"], "is a recording"),
+                          (["--data", str(tmp_path), "--out", str(tmp_path / "z")], "holds none of them")):
+        with pytest.raises(SystemExit):
+            main(["export", *args])
+        assert message in " ".join(capsys.readouterr().err.replace("│", " ").split())

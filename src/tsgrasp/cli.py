@@ -269,12 +269,14 @@ def run_demo(cfg: DemoConfig) -> None:
 
 
 def run_export(cfg: ExportConfig) -> None:
-    from tsgrasp.stream import PointClip, recording_from_dataset, write_point_clip, write_recording
+    from tsgrasp.stream import PointClip, write_point_clip, write_recording
+    from tsgrasp.stream.run import export_source
 
-    if cfg.points and cfg.out.suffix == ".npz":
-        raise ValueError(f"--out {cfg.out}: a point-cloud clip is a directory of PLY files; drop the .npz")
-    rec = recording_from_dataset(cfg.data, cfg.index, cfg.split)
-    written = write_point_clip(PointClip.from_recording(rec), cfg.out) if cfg.points else write_recording(rec, cfg.out)
+    rec = export_source(cfg)
+    if cfg.points:
+        written = write_point_clip(rec if isinstance(rec, PointClip) else PointClip.from_recording(rec), cfg.out)
+    else:
+        written = write_recording(rec, cfg.out)
     console.print(f"{len(rec)} frames written to {written}")
 
 

@@ -6,10 +6,12 @@ from .clouds import PointClip, read_cloud, write_point_clip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .process import ProcessDetector, detector_in_process
 from .recording import Recording, read_recording, recording_from_dataset, write_recording
+from .rosbag import BagConfig, read_bag
 from .selection import SelectionConfig, select_grasps
 
 __all__ = [
     "BackgroundDetector",
+    "BagConfig",
     "DetectorConfig",
     "GraspDetector",
     "Grasps",
@@ -18,6 +20,7 @@ __all__ = [
     "Recording",
     "SelectionConfig",
     "detector_in_process",
+    "read_bag",
     "read_cloud",
     "read_recording",
     "recording_from_dataset",

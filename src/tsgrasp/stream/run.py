@@ -296,16 +296,41 @@ class DemoConfig:
 @dataclass(frozen=True)
 class ExportConfig:
     """Export a generated trajectory as a recorded clip (PNG directory or .npz; --points: PLY point clouds) for
-    `tsgrasp stream`."""
+    `tsgrasp stream`, or convert a recording (a ROS bag, an .npz, a float-depth clip) into one."""
 
     data: Path
-    """Data set directory from `tsgrasp generate`."""
+    """Data set directory from `tsgrasp generate`, or any recording `tsgrasp stream` reads (clip directory, .npz,
+    ROS bag: --bag.* as there) to write in another form."""
     out: Path
     """Output: a directory name, or a file ending in .npz."""
     index: int = 0
-    """Which trajectory of the split."""
+    """Which trajectory of the split (data sets only)."""
     split: Literal["train", "val", "test"] = "test"
-    """Split the trajectory is taken from."""
+    """Split the trajectory is taken from (data sets only)."""
     points: bool = False
     """Write a point-cloud clip instead (``points/*.ply`` in each camera's frame, metres), as a stereo or lidar
     pipeline would deliver it; `tsgrasp stream` reads both kinds."""
+    bag: BagConfig = BagConfig()
+
+    def __post_init__(self) -> None:
+        if self.points and self.out.suffix == ".npz":
+            raise ValueError(f"--out {self.out}: a point-cloud clip is a directory of PLY files; drop the .npz")
+
+
+def export_source(cfg: ExportConfig) -> Recording | PointClip:
+    """The trajectory or recording ``cfg.data`` names, as the clip to write."""
+    from .recording import read_recording, recording_from_dataset
+
+    if (cfg.data / "meta.json").is_file() and (cfg.data / "shards").is_dir():
+        if not cfg.bag.is_default():
+            raise ValueError(f"--bag.* options apply to ROS bags; {cfg.data} is a generated data set")
+        return recording_from_dataset(cfg.data, cfg.index, cfg.split)
+    if cfg.data.is_dir() and not any((cfg.data / f).is_file() for f in ("meta.json", "cameras.json", "metadata.yaml")):
+        raise ValueError(f"--data {cfg.data}: expected a data set (meta.json and shards/ from `tsgrasp generate`) or a "
+                         "recording (cameras.json, a ROS 2 bag's metadata.yaml); it holds none of them")
+    if (cfg.index, cfg.split) != (0, "test"):
+        raise ValueError(f"--index / --split choose a trajectory of a generated data set; {cfg.data} is a recording")
+    rec = read_recording(cfg.data, cfg.bag)
+    if isinstance(rec, PointClip) and not cfg.points:
+        raise ValueError(f"{cfg.data} is a point-cloud clip; it has no depth images to write (add --points)")
+    return rec
