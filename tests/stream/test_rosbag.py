@@ -324,3 +324,17 @@ def test_empty_frame_ids_need_the_camera_frame_and_sizes_must_agree(tmp_path):
         read_bag(tmp_path / "blank")
     with pytest.raises(ValueError, match=r"images of sizes \[\(20, 32\), \(24, 32\)\]; expected one size"):
         read_bag(tmp_path / "blank", BagConfig(camera_frame="cam", world_frame="cam"))
+
+
+def test_the_camera_info_nearest_the_depth_topic_is_used(tmp_path):
+    rec = make_rec(1)
+    h, w = rec.depth.shape[1:]
+    colour_K = rec.K * [[2], [2], [1]]
+    bag = BagWriter(tmp_path / "clip", ros1=False)  # a RealSense viewer's layout: two sensors, info beside image
+    depth = "/device_0/sensor_0/Depth_0/image/data"
+    bag.write(depth, "sensor_msgs/msg/Image", bag.image(rec.depth[0], 1.0), 1.0)
+    for sensor, K, size in (("sensor_0/Depth_0", rec.K, (w, h)), ("sensor_1/Color_0", colour_K, (2 * w, 2 * h))):
+        bag.write(f"/device_0/{sensor}/info/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(K, *size, 1.0), 1.0)
+    bag.close()
+    back = read_bag(tmp_path / "clip", BagConfig(world_frame="camera_optical"))
+    np.testing.assert_allclose(back.K, rec.K)

@@ -276,16 +276,25 @@ def camera_matrix(reader, path: Path, topics: dict[str, str], topic: str, info_t
 
 
 def find_info_topic(path: Path, topics: dict[str, str], topic: str) -> str:
-    infos = [t for t, kind in topics.items() if kind == INFO]
-    base = topic.rstrip("/")
-    for _ in range(3):  # /cam/depth/image_rect_raw/compressedDepth -> /cam/depth/camera_info
-        base = base.rsplit("/", 1)[0]
-        if f"{base}/camera_info" in infos:
-            return f"{base}/camera_info"
-    if len(infos) == 1:
-        return infos[0]
+    """The CameraInfo topic sharing the most leading name parts with ``topic`` (``/cam/depth/image_rect_raw`` ->
+    ``/cam/depth/camera_info``; a RealSense viewer's ``/device_0/sensor_0/Depth_0/image/data`` ->
+    ``…/Depth_0/info/camera_info``), or the bag's only one."""
+    infos = sorted(t for t, kind in topics.items() if kind == INFO)
+    parts = topic.strip("/").split("/")
+    shared = {t: common_parts(parts, t.strip("/").split("/")) for t in infos}
+    best = max(shared.values(), default=0)
+    closest = [t for t, n in shared.items() if n == best]
+    if len(closest) == 1 and (best > 0 or len(infos) == 1):
+        return closest[0]
     raise ValueError(f"{path}: expected one CameraInfo topic for {topic}, found {len(infos)}"
-                     f"{': ' + ', '.join(sorted(infos)) if infos else ''}; choose one with --bag.info-topic")
+                     f"{': ' + ', '.join(infos) if infos else ''}; choose one with --bag.info-topic")
+
+
+def common_parts(a: list[str], b: list[str]) -> int:
+    n = 0
+    while n < min(len(a), len(b)) and a[n] == b[n]:
+        n += 1
+    return n
 
 
 class TfTree:
