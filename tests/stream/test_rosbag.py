@@ -338,3 +338,12 @@ def test_the_camera_info_nearest_the_depth_topic_is_used(tmp_path):
     bag.close()
     back = read_bag(tmp_path / "clip", BagConfig(world_frame="camera_optical"))
     np.testing.assert_allclose(back.K, rec.K)
+
+
+def test_a_clip_too_large_for_memory_is_refused_up_front():
+    from tsgrasp.stream.rosbag import check_memory
+
+    check_memory("bag: /depth", 600_000, 100, available=10**9)
+    with pytest.raises(ValueError, match=r"bag: /depth: 10000 frames of 0.6 MB need ~12.0 GB, more than the 1.0 GB "
+                                         r"free; keep fewer with --bag.every N or --bag.max-frames N"):
+        check_memory("bag: /depth", 600_000, 10_000, available=10**9)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import io
 import logging
+import os
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -112,6 +113,8 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
         T_world_cam = tf.lookup(world, camera, stamp, cfg.tf_tolerance)
         if T_world_cam is not None:  # decoded at once: a long bag's raw and decoded frames never coexist
             frames.append(decode(msg, where))
+            if len(frames) == 1:
+                check_memory(where, frames[0].nbytes, expected_frames(reader, topic, cfg))
             poses.append(T_world_cam)
             stamps.append(stamp)
     if not seen:
@@ -132,6 +135,25 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     if np.issubdtype(depth.dtype, np.floating):
         return build_from_metres(path, depth, K, T_world_cams, stamp_array)
     return build(path, depth, K, T_world_cams, stamp_array, ROS_DEPTH_UNIT)
+
+
+def expected_frames(reader, topic: str, cfg: BagConfig) -> int:
+    count = sum(c.msgcount for c in reader.connections if c.topic == topic)
+    n = -(-count // cfg.every)
+    return n if cfg.max_frames is None else min(n, cfg.max_frames)
+
+
+def check_memory(where: str, frame_bytes: int, frames: int, available: int | None = None) -> None:
+    """Refuse, before minutes of decoding, a clip that cannot fit in the memory free now (it is held whole)."""
+    if available is None:
+        try:
+            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):  # not on every platform
+            return
+    need = 2 * frame_bytes * frames  # decoded frames plus the clip's stacked copy
+    if need > available:
+        raise ValueError(f"{where}: {frames} frames of {frame_bytes / 1e6:.1f} MB need ~{need / 1e9:.1f} GB, more than "
+                         f"the {available / 1e9:.1f} GB free; keep fewer with --bag.every N or --bag.max-frames N")
 
 
 def check_frames(path: Path, topic: str, tf: TfTree, camera: str, world: str | None) -> str:
