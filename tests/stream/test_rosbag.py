@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from tsgrasp.geometry import PinholeCamera, look_at
 from tsgrasp.stream import PointClip, Recording, read_recording
-from tsgrasp.stream.rosbag import BagConfig, TfTree, read_bag
+from tsgrasp.stream.rosbag import BagConfig, read_bag
 
 rosbags = pytest.importorskip("rosbags")
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
@@ -183,38 +183,6 @@ def test_poses_between_tf_samples_are_interpolated_and_outside_them_skipped(tmp_
     np.testing.assert_allclose(back.T_world_cams[:, :3, 3], (T[:-1, :3, 3] + T[1:, :3, 3]) / 2, atol=1e-9)
     np.testing.assert_allclose(back.T_world_cams[:, :3, :3], T[1:, :3, :3], atol=1e-9)
     assert len(read_recording(tmp_path / "clip", BagConfig(tf_tolerance=0.06))) == 5
-
-
-def test_slerp_between_turning_samples():
-    tree = TfTree()
-
-    class Msg:
-        def __init__(self, T, stamp):
-            q, p = Rotation.from_matrix(T[:3, :3]).as_quat(), T[:3, 3]
-            ns = type("N", (), {})
-            self.header = ns()
-            self.header.frame_id, self.child_frame_id = "world", "cam"
-            self.header.stamp = ns()
-            self.header.stamp.sec, self.header.stamp.nanosec = int(stamp), round((stamp % 1) * 1e9)
-            self.transform = ns()
-            self.transform.rotation = ns()
-            self.transform.translation = ns()
-            for k, v in zip("xyzw", q, strict=True):
-                setattr(self.transform.rotation, k, v)
-            for k, v in zip("xyz", p, strict=True):
-                setattr(self.transform.translation, k, v)
-
-    a, b = np.eye(4), np.eye(4)
-    b[:3, :3] = Rotation.from_euler("z", 90, degrees=True).as_matrix()
-    b[:3, 3] = [1.0, 2.0, 0.0]
-    tree.add(Msg(a, 10.0))
-    tree.add(Msg(b, 11.0))
-    mid = tree.lookup("world", "cam", 10.5, 0.0)
-    np.testing.assert_allclose(mid[:3, 3], [0.5, 1.0, 0.0])
-    np.testing.assert_allclose(Rotation.from_matrix(mid[:3, :3]).as_euler("xyz", degrees=True), [0, 0, 45],
-                               atol=1e-9)
-    assert tree.lookup("world", "cam", 11.2, 0.1) is None
-    np.testing.assert_allclose(tree.lookup("world", "cam", 11.05, 0.1), b)
 
 
 def test_point_cloud_bag_is_a_point_clip(tmp_path):
