@@ -216,7 +216,7 @@ def test_demo_refuses_a_figure_name_without_an_image_suffix_before_building_the_
 def test_info_names_installed_versions_and_missing_modules():
     import numpy
 
-    from tsgrasp.cli import installed_version
+    from tsgrasp.versions import installed_version
 
     assert installed_version("numpy", "numpy") == numpy.__version__
     assert installed_version("tsgrasp_no_such_module", "tsgrasp-no-such-dist") == "missing"

@@ -57,25 +57,12 @@ class InfoConfig:
     """Also list every optional dependency and whether it imports."""
 
 
-def installed_version(module: str, dist: str) -> str:
-    """The distribution's version, "installed" where it has none, "missing" where ``module`` does not import."""
-    from importlib import metadata
-
-    try:
-        __import__(module)
-    except ImportError:
-        return "missing"
-    try:
-        return metadata.version(dist)
-    except metadata.PackageNotFoundError:
-        return "installed"
-
-
 def run_info(cfg: InfoConfig) -> None:
     import numpy
     import torch
 
     from tsgrasp.precision import native_bf16
+    from tsgrasp.versions import installed_version
 
     table = Table("item", "value", title=f"tsgrasp {tsgrasp.__version__}")
     native = native_bf16(torch.device("cpu"))

@@ -371,3 +371,26 @@ def test_a_folder_of_other_files_is_refused_not_written_into(tmp_path):
                                          r"\(todo.txt\)"):
         list(generate(tiny_config(out)))
     assert sorted(p.name for p in out.iterdir()) == [".hidden.tmp123", "todo.txt"]
+
+
+def test_meta_records_the_packages_and_a_resume_under_others_warns(tmp_path, tiny_dataset, caplog):
+    import json
+
+    from tsgrasp.versions import made_with
+
+    cfg = copy_of(tiny_dataset, tmp_path / "data")
+    meta = json.loads((cfg.out / "meta.json").read_text())
+    assert meta["made_with"] == made_with() and "resumed_with" not in meta
+    meta["made_with"]["numpy"] = "0.0"  # as if made under another numpy
+    (cfg.out / "meta.json").write_text(json.dumps(meta))
+    with caplog.at_level("WARNING", logger="tsgrasp.data.resume"):
+        list(generate(cfg))
+    assert f"resumed with other packages than it was started with (numpy 0.0 -> {made_with()['numpy']})" in caplog.text
+    meta = json.loads((cfg.out / "meta.json").read_text())
+    assert meta["made_with"]["numpy"] == "0.0" and meta["resumed_with"] == [made_with()]
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="tsgrasp.data.resume"):
+        list(generate(cfg))  # the same packages as last time: nothing to say
+    assert "resumed with other packages" not in caplog.text
+    assert json.loads((cfg.out / "meta.json").read_text())["resumed_with"] == [made_with()]
+

@@ -48,6 +48,10 @@ def test_the_data_hash_ignores_where_and_how_a_set_was_made_but_not_what_it_hold
     meta["config"].update(out=str(copy), workers=7)  # another path and worker count: the same data
     (copy / "meta.json").write_text(json.dumps(meta))  # and other whitespace
     assert hash_dataset(copy) == hash_dataset(src)
+    meta["made_with"] = {"numpy": "0.0"}  # the record of the packages: the same bytes hash the same
+    meta["resumed_with"] = [{"numpy": "0.1"}]
+    (copy / "meta.json").write_text(json.dumps(meta))
+    assert hash_dataset(copy) == hash_dataset(src)
     meta["config"]["seed"] += 1
     (copy / "meta.json").write_text(json.dumps(meta))
     assert hash_dataset(copy) != hash_dataset(src)

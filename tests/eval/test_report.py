@@ -163,3 +163,15 @@ def test_a_still_window_is_evaluated_beside_the_moving_one_and_said_so(tmp_path,
     assert moving["ap"] != still["ap"]  # the same weights: only the older frames differ
     text = write_report(results, cfg.out).read_text()
     assert "| tsgrasp-4@still |" in text and "A name ending in @still is that model on its window's newest" in text
+
+
+def test_reproduce_names_the_packages_of_the_run_and_of_the_data():
+    from tsgrasp.eval.report import versions_lines
+
+    run = {"numpy": "2.4.6", "torch": "2.13.0"}
+    assert versions_lines({}) == []
+    assert "The data set records none" in versions_lines({"versions": run, "data_made_with": None})[1]
+    assert versions_lines({"versions": run, "data_made_with": dict(run)})[1].endswith("The same as made the data set.")
+    line = versions_lines({"versions": run, "data_made_with": {"numpy": "2.3.0", "torch": "2.13.0"}})[1]
+    assert line == ("Packages of this run: numpy 2.4.6, torch 2.13.0. The data set was made with: numpy 2.3.0, "
+                    "torch 2.13.0.")

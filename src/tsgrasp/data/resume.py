@@ -17,6 +17,7 @@ import tsgrasp
 
 from ..atomic import write_text_atomic
 from ..files import read_json_object
+from ..versions import made_with, version_changes
 from .shards import open_h5
 
 if TYPE_CHECKING:
@@ -25,6 +26,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 RUN_ONLY = ("out", "workers", "preview", "backend", "ray_address")
+VERSION_KEYS = ("made_with", "resumed_with")
+"""meta.json's records of the packages that made a set (``tsgrasp.versions``), left out of its content hash."""
 """Config fields that say where and how a data set was computed, not what it holds (its content hash,
 ``eval.provenance.hash_dataset``, leaves them out: the shards are the same bytes with 1 or 2 workers)."""
 # fields that may change between runs on one data set: where it lives, how it is computed, how far it goes
@@ -63,6 +66,7 @@ def check_meta(cfg: GenerateConfig) -> int:
     """
     meta_path = cfg.out / "meta.json"
     made_by = FORMAT
+    history: dict = {"made_with": made_with()}
     if meta_path.exists():
         old = read_json_object(meta_path, "the data set record (config, seed, tsgrasp version)", ("config",))
         before, now = comparable(old["config"]), comparable(cfg.to_json())
@@ -78,9 +82,27 @@ def check_meta(cfg: GenerateConfig) -> int:
                              f"would leave the other {recorded - cfg.scenes} on disk. Pass --scenes {recorded} (or "
                              "more, to extend it) to resume, or use a new --out directory")
         made_by = int(old.get("format", 1))
-    meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": made_by}
+        history = note_version_changes(cfg.out, old)
+    meta = {"config": cfg.to_json(), "seed": cfg.seed, "tsgrasp_version": tsgrasp.__version__, "format": made_by,
+            **history}
     write_text_atomic(meta_path, json.dumps(meta, indent=2, sort_keys=True))
     return made_by
+
+
+def note_version_changes(out: Path, old: dict) -> dict:
+    """The package records of a resumed set: the versions it was started with and, where this run's differ
+    (a warning names them: the new shards may not match the bytes the first packages would have made), theirs."""
+    if "made_with" not in old:  # made before versions were recorded
+        return {"made_with": made_with()}
+    history = {k: old[k] for k in VERSION_KEYS if k in old}
+    now = made_with()
+    changes = version_changes(history.get("resumed_with", [old["made_with"]])[-1], now)
+    if changes:
+        log.warning("%s: resumed with other packages than it was %s (%s); its new shards may differ in bytes from "
+                    "what those would have made", out, "last resumed with" if "resumed_with" in old else "started with",
+                    ", ".join(changes))
+        history["resumed_with"] = [*history.get("resumed_with", []), now]
+    return history
 
 
 def check_format(cfg: GenerateConfig, made_by: int, todo: list[int]) -> None:

@@ -34,12 +34,13 @@ from ..precision import Precision, check_precision, resolve_precision
 from ..sim import SceneObjects
 from ..threads import ThreadPolicy
 from ..train.presets import TABLETOP_WORKSPACE
+from ..versions import made_with
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
 from .methods import STILL_SUFFIX, Method
 from .metrics import expected_calibration_error, thresholds
 from .physics import PhysicsEvalConfig, frame_job, physics_ranking, success_at_k
-from .provenance import command_for, data_format, generate_command, hash_dataset
+from .provenance import command_for, data_format, data_made_with, generate_command, hash_dataset
 from .resume import CACHE_DIR, FrameCache, evaluation_key
 from .scoring import MethodStats, add_record, entry_names, scene_of, score_frame, width_summary
 
@@ -246,7 +247,8 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
                              "generate_command": generate_command(ds.root), "data_format": data_format(ds.root),
                              "threads": torch.get_num_threads(),
                              "threads_used": sorted(set().union(*(m.threads_used for m in methods))),
-                             "load_average": os.getloadavg()[0],
+                             "load_average": os.getloadavg()[0], "versions": made_with(),
+                             "data_made_with": data_made_with(ds.root),
                              "resumed_frames": resumed, "resumed_trials": len(jobs) - len(todo)}
     if cfg.consistency.enabled:
         table: dict = {}

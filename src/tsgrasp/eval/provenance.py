@@ -8,7 +8,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from ..data.resume import RUN_ONLY
+from ..data.resume import RUN_ONLY, VERSION_KEYS
 
 
 def command_for(cfg, defaults, prefix: str = "") -> list[str]:
@@ -76,8 +76,8 @@ def hash_dataset(root: Path) -> str:
 
 
 def meta_content(path: Path) -> bytes:
-    """``meta.json`` as canonical JSON without ``config`` fields in ``RUN_ONLY`` (its bytes if it is not a
-    JSON object with a ``config`` object)."""
+    """``meta.json`` as canonical JSON without ``config`` fields in ``RUN_ONLY`` and the package records
+    (``VERSION_KEYS``; its bytes if it is not a JSON object with a ``config`` object)."""
     raw = path.read_bytes()
     try:
         meta = json.loads(raw)
@@ -86,4 +86,15 @@ def meta_content(path: Path) -> bytes:
     if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
         return raw
     meta["config"] = {k: v for k, v in meta["config"].items() if k not in RUN_ONLY}
+    for key in VERSION_KEYS:  # the same bytes made under other packages hash the same
+        meta.pop(key, None)
     return json.dumps(meta, sort_keys=True, separators=(",", ":")).encode()
+
+
+def data_made_with(root: Path) -> dict | None:
+    """The package versions ``meta.json`` says made the data set (``tsgrasp.versions``), None where it predates them."""
+    try:
+        meta = json.loads((Path(root) / "meta.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return meta.get("made_with") if isinstance(meta, dict) else None

@@ -231,6 +231,7 @@ def write_report(results: dict, out: Path) -> Path:
             differs = (f"; this tsgrasp writes format {FORMAT}, whose scenes differ for the same seed, so regenerating "
                        "the same bytes needs a version that writes format " + str(fmt)) if fmt != FORMAT else ""
             lines += ["", f"The test data were made by `{prov['generate_command']}` (generator format {fmt}{differs})."]
+        lines += versions_lines(prov)
     if (out / "clutter.md").exists():
         lines += ["", "Clutter removal in physics: [clutter.md](clutter.md)."]
     if "consistency" in results:
@@ -331,3 +332,18 @@ def plot_reliability(results: dict, path: Path) -> Path:
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     return save_figure(fig, path)
+
+
+def versions_lines(prov: dict) -> list[str]:
+    """The packages of this run and of the data set's generation (``tsgrasp.versions``): one seed makes the same
+    bytes only under the same packages."""
+    if "versions" not in prov:
+        return []
+    def listing(v: dict) -> str:
+        return ", ".join(f"{k} {v[k]}" for k in sorted(v))
+
+    made = prov.get("data_made_with")
+    data = (" The data set records none (made before tsgrasp recorded them)." if made is None
+            else " The same as made the data set." if made == prov["versions"]
+            else f" The data set was made with: {listing(made)}.")
+    return ["", f"Packages of this run: {listing(prov['versions'])}.{data}"]
