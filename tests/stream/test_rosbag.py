@@ -315,3 +315,17 @@ def test_a_clip_too_large_for_memory_is_refused_up_front():
     with pytest.raises(ValueError, match=r"bag: /depth: 10000 frames of 0.6 MB need ~12.0 GB, more than the 1.0 GB "
                                          r"free; keep fewer with --bag.every N or --bag.max-frames N"):
         check_memory("bag: /depth", 600_000, 10_000, available=10**9)
+
+
+def test_frames_are_put_in_stamp_order_and_repeats_dropped(tmp_path):
+    rec = make_rec(3)
+    bag = BagWriter(tmp_path / "clip", ros1=False)
+    h, w = rec.depth.shape[1:]
+    for i in (1, 0, 2, 2):  # arrived out of order, the last one twice
+        stamp = float(rec.stamps[i])
+        bag.write("/depth", "sensor_msgs/msg/Image", bag.image(rec.depth[i], stamp), 200.0 + len(bag.conns))
+        bag.write("/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(rec.K, w, h, stamp), stamp)
+    bag.close()
+    back = read_bag(tmp_path / "clip", BagConfig(world_frame="camera_optical"))
+    np.testing.assert_allclose(back.stamps, rec.stamps, atol=1e-6)
+    np.testing.assert_array_equal(back.depth, rec.depth)

@@ -124,6 +124,7 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     if len(frames) < seen:
         log.warning("%s: %d of %d messages on %s skipped: their stamps lie outside the TF samples from %s to %s",
                     path, seen - len(frames), seen, topic, camera, world)
+    frames, poses, stamps = in_stamp_order(where, frames, poses, stamps)
     T_world_cams, stamp_array = np.stack(poses), np.array(stamps)
     if topics[topic] == CLOUD:
         return PointClip(frames, T_world_cams, stamp_array)
@@ -135,6 +136,19 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     if np.issubdtype(depth.dtype, np.floating):
         return build_from_metres(path, depth, K, T_world_cams, stamp_array)
     return build(path, depth, K, T_world_cams, stamp_array, ROS_DEPTH_UNIT)
+
+
+def in_stamp_order(where: str, frames: list, poses: list, stamps: list) -> tuple[list, list, list]:
+    """Frames by header stamp (a bag holds them in the order they arrived; a detector resets its window at a stamp
+    that goes back), each stamp once (a repeated one is the same image recorded twice)."""
+    order = np.argsort(stamps, kind="stable")
+    keep = [i for k, i in enumerate(order) if k == 0 or stamps[i] > stamps[order[k - 1]]]
+    if len(keep) < len(stamps):
+        log.warning("%s: %d messages repeat an earlier header stamp; each stamp kept once", where,
+                    len(stamps) - len(keep))
+    if np.any(np.diff(stamps) < 0):
+        log.info("%s: messages put in header-stamp order (the bag holds them as they arrived)", where)
+    return [frames[i] for i in keep], [poses[i] for i in keep], [stamps[i] for i in keep]
 
 
 def expected_frames(reader, topic: str, cfg: BagConfig) -> int:
