@@ -16,6 +16,7 @@ rosbags = pytest.importorskip("rosbags")
 from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 T_WORLD_BASE = look_at([0.3, -0.2, 0.5], [0, 0, 0])  # a static link above the moving one
+CLOUD_DTYPE = np.dtype([("x", "<f4"), ("intensity", "<f4"), ("y", "<f4"), ("z", "<f4")])  # a channel between
 
 
 def make_rec(n: int = 4) -> Recording:
@@ -126,7 +127,7 @@ def cloud_msg(bag: BagWriter, rec: Recording, i: int):
     """Frame ``i`` back-projected, x y z float32 and an intensity float32 between, organised with a NaN hole."""
     pts = PointClip.from_recording(Recording(rec.depth[i : i + 1], rec.K, rec.T_world_cams[i : i + 1],
                                              rec.stamps[i : i + 1], rec.depth_unit)).points[0]
-    rec_dtype = np.dtype([("x", "<f4"), ("intensity", "<f4"), ("y", "<f4"), ("z", "<f4")])
+    rec_dtype = CLOUD_DTYPE
     arr = np.zeros(len(pts) + 1, rec_dtype)
     arr["x"][:-1], arr["y"][:-1], arr["z"][:-1] = pts.T
     arr["x"][-1] = np.nan
@@ -329,3 +330,30 @@ def test_frames_are_put_in_stamp_order_and_repeats_dropped(tmp_path):
     back = read_bag(tmp_path / "clip", BagConfig(world_frame="camera_optical"))
     np.testing.assert_allclose(back.stamps, rec.stamps, atol=1e-6)
     np.testing.assert_array_equal(back.depth, rec.depth)
+
+
+def test_a_cloud_in_a_body_frame_is_moved_into_the_optical_frame(tmp_path):
+    """ROS's camera_link (x forward, z up) above camera_optical (z forward): clouds recorded in the link's frame."""
+    rec = make_rec(2)
+    T_link_optical = np.eye(4)
+    T_link_optical[:3, :3] = Rotation.from_euler("xyz", [-90, 0, -90], degrees=True).as_matrix()
+    T_link_optical[:3, 3] = [0.0, 0.015, 0.0]
+    bag = BagWriter(tmp_path / "clip", ros1=False)
+    bag.write("/tf_static", "tf2_msgs/msg/TFMessage", bag.tf("camera_link", "camera_optical", T_link_optical, 0.0),
+              rec.stamps[0])
+    T_world_links = rec.T_world_cams @ np.linalg.inv(T_link_optical)
+    want = PointClip.from_recording(rec)
+    for i, stamp in enumerate(rec.stamps):
+        bag.write("/tf", "tf2_msgs/msg/TFMessage", bag.tf("world", "camera_link", T_world_links[i], stamp), stamp)
+        msg = cloud_msg(bag, rec, i)
+        pts = want.points[i] @ T_link_optical[:3, :3].T + T_link_optical[:3, 3]  # the cloud as the link sees it
+        arr = np.frombuffer(bytes(msg.data), CLOUD_DTYPE).copy()
+        arr["x"][:-1], arr["y"][:-1], arr["z"][:-1] = pts.T
+        msg.data = np.frombuffer(arr.tobytes(), np.uint8)
+        msg.header.frame_id = "camera_link"
+        bag.write("/camera/points", "sensor_msgs/msg/PointCloud2", msg, stamp)
+    bag.close()
+    back = read_bag(tmp_path / "clip", BagConfig(camera_frame="camera_optical"))
+    np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams, atol=1e-9)
+    for got, exp in zip(back.points, want.points, strict=True):
+        np.testing.assert_allclose(got, exp, atol=1e-5)

@@ -50,7 +50,9 @@ class BagConfig:
     """The TF frame the poses are in; default: the root of the tree holding the camera's frame. Give the camera's
     own frame for a camera that never moves (poses are then the identity, no TF needed)."""
     camera_frame: str | None = None
-    """The camera's TF frame; default: each message's header.frame_id (set it when the driver leaves that empty)."""
+    """The camera's optical TF frame (x right, y down, z forward); default: the first message's header.frame_id.
+    Depth images are taken to be in it (set it when a driver leaves frame_id empty or wrong); a PointCloud2 in
+    another frame (a lidar's, a camera_link with x forward) is moved into it through TF."""
     every: int = 1
     """Keep every N-th message of the topic (a 30 Hz camera with --bag.every 3 gives 10 Hz)."""
     max_frames: int | None = None
@@ -111,8 +113,11 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
             world = check_frames(path, topic, tf, camera, cfg.world_frame)
         stamp = message_stamp(msg, t_ns)
         T_world_cam = tf.lookup(world, camera, stamp, cfg.tf_tolerance)
-        if T_world_cam is not None:  # decoded at once: a long bag's raw and decoded frames never coexist
-            frames.append(decode(msg, where))
+        T_cam_msg = cloud_to_camera(tf, msg, camera, stamp, cfg.tf_tolerance) if decode is cloud_points else None
+        if T_world_cam is not None and (decode is decode_depth or T_cam_msg is not None):
+            # decoded at once: a long bag's raw and decoded frames never coexist
+            frames.append(decode(msg, where) if T_cam_msg is None or T_cam_msg is IDENTITY
+                          else transform_points(T_cam_msg, decode(msg, where)))
             if len(frames) == 1:
                 check_memory(where, frames[0].nbytes, expected_frames(reader, topic, cfg))
             poses.append(T_world_cam)
@@ -136,6 +141,22 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     if np.issubdtype(depth.dtype, np.floating):
         return build_from_metres(path, depth, K, T_world_cams, stamp_array)
     return build(path, depth, K, T_world_cams, stamp_array, ROS_DEPTH_UNIT)
+
+
+IDENTITY = np.eye(4)
+
+
+def cloud_to_camera(tf: TfTree, msg, camera: str, stamp: float, tolerance: float) -> np.ndarray | None:
+    """``T_camera_cloud`` for a cloud whose header names another frame than the camera's (a lidar's, a camera_link
+    with x forward), :data:`IDENTITY` where it is the camera's own, None where TF cannot relate them then."""
+    frame = msg.header.frame_id.lstrip("/")
+    if not frame or frame == camera:
+        return IDENTITY
+    return tf.lookup(camera, frame, stamp, tolerance)
+
+
+def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
+    return (points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]).astype(np.float32)
 
 
 def in_stamp_order(where: str, frames: list, poses: list, stamps: list) -> tuple[list, list, list]:
