@@ -332,7 +332,7 @@ def test_frames_are_put_in_stamp_order_and_repeats_dropped(tmp_path):
     np.testing.assert_array_equal(back.depth, rec.depth)
 
 
-def test_a_cloud_in_a_body_frame_is_moved_into_the_optical_frame(tmp_path):
+def test_a_cloud_in_a_body_frame_is_moved_into_the_optical_frame(tmp_path, caplog):
     """ROS's camera_link (x forward, z up) above camera_optical (z forward): clouds recorded in the link's frame."""
     rec = make_rec(2)
     T_link_optical = np.eye(4)
@@ -355,5 +355,8 @@ def test_a_cloud_in_a_body_frame_is_moved_into_the_optical_frame(tmp_path):
     bag.close()
     back = read_bag(tmp_path / "clip", BagConfig(camera_frame="camera_optical"))
     np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams, atol=1e-9)
+    with caplog.at_level("WARNING", logger="tsgrasp.stream.rosbag"):
+        read_bag(tmp_path / "clip")  # in the link's own frame: x forward
+    assert "expect an optical frame (x right, y down, z forward): set --bag.camera-frame" in caplog.text
     for got, exp in zip(back.points, want.points, strict=True):
         np.testing.assert_allclose(got, exp, atol=1e-5)

@@ -120,6 +120,8 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
                           else transform_points(T_cam_msg, decode(msg, where)))
             if len(frames) == 1:
                 check_memory(where, frames[0].nbytes, expected_frames(reader, topic, cfg))
+                if decode is cloud_points:
+                    check_optical(where, frames[0], camera)
             poses.append(T_world_cam)
             stamps.append(stamp)
     if not seen:
@@ -144,6 +146,14 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
 
 
 IDENTITY = np.eye(4)
+
+
+def check_optical(where: str, points_cam: np.ndarray, camera: str) -> None:
+    """Warn where a cloud does not lie in front of its frame's z axis, as a camera's points do in its optical frame."""
+    if len(points_cam) and np.median(points_cam[:, 2]) < 0.05:
+        log.warning("%s: the points lie around, not in front of, frame %s's z axis (median z %.2f m); the models "
+                    "expect an optical frame (x right, y down, z forward): set --bag.camera-frame to it", where,
+                    camera, float(np.median(points_cam[:, 2])))
 
 
 def cloud_to_camera(tf: TfTree, msg, camera: str, stamp: float, tolerance: float) -> np.ndarray | None:
