@@ -10,7 +10,8 @@ from .test_detector import ALL, CAM, clip, tiny_model
 
 def tiny_detector() -> GraspDetector:
     """Module-level, so the child can import it: the factory crosses the process boundary by name."""
-    return GraspDetector(tiny_model(2), DetectorConfig(selection=ALL, threads=1), keep_dense=True)
+    # fp32 pinned: the tests' fp32-when-auto patch does not reach the spawned child, which on a bf16 CPU may pick bf16
+    return GraspDetector(tiny_model(2), DetectorConfig(selection=ALL, threads=1, precision="fp32"), keep_dense=True)
 
 
 def not_a_detector():
