@@ -300,3 +300,21 @@ def test_export_converts_a_bag_into_a_clip(tmp_path, capsys):
         with pytest.raises(SystemExit):
             main(["export", *args])
         assert message in " ".join(capsys.readouterr().err.replace("│", " ").split())
+
+
+def test_stream_a_tum_sequence_gives_the_clips_grasps(tmp_path, tiny_dataset):
+    from tests.stream.test_tum import write_tum
+    from tsgrasp.stream import read_recording
+
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "clip.npz"), "--split", "train"])
+    rec = read_recording(tmp_path / "clip.npz")
+    factor = 1 / rec.depth_unit  # the clip's own counts, so the frames are the same
+    seq = write_tum(tmp_path / "seq", rec, factor=factor)
+    main(["stream", str(tmp_path / "clip.npz"), "--out", str(tmp_path / "clip-grasps.npz"), "--model", "tsgrasp-1"])
+    main(["stream", str(seq), "--out", str(tmp_path / "tum-grasps.npz"), "--model", "tsgrasp-1",
+          "--tum.depth-factor", str(factor)])
+    clip, tum = np.load(tmp_path / "clip-grasps.npz"), np.load(tmp_path / "tum-grasps.npz")
+    assert len(tum["confidences"]) > 0
+    np.testing.assert_allclose(tum["confidences"], clip["confidences"], atol=1e-5)
+    main(["export", "--data", str(seq), "--out", str(tmp_path / "from-tum"), "--tum.depth-factor", str(factor)])
+    np.testing.assert_array_equal(read_recording(tmp_path / "from-tum").depth, rec.depth)

@@ -153,7 +153,7 @@ def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.stream.process import detector_in_process
     from tsgrasp.stream.run import detector_for, replay_at_rate, save_results, stream_recording
 
-    rec = read_recording(cfg.input, cfg.bag)
+    rec = read_recording(cfg.input, cfg.bag, cfg.tum)
     if cfg.depth_unit is not None and isinstance(rec, PointClip):
         raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
     if cfg.depth_unit is not None and rec.from_float:

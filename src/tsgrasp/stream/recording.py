@@ -43,6 +43,7 @@ from .checks import check_intrinsics, check_positive, depth_in_metres
 if TYPE_CHECKING:
     from .clouds import PointClip
     from .rosbag import BagConfig
+    from .tum import TumConfig
 
 log = logging.getLogger(__name__)
 
@@ -151,24 +152,30 @@ def write_recording(rec: Recording, path: Path) -> Path:
     return path
 
 
-def read_recording(path: Path, bag: BagConfig | None = None) -> Recording | PointClip:
+def read_recording(path: Path, bag: BagConfig | None = None, tum: TumConfig | None = None
+                   ) -> Recording | PointClip:
     """Read any form (a depth clip directory or ``.npz``, a point-cloud clip directory, ``tsgrasp.stream.clouds``,
-    or a ROS bag, ``tsgrasp.stream.rosbag``, whose topics and frames ``bag`` picks); every error names the file and
-    what was expected there.
+    a ROS bag, ``tsgrasp.stream.rosbag``, whose topics and frames ``bag`` picks, or a TUM RGB-D layout,
+    ``tsgrasp.stream.tum``, read as ``tum`` says); every error names the file and what was expected there.
 
     Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.files``).
     """
     from .rosbag import is_bag, read_bag
+    from .tum import is_tum, read_tum
 
     path = Path(path)
     if not path.exists():
-        raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json, a .npz or a "
-                         "ROS bag)")
+        raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json, a .npz, a ROS "
+                         "bag or a TUM RGB-D sequence)")
+    for options, flag, kind, what in (
+            (bag, "--bag.*", is_bag, "ROS bags (a ROS 1 .bag, a ROS 2 bag directory with metadata.yaml)"),
+            (tum, "--tum.*", is_tum, "TUM RGB-D sequences (a directory with depth.txt)")):
+        if options is not None and not options.is_default() and not kind(path):
+            raise ValueError(f"{flag} options apply to {what}; {path} is not one")
     if is_bag(path):
         rec = read_bag(path, bag) if bag is not None else read_bag(path)
-    elif bag is not None and not bag.is_default():
-        raise ValueError(f"--bag.* options apply to ROS bags (a ROS 1 .bag, a ROS 2 bag directory with "
-                         f"metadata.yaml); {path} is not one")
+    elif is_tum(path):
+        rec = read_tum(path, tum) if tum is not None else read_tum(path)
     elif path.is_file():
         rec = read_npz(path)
     else:

@@ -23,6 +23,7 @@ from .clouds import PointClip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
 from .rosbag import BagConfig
+from .tum import TumConfig
 
 log = logging.getLogger(__name__)
 
@@ -232,7 +233,8 @@ class StreamConfig:
     input: tyro.conf.Positional[Path]
     """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording), a
     directory with cameras.json + per-frame point clouds, PLY / PCD / .npy (tsgrasp.stream.clouds), or a ROS bag
-    (ROS 1 .bag, ROS 2 bag directory; --bag.* picks topic and frames, tsgrasp.stream.rosbag)."""
+    (ROS 1 .bag, ROS 2 bag directory; --bag.* picks topic and frames, tsgrasp.stream.rosbag) or a TUM RGB-D sequence
+    (depth.txt + groundtruth.txt; --tum.*, tsgrasp.stream.tum)."""
     out: Path = Path("grasps.npz")
     """Where to write every frame's grasps: ``.npz`` arrays, or per-frame lists of poses, widths and confidences
     for a name ending in ``.json`` (parent directories are created; checked before streaming)."""
@@ -259,6 +261,7 @@ class StreamConfig:
     frame, beside the window's depth images (PNG, PDF, SVG or JPEG by the name's suffix; checked before
     streaming), to see at a glance whether poses and units are right."""
     bag: BagConfig = BagConfig()
+    tum: TumConfig = TumConfig()
     detector: DetectorConfig = DetectorConfig()
 
     def __post_init__(self) -> None:
@@ -300,7 +303,7 @@ class ExportConfig:
 
     data: Path
     """Data set directory from `tsgrasp generate`, or any recording `tsgrasp stream` reads (clip directory, .npz,
-    ROS bag: --bag.* as there) to write in another form."""
+    ROS bag, TUM RGB-D sequence: --bag.* / --tum.* as there) to write in another form."""
     out: Path
     """Output: a directory name, or a file ending in .npz."""
     index: int = 0
@@ -311,6 +314,7 @@ class ExportConfig:
     """Write a point-cloud clip instead (``points/*.ply`` in each camera's frame, metres), as a stereo or lidar
     pipeline would deliver it; `tsgrasp stream` reads both kinds."""
     bag: BagConfig = BagConfig()
+    tum: TumConfig = TumConfig()
 
     def __post_init__(self) -> None:
         if self.points and self.out.suffix == ".npz":
@@ -322,15 +326,18 @@ def export_source(cfg: ExportConfig) -> Recording | PointClip:
     from .recording import read_recording, recording_from_dataset
 
     if (cfg.data / "meta.json").is_file() and (cfg.data / "shards").is_dir():
-        if not cfg.bag.is_default():
-            raise ValueError(f"--bag.* options apply to ROS bags; {cfg.data} is a generated data set")
+        if not (cfg.bag.is_default() and cfg.tum.is_default()):
+            raise ValueError(f"--bag.* / --tum.* options apply to ROS bags / TUM sequences; {cfg.data} is a generated "
+                             "data set")
         return recording_from_dataset(cfg.data, cfg.index, cfg.split)
-    if cfg.data.is_dir() and not any((cfg.data / f).is_file() for f in ("meta.json", "cameras.json", "metadata.yaml")):
+    marks = ("meta.json", "cameras.json", "metadata.yaml", "depth.txt")
+    if cfg.data.is_dir() and not any((cfg.data / f).is_file() for f in marks):
         raise ValueError(f"--data {cfg.data}: expected a data set (meta.json and shards/ from `tsgrasp generate`) or a "
-                         "recording (cameras.json, a ROS 2 bag's metadata.yaml); it holds none of them")
+                         "recording (cameras.json, a ROS 2 bag's metadata.yaml, a TUM sequence's depth.txt); it holds "
+                         "none of them")
     if (cfg.index, cfg.split) != (0, "test"):
         raise ValueError(f"--index / --split choose a trajectory of a generated data set; {cfg.data} is a recording")
-    rec = read_recording(cfg.data, cfg.bag)
+    rec = read_recording(cfg.data, cfg.bag, cfg.tum)
     if isinstance(rec, PointClip) and not cfg.points:
         raise ValueError(f"{cfg.data} is a point-cloud clip; it has no depth images to write (add --points)")
     return rec

@@ -27,12 +27,17 @@ class TfTree:
         return tree
 
     def add(self, t) -> None:
-        parent, child = t.header.frame_id.lstrip("/"), t.child_frame_id.lstrip("/")
+        """One ``geometry_msgs/TransformStamped``."""
+        r, p = t.transform.rotation, t.transform.translation
+        self.add_sample(t.header.frame_id.lstrip("/"), t.child_frame_id.lstrip("/"),
+                        t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec, (r.x, r.y, r.z, r.w), (p.x, p.y, p.z))
+
+    def add_sample(self, parent: str, child: str, stamp: float, quat_xyzw, translation) -> None:
+        """``child``'s pose in ``parent`` at ``stamp`` (seconds): a unit quaternion and a translation."""
         if self.parent.setdefault(child, parent) != parent:
             raise ValueError(f"TF frame {child} has two parents, {self.parent[child]} and {parent}")
-        r, p = t.transform.rotation, t.transform.translation
-        stamp = t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec
-        self.samples.setdefault(child, []).append((stamp, np.array([r.x, r.y, r.z, r.w]), np.array([p.x, p.y, p.z])))
+        self.samples.setdefault(child, []).append((stamp, np.asarray(quat_xyzw, float), np.asarray(translation, float)))
+        self.interp.pop(child, None)
 
     def chain(self, frame: str) -> list[str]:
         """``frame`` and its ancestors up to its root."""
