@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
+from ..geometry import transform_points
 from .clouds import PointClip
 from .recording import Recording, build, build_from_metres
 from .tf import TfTree
@@ -104,7 +105,7 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     topic = pick_topic(path, topics, cfg.topic)
     tf = TfTree.from_messages(m for _, _, m in messages_of(reader, [t for t, k in topics.items() if k == TF]))
     where = f"{path}: {topic}"
-    decode = cloud_points if topics[topic] == CLOUD else decode_depth
+    clouds = topics[topic] == CLOUD
     frames, poses, stamps, seen, camera = [], [], [], 0, None
     for t_ns, msg in read_messages(reader, topic, cfg):
         seen += 1
@@ -113,17 +114,18 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
             world = check_frames(path, topic, tf, camera, cfg.world_frame)
         stamp = message_stamp(msg, t_ns)
         T_world_cam = tf.lookup(world, camera, stamp, cfg.tf_tolerance)
-        T_cam_msg = cloud_to_camera(tf, msg, camera, stamp, cfg.tf_tolerance) if decode is cloud_points else None
-        if T_world_cam is not None and (decode is decode_depth or T_cam_msg is not None):
-            # decoded at once: a long bag's raw and decoded frames never coexist
-            frames.append(decode(msg, where) if T_cam_msg is None or T_cam_msg is IDENTITY
-                          else transform_points(T_cam_msg, decode(msg, where)))
-            if len(frames) == 1:
-                check_memory(where, frames[0].nbytes, expected_frames(reader, topic, cfg))
-                if decode is cloud_points:
-                    check_optical(where, frames[0], camera)
-            poses.append(T_world_cam)
-            stamps.append(stamp)
+        # decoded at once: a long bag's raw and decoded frames never coexist
+        frame = None if T_world_cam is None else (cloud_in_camera(tf, msg, camera, stamp, cfg.tf_tolerance, where)
+                                                  if clouds else decode_depth(msg, where))
+        if frame is None:
+            continue
+        if not frames:
+            check_memory(where, frame.nbytes, expected_frames(reader, topic, cfg))
+            if clouds:
+                check_optical(where, frame, camera)
+        frames.append(frame)
+        poses.append(T_world_cam)
+        stamps.append(stamp)
     if not seen:
         raise ValueError(f"{where} holds no messages")
     if not frames:
@@ -133,7 +135,7 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
                     path, seen - len(frames), seen, topic, camera, world)
     frames, poses, stamps = in_stamp_order(where, frames, poses, stamps)
     T_world_cams, stamp_array = np.stack(poses), np.array(stamps)
-    if topics[topic] == CLOUD:
+    if clouds:
         return PointClip(frames, T_world_cams, stamp_array)
     shapes = sorted({f.shape for f in frames})
     if len(shapes) > 1:
@@ -145,9 +147,6 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
     return build(path, depth, K, T_world_cams, stamp_array, ROS_DEPTH_UNIT)
 
 
-IDENTITY = np.eye(4)
-
-
 def check_optical(where: str, points_cam: np.ndarray, camera: str) -> None:
     """Warn where a cloud does not lie in front of its frame's z axis, as a camera's points do in its optical frame."""
     if len(points_cam) and np.median(points_cam[:, 2]) < 0.05:
@@ -156,17 +155,16 @@ def check_optical(where: str, points_cam: np.ndarray, camera: str) -> None:
                     camera, float(np.median(points_cam[:, 2])))
 
 
-def cloud_to_camera(tf: TfTree, msg, camera: str, stamp: float, tolerance: float) -> np.ndarray | None:
-    """``T_camera_cloud`` for a cloud whose header names another frame than the camera's (a lidar's, a camera_link
-    with x forward), :data:`IDENTITY` where it is the camera's own, None where TF cannot relate them then."""
+def cloud_in_camera(tf: TfTree, msg, camera: str, stamp: float, tolerance: float, where: str) -> np.ndarray | None:
+    """A PointCloud2's points in the camera's frame: moved there through TF where its header names another (a
+    lidar's, a camera_link with x forward); None where TF cannot relate the two at ``stamp``."""
     frame = msg.header.frame_id.lstrip("/")
     if not frame or frame == camera:
-        return IDENTITY
-    return tf.lookup(camera, frame, stamp, tolerance)
-
-
-def transform_points(T_a_b: np.ndarray, points_b: np.ndarray) -> np.ndarray:
-    return (points_b @ T_a_b[:3, :3].T + T_a_b[:3, 3]).astype(np.float32)
+        return cloud_points(msg, where)
+    T_cam_cloud = tf.lookup(camera, frame, stamp, tolerance)
+    if T_cam_cloud is None:
+        return None
+    return transform_points(T_cam_cloud, cloud_points(msg, where)).astype(np.float32)
 
 
 def in_stamp_order(where: str, frames: list, poses: list, stamps: list) -> tuple[list, list, list]:
