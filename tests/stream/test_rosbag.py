@@ -310,12 +310,13 @@ def test_the_camera_info_nearest_the_depth_topic_is_used(tmp_path):
 
 
 def test_a_clip_too_large_for_memory_is_refused_up_front():
-    from tsgrasp.stream.rosbag import check_memory
+    from tsgrasp.stream.recording import check_memory
 
-    check_memory("bag: /depth", 600_000, 100, available=10**9)
+    remedy = "keep fewer with --bag.every N or --bag.max-frames N"
+    check_memory("bag: /depth", 600_000, 100, remedy, available=10**9)
     with pytest.raises(ValueError, match=r"bag: /depth: 10000 frames of 0.6 MB need ~12.0 GB, more than the 1.0 GB "
                                          r"free; keep fewer with --bag.every N or --bag.max-frames N"):
-        check_memory("bag: /depth", 600_000, 10_000, available=10**9)
+        check_memory("bag: /depth", 600_000, 10_000, remedy, available=10**9)
 
 
 def test_frames_are_put_in_stamp_order_and_repeats_dropped(tmp_path):

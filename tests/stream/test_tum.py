@@ -102,3 +102,14 @@ def test_bad_sequences_are_named_with_their_line(tmp_path):
         TumConfig(depth_factor=0)
     with pytest.raises(ValueError, match="intrinsics"):
         TumConfig(intrinsics=(0.0, 1.0, 1.0, 1.0))
+
+
+def test_every_max_frames_and_one_image_size(tmp_path):
+    rec = make_rec(5)
+    seq = write_tum(tmp_path / "seq", rec)
+    back = read_tum(seq, TumConfig(every=2, max_frames=2))
+    np.testing.assert_allclose(back.stamps, rec.stamps[[0, 2]], atol=1e-6)
+    name = (seq / "depth.txt").read_text().splitlines()[3].split()[1]
+    Image.fromarray(np.zeros((10, 10), np.uint16)).save(seq / name)
+    with pytest.raises(ValueError, match=r"10x10 depth, but .* is 32x24; expected one size"):
+        read_tum(seq)

@@ -348,6 +348,19 @@ def read_npy_depth(file: Path) -> np.ndarray:
     return img
 
 
+def check_memory(where: str, frame_bytes: int, frames: int, remedy: str, available: int | None = None) -> None:
+    """Refuse, before minutes of decoding, a clip that cannot fit in the memory free now (it is held whole)."""
+    if available is None:
+        try:
+            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+        except (ValueError, OSError, AttributeError):  # not on every platform
+            return
+    need = 2 * frame_bytes * frames  # decoded frames plus the clip's stacked copy
+    if need > available:
+        raise ValueError(f"{where}: {frames} frames of {frame_bytes / 1e6:.1f} MB need ~{need / 1e9:.1f} GB, more than "
+                         f"the {available / 1e9:.1f} GB free; {remedy}")
+
+
 def recording_from_dataset(data_dir: Path, index: int = 0, split: str | None = "test") -> Recording:
     """Export one generated trajectory (its stored noisy depth and poses) as a recording."""
     from ..data.shards import data_set_shards, list_examples, open_h5, read_trajectory

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import io
 import logging
-import os
 import struct
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ from PIL import Image
 
 from ..geometry import transform_points
 from .clouds import PointClip
-from .recording import Recording, build, build_from_metres
+from .recording import Recording, build, build_from_metres, check_memory
 from .tf import TfTree
 
 log = logging.getLogger(__name__)
@@ -120,7 +119,8 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
         if frame is None:
             continue
         if not frames:
-            check_memory(where, frame.nbytes, expected_frames(reader, topic, cfg))
+            check_memory(where, frame.nbytes, expected_frames(reader, topic, cfg),
+                         "keep fewer with --bag.every N or --bag.max-frames N")
             if clouds:
                 check_optical(where, frame, camera)
         frames.append(frame)
@@ -184,19 +184,6 @@ def expected_frames(reader, topic: str, cfg: BagConfig) -> int:
     count = sum(c.msgcount for c in reader.connections if c.topic == topic)
     n = -(-count // cfg.every)
     return n if cfg.max_frames is None else min(n, cfg.max_frames)
-
-
-def check_memory(where: str, frame_bytes: int, frames: int, available: int | None = None) -> None:
-    """Refuse, before minutes of decoding, a clip that cannot fit in the memory free now (it is held whole)."""
-    if available is None:
-        try:
-            available = os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-        except (ValueError, OSError, AttributeError):  # not on every platform
-            return
-    need = 2 * frame_bytes * frames  # decoded frames plus the clip's stacked copy
-    if need > available:
-        raise ValueError(f"{where}: {frames} frames of {frame_bytes / 1e6:.1f} MB need ~{need / 1e9:.1f} GB, more than "
-                         f"the {available / 1e9:.1f} GB free; keep fewer with --bag.every N or --bag.max-frames N")
 
 
 def check_frames(path: Path, topic: str, tf: TfTree, camera: str, world: str | None) -> str:

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import resolve_inside
-from .recording import Recording, build, read_image_depth
+from .recording import Recording, build, check_memory, read_image_depth
 from .tf import TfTree
 
 log = logging.getLogger(__name__)
@@ -47,12 +47,18 @@ class TumConfig:
     """Depth counts per metre (5000: TUM, ETH3D, ICL-NUIM; 1000 for millimetre PNGs)."""
     max_gap: float = 0.05
     """Seconds from a depth frame to its nearest trajectory sample beyond which the frame is skipped."""
+    every: int = 1
+    """Keep every N-th listed depth frame (TUM's 30 Hz with --tum.every 3 gives 10 Hz)."""
+    max_frames: int | None = None
+    """Stop after this many frames."""
 
     def __post_init__(self) -> None:
         if not 0 < self.depth_factor < float("inf"):
             raise ValueError(f"depth_factor: expected positive counts per metre, got {self.depth_factor}")
         if not 0 <= self.max_gap < float("inf"):
             raise ValueError(f"max_gap: expected seconds >= 0, got {self.max_gap}")
+        if self.every < 1 or (self.max_frames is not None and self.max_frames < 1):
+            raise ValueError(f"every / max_frames: expected positive counts, got {self.every} / {self.max_frames}")
         if self.intrinsics is not None and not (np.all(np.isfinite(self.intrinsics)) and min(self.intrinsics[:2]) > 0):
             raise ValueError(f"intrinsics: expected fx fy cx cy with positive focal lengths, got {self.intrinsics}")
 
@@ -67,7 +73,7 @@ def is_tum(path: Path) -> bool:
 def read_tum(path: Path, cfg: TumConfig = TumConfig()) -> Recording:
     """The depth frames of a TUM RGB-D layout with their interpolated poses; errors name the file and line."""
     path = Path(path)
-    listing = read_lines(path / "depth.txt", 2)
+    listing = read_lines(path / "depth.txt", 2)[:: cfg.every]
     traj_file = cfg.trajectory or path / "groundtruth.txt"
     if not Path(traj_file).is_file():
         raise ValueError(f"{path}: no camera trajectory: expected {traj_file} (timestamp tx ty tz qx qy qz qw "
@@ -80,14 +86,17 @@ def read_tum(path: Path, cfg: TumConfig = TumConfig()) -> Recording:
         tree.add_sample("world", "camera", row[0], row[4:8], row[1:4])
     times = np.sort(traj[:, 0])
     kept, poses, stamps = [], [], []
-    for line, (stamp, name) in listing:
+    for n, (line, (stamp, name)) in enumerate(listing):
         t = float(stamp)
         nearest = np.min(np.abs(times - t))
-        T = tree.lookup("world", "camera", t, 0.0) if nearest <= cfg.max_gap else None
+        T = tree.lookup("world", "camera", t, cfg.max_gap) if nearest <= cfg.max_gap else None
         if T is not None:
             kept.append((line, resolve_inside(path, name, f"{path / 'depth.txt'}:{line}")))
             poses.append(T)
             stamps.append(t)
+        if cfg.max_frames is not None and len(kept) == cfg.max_frames:
+            listing = listing[: n + 1]  # the frames looked at, for the count of those skipped
+            break
     if not kept:
         raise ValueError(f"{path}: none of the {len(listing)} depth frames lies within {cfg.max_gap} s of a pose in "
                          f"{traj_file} (depth {listing[0][1][0]}-{listing[-1][1][0]} s, poses {times[0]:.6f}-"
@@ -95,7 +104,7 @@ def read_tum(path: Path, cfg: TumConfig = TumConfig()) -> Recording:
     if len(kept) < len(listing):
         log.warning("%s: %d of %d depth frames skipped: no pose in %s within %g s", path, len(listing) - len(kept),
                     len(listing), traj_file, cfg.max_gap)
-    depth = np.stack([read_listed_depth(file, line, path) for line, file in kept])
+    depth = read_depth_frames(path, kept)
     K = camera_matrix(path, cfg.intrinsics)
     return build(path, depth, K, np.stack(poses), np.array(stamps), 1.0 / cfg.depth_factor)
 
@@ -123,6 +132,21 @@ def is_number(text: str) -> bool:
         return np.isfinite(float(text))
     except ValueError:
         return False
+
+
+def read_depth_frames(root: Path, listed: list[tuple[int, Path]]) -> np.ndarray:
+    """``(T, H, W)`` counts of the listed files; one size for all, and room for them in memory."""
+    first = read_listed_depth(listed[0][1], listed[0][0], root)
+    check_memory(f"{root}", first.nbytes, len(listed), "keep fewer with --tum.every N or --tum.max-frames N")
+    depth = np.empty((len(listed), *first.shape), np.uint16)
+    depth[0] = first
+    for k, (line, file) in enumerate(listed[1:], start=1):
+        img = read_listed_depth(file, line, root)
+        if img.shape != first.shape:
+            raise ValueError(f"{file}: {img.shape[1]}x{img.shape[0]} depth, but {listed[0][1].name} is "
+                             f"{first.shape[1]}x{first.shape[0]}; expected one size for the whole sequence")
+        depth[k] = img
+    return depth
 
 
 def read_listed_depth(file: Path, line: int, root: Path) -> np.ndarray:
