@@ -32,14 +32,12 @@ from rich.progress import (
     TimeElapsedColumn,
     TimeRemainingColumn,
 )
-from rich.table import Table
+from rich.table import Column, Table
 
 import tsgrasp
 from tsgrasp.heap import retain_freed_memory
 
 if TYPE_CHECKING:  # annotations only: importing these at run time would pull torch into `tsgrasp --help`
-    from pathlib import Path
-
     from tsgrasp.data.generate import GenerateConfig
     from tsgrasp.eval.evaluate import EvaluateConfig
     from tsgrasp.sim.audit import AuditConfig
@@ -138,10 +136,8 @@ def run_train(cfg: TrainConfig) -> None:
 def print_latency(results) -> None:
     from tsgrasp.stream.run import latency_summary
 
-    table = Table(title="latency per frame (warm-up frame excluded)")
-    table.add_column("stage")
-    table.add_column("median ms", justify="right")
-    table.add_column("p95 ms", justify="right")
+    table = Table("stage", Column("median ms", justify="right"), Column("p95 ms", justify="right"),
+                  title="latency per frame (warm-up frame excluded)")
     for stage, v in latency_summary(results).items():
         table.add_row(stage, f"{1000 * v['median']:.1f}", f"{1000 * v['p95']:.1f}")
     console.print(table)
@@ -151,9 +147,10 @@ def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.stream import PointClip, read_recording
     from tsgrasp.stream.process import detector_in_process
-    from tsgrasp.stream.run import detector_for, replay_at_rate, save_results, stream_recording
+    from tsgrasp.stream.run import detector_for, draw_last_frame, replay_at_rate, save_results, stream_recording
 
-    rec = read_recording(cfg.input, cfg.bag, cfg.tum)
+    with console.status(f"reading {cfg.input}"):  # a long bag or sequence decodes for a while before streaming
+        rec = read_recording(cfg.input, cfg.bag, cfg.tum)
     if cfg.depth_unit is not None and isinstance(rec, PointClip):
         raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
     if cfg.depth_unit is not None and rec.from_float:
@@ -184,28 +181,13 @@ def run_stream(cfg: StreamConfig) -> None:
     save_results(results, cfg.out)
     console.print(f"{len(results)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
     if cfg.figure is not None:
-        console.print(f"figure of the last frame written to {draw_last_frame(rec, results[-1], cfg)}")
+        console.print(f"figure of the last frame written to {draw_last_frame(rec, results[-1], cfg.figure, cfg.model)}")
     if cfg.realtime:
         delay = (f"; arrival to grasps median {1000 * summary['delay_median']:.0f} ms, p95 "
                  f"{1000 * summary['delay_p95']:.0f} ms" if "delay_median" in summary else "")
         console.print(f"real time x{cfg.speed:g}: {summary['pushed']} of {summary['submitted']} frames pushed, "
                       f"{summary['dropped']} dropped{delay}")
     print_latency(results)
-
-
-def draw_last_frame(rec, last, cfg: StreamConfig) -> Path:
-    """``tsgrasp stream --figure``: the last frame's points and grasps, beside the depth images it fused (none for
-    a point-cloud clip)."""
-    import numpy as np
-
-    from tsgrasp.stream import PointClip
-    from tsgrasp.viz import plot_detections
-
-    n = last.frames_fused
-    depth = np.zeros((0, 1, 1)) if isinstance(rec, PointClip) else rec.depth[-n:].astype(np.float32) * rec.depth_unit
-    return plot_detections(depth, last.all_points_cam, last.all_confidences, last.poses_cam, last.widths, cfg.figure,
-                           T_world_cam=rec.T_world_cams[-1],
-                           title=f"{cfg.model}: last frame coloured by confidence, top {min(40, len(last))} grasps")
 
 
 def run_demo(cfg: DemoConfig) -> None:
@@ -259,7 +241,8 @@ def run_export(cfg: ExportConfig) -> None:
     from tsgrasp.stream import PointClip, write_point_clip, write_recording
     from tsgrasp.stream.run import export_source
 
-    rec = export_source(cfg)
+    with console.status(f"reading {cfg.data}"):
+        rec = export_source(cfg)
     if cfg.points:
         written = write_point_clip(rec if isinstance(rec, PointClip) else PointClip.from_recording(rec), cfg.out)
     else:
@@ -277,7 +260,7 @@ def run_evaluate(cfg: EvaluateConfig) -> None:
 def evaluate_and_report(cfg: EvaluateConfig) -> None:
     from tsgrasp.atomic import prepare_output
     from tsgrasp.eval.evaluate import load_methods, objects_generate_config, run_evaluation
-    from tsgrasp.eval.report import number, summary_rows, timing, why_undefined, write_clutter_report, write_report
+    from tsgrasp.eval.report import summary_table, write_clutter_report, write_report
     from tsgrasp.eval.resume import clear_cache
     from tsgrasp.model.pretrained import load_pretrained
 
@@ -299,9 +282,8 @@ def evaluate_and_report(cfg: EvaluateConfig) -> None:
             bar.update(tasks[stage], completed=done)
     if results.get("protocol") == "clutter":
         path = write_clutter_report(results, cfg.out)
-        table = Table(title=f"clutter removal, {cfg.clutter.scenes} {cfg.clutter.scene_type} scenes")
-        for col in ("method", "grasp success rate", "objects cleared", "attempts"):
-            table.add_column(col)
+        table = Table("method", "grasp success rate", "objects cleared", "attempts",
+                      title=f"clutter removal, {cfg.clutter.scenes} {cfg.clutter.scene_type} scenes")
         for name, r in results["clutter"].items():
             table.add_row(name, f"{100 * r['success_rate']:.1f} %", f"{r['percent_cleared']:.1f} %", str(r["attempts"]))
         console.print(table)
@@ -309,16 +291,10 @@ def evaluate_and_report(cfg: EvaluateConfig) -> None:
         return
     path = write_report(results, cfg.out)
     clear_cache(cfg.out)  # the report holds what the kept frames were kept for
-    table = Table(title=f"{results['frames']} test frames")
-    ks = [k for k in next(iter(summary_rows(results)), {}) if k.startswith("physics_")]
-    for col in ("method", "AP", "time (s)", "consistency RMSE", *[k.removeprefix("physics_") for k in ks]):
-        table.add_column(col)
-    for r in summary_rows(results):
-        rmse = (number(r["consistency_rmse"], 4, why_undefined(results, "consistency"))
-                if "consistency_rmse" in r else "-")
-        phys = [number(r[k], 3, why_undefined(results, "physics")) if k in r else "-" for k in ks]
-        table.add_row(r["method"], number(r["ap"], 4, why_undefined(results, "ap")),
-                      timing(r["time_mean_s"], r["time_std_s"], r["time_n"]), rmse, *phys)
+    columns, rows = summary_table(results)
+    table = Table(*columns, title=f"{results['frames']} test frames")
+    for row in rows:
+        table.add_row(*row)
     console.print(table)
     console.print(f"report written to {path}")
 
@@ -360,7 +336,8 @@ COMMANDS: dict[str, tuple[str, Callable[[Any], Any], str]] = {
                "Detect grasps frame by frame in a recorded depth video."),
     "demo": ("tsgrasp.stream.run:DemoConfig", run_demo,
              "Generate a scene, stream it through a shipped model, draw the grasps."),
-    "export": ("tsgrasp.stream.run:ExportConfig", run_export, "Export a generated trajectory as a recorded clip."),
+    "export": ("tsgrasp.stream.run:ExportConfig", run_export,
+               "Export a generated trajectory as a recorded clip, or convert a recording (ROS bag, TUM, .npz)."),
     "evaluate": ("tsgrasp.eval.evaluate:EvaluateConfig", run_evaluate,
                  "Compare models on held-out scenes: curves, timing, consistency."),
     "audit": ("tsgrasp.sim.audit:AuditConfig", run_audit,

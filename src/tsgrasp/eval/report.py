@@ -347,3 +347,17 @@ def versions_lines(prov: dict) -> list[str]:
             else " The same as made the data set." if made == prov["versions"]
             else f" The data set was made with: {listing(made)}.")
     return ["", f"Packages of this run: {listing(prov['versions'])}.{data}"]
+
+
+def summary_table(results: dict) -> tuple[list[str], list[list[str]]]:
+    """Column names and rows of the summary ``tsgrasp evaluate`` prints: AP, time, consistency and physics."""
+    ks = [k for k in next(iter(summary_rows(results)), {}) if k.startswith("physics_")]
+    columns = ["method", "AP", "time (s)", "consistency RMSE", *[k.removeprefix("physics_") for k in ks]]
+    rows = []
+    for r in summary_rows(results):
+        rmse = (number(r["consistency_rmse"], 4, why_undefined(results, "consistency"))
+                if "consistency_rmse" in r else "-")
+        phys = [number(r[k], 3, why_undefined(results, "physics")) if k in r else "-" for k in ks]
+        rows.append([r["method"], number(r["ap"], 4, why_undefined(results, "ap")),
+                     timing(r["time_mean_s"], r["time_std_s"], r["time_n"]), rmse, *phys])
+    return columns, rows

@@ -341,3 +341,15 @@ def export_source(cfg: ExportConfig) -> Recording | PointClip:
     if isinstance(rec, PointClip) and not cfg.points:
         raise ValueError(f"{cfg.data} is a point-cloud clip; it has no depth images to write (add --points)")
     return rec
+
+
+def draw_last_frame(rec: Recording | PointClip, last: Grasps, figure: Path, model: str) -> Path:
+    """``tsgrasp stream --figure``: the last frame's points and grasps, beside the depth images it fused (none for
+    a point-cloud clip)."""
+    from ..viz import plot_detections
+
+    n = last.frames_fused
+    depth = np.zeros((0, 1, 1)) if isinstance(rec, PointClip) else rec.depth[-n:].astype(np.float32) * rec.depth_unit
+    return plot_detections(depth, last.all_points_cam, last.all_confidences, last.poses_cam, last.widths, figure,
+                           T_world_cam=rec.T_world_cams[-1],
+                           title=f"{model}: last frame coloured by confidence, top {min(40, len(last))} grasps")
