@@ -26,10 +26,10 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 RUN_ONLY = ("out", "workers", "preview", "backend", "ray_address")
-VERSION_KEYS = ("made_with", "resumed_with")
-"""meta.json's records of the packages that made a set (``tsgrasp.versions``), left out of its content hash."""
 """Config fields that say where and how a data set was computed, not what it holds (its content hash,
 ``eval.provenance.hash_dataset``, leaves them out: the shards are the same bytes with 1 or 2 workers)."""
+VERSION_KEYS = ("made_with", "resumed_with")
+"""meta.json's records of the packages that made a set (``tsgrasp.versions``), left out of its content hash."""
 # fields that may change between runs on one data set: where it lives, how it is computed, how far it goes
 RESUME_FREE = (*RUN_ONLY, "scenes")
 
