@@ -11,6 +11,7 @@ from tsgrasp.data.generate import GenerateConfig, generate
 from tsgrasp.data.grasps import GraspSamplerConfig
 from tsgrasp.data.library import LibraryConfig
 from tsgrasp.data.render import RenderConfig
+from tsgrasp.precision import workload_measures_faster as real_workload_timing  # kept before the stub below
 
 settings.register_profile(
     "ci", derandomize=True, deadline=None, max_examples=40, suppress_health_check=[HealthCheck.too_slow]
@@ -21,13 +22,28 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 torch.set_num_threads(max(1, min(2, os.cpu_count() or 1)))
 
 
+
+
 @pytest.fixture(autouse=True)
 def fp32_when_auto(monkeypatch):
     """``precision="auto"`` resolves to fp32 in tests whatever the machine measures (tests that exercise the
-    choice itself override the cached probe), so results compare exactly with fp32 references."""
+    choice itself override the cached probe or the workload timing), so results compare exactly with fp32
+    references."""
     import tsgrasp.precision
 
     monkeypatch.setattr(tsgrasp.precision, "_faster", {"cpu": False, "cuda": False})
+    monkeypatch.setattr(tsgrasp.precision, "workload_measures_faster", lambda device, workload: False)
+
+
+@pytest.fixture
+def timed_auto(monkeypatch):
+    """``precision="auto"`` as on a CPU with native bf16, timing each caller's workload for real (no cache)."""
+    import tsgrasp.precision
+
+    monkeypatch.setattr(tsgrasp.precision, "workload_measures_faster", real_workload_timing)
+    monkeypatch.setattr(tsgrasp.precision, "_faster", {})
+    monkeypatch.setattr(tsgrasp.precision, "native_bf16", lambda device: True)
+    return tsgrasp.precision
 
 
 @pytest.fixture

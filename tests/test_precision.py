@@ -67,3 +67,24 @@ def test_autocast_is_a_no_op_for_fp32():
         assert (a @ a.T).dtype == torch.float32
     with precision.autocast(torch.bfloat16, "cpu"):
         assert (a @ a.T).dtype == torch.bfloat16
+
+
+@pytest.mark.parametrize(("bf16_s", "chosen"), [(0.002, torch.bfloat16), (0.02, torch.float32)])
+def test_auto_times_a_callers_workload_once_per_key(bf16_s, chosen, monkeypatch, timed_auto):
+    import time
+
+    made, runs = [], []
+
+    def make(dtype):
+        made.append(dtype)
+        seconds = bf16_s if dtype == torch.bfloat16 else 0.01
+        return lambda: runs.append(dtype) or time.sleep(seconds)
+
+    workload = precision.Workload("model-a", make)
+    assert precision.resolve_precision("auto", "cpu", workload) == chosen
+    assert precision.resolve_precision("auto", "cpu", workload) == chosen
+    assert made == [torch.float32, torch.bfloat16] and len(runs) == 2 * (workload.reps + 1)  # once per key
+    assert set(precision._faster) == {"cpu:model-a"}  # the generic probe never ran
+    monkeypatch.setattr(precision, "native_bf16", lambda device: False)
+    assert precision.resolve_precision("auto", "cpu", precision.Workload("model-b", make)) == torch.float32
+    assert len(made) == 2  # without native bf16 nothing is timed

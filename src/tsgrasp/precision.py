@@ -5,7 +5,10 @@
 weights stay fp32 (the master copy an optimizer updates), sums over kernel offsets, batch norm, the heads'
 outputs, grasp geometry and losses stay fp32. ``auto`` picks bf16 only where the device multiplies bf16
 natively (CPU: AVX512-BF16 or AMX; CUDA: ``torch.cuda.is_bf16_supported``) *and* a one-off measurement in
-this process shows a bf16 sparse convolution faster than fp32; the decision is cached per device type. On a
+this process shows bf16 faster than fp32: of the caller's own work where it passes a :class:`Workload` (the
+detector times its pushes, ``stream.probe``), else of a generic sparse convolution; the decision is cached per
+device type and workload. A generic convolution can mislead: on a 2-core AMD EPYC with AVX512-BF16 the probe
+convolution ran faster in bf16 while whole TSGrasp pushes ran slower. On a
 CPU without native bf16 the products are emulated and several times slower than fp32, so ``auto`` never
 picks it there and an explicit ``bf16`` logs a warning.
 """
@@ -15,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
@@ -111,15 +116,48 @@ def bf16_measures_faster(device: torch.device) -> bool:
     return _faster[device.type]
 
 
-def resolve_precision(precision: str, device: torch.device | str) -> torch.dtype:
-    """``torch.float32`` or ``torch.bfloat16`` for a :data:`PRECISIONS` value on ``device``."""
+def resolve_precision(precision: str, device: torch.device | str, workload: Workload | None = None) -> torch.dtype:
+    """``torch.float32`` or ``torch.bfloat16`` for a :data:`PRECISIONS` value on ``device``; ``auto`` times
+    ``workload`` (the caller's own work, e.g. a detector's push) where given, else the generic probe convolution."""
     check_precision(precision)
     device = torch.device(device)
     if precision == "auto":
-        return torch.bfloat16 if native_bf16(device) and bf16_measures_faster(device) else torch.float32
+        if not native_bf16(device):
+            return torch.float32
+        faster = bf16_measures_faster(device) if workload is None else workload_measures_faster(device, workload)
+        return torch.bfloat16 if faster else torch.float32
     if precision == "bf16" and not native_bf16(device):
         log.warning("precision bf16 on %s without native bf16: products are emulated (slower than fp32)", device)
     return DTYPES[precision]
+
+
+@dataclass(frozen=True)
+class Workload:
+    """The work ``auto`` should time: ``make(dtype)`` prepares it (untimed) and returns a callable that runs it
+    once; decisions are cached per ``key`` (e.g. the model and settings) and device type for the process."""
+
+    key: str
+    make: Callable[[torch.dtype], Callable[[], object]]
+    reps: int = 2
+
+
+def workload_measures_faster(device: torch.device, workload: Workload) -> bool:
+    """Best-of-``reps`` seconds of the workload in fp32 and bf16, alternating after one warm-up run each."""
+    key = f"{device.type}:{workload.key}"
+    if key not in _faster:
+        runs = {dtype: workload.make(dtype) for dtype in (torch.float32, torch.bfloat16)}
+        best = {dtype: float("inf") for dtype in runs}
+        for rep in range(workload.reps + 1):
+            for dtype, run in runs.items():
+                t0 = time.perf_counter()
+                run()
+                if rep:
+                    best[dtype] = min(best[dtype], time.perf_counter() - t0)
+        fp32, bf16 = best[torch.float32], best[torch.bfloat16]
+        _faster[key] = bf16 < (1 - MARGIN) * fp32
+        log.info("precision auto for %s on %s: fp32 %.1f ms, bf16 %.1f ms -> %s", workload.key, device.type,
+                 1e3 * fp32, 1e3 * bf16, "bf16" if _faster[key] else "fp32")
+    return _faster[key]
 
 
 def autocast(dtype: torch.dtype, device: torch.device | str) -> contextlib.AbstractContextManager:

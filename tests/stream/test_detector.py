@@ -362,8 +362,27 @@ def test_auto_precision_falls_back_to_fp32_where_bf16_is_not_native(monkeypatch)
     monkeypatch.setattr(tsgrasp.precision, "native_bf16", lambda device: False)
     assert GraspDetector(tiny_model(1), DetectorConfig(precision="auto")).dtype == torch.float32
     monkeypatch.setattr(tsgrasp.precision, "native_bf16", lambda device: True)
-    monkeypatch.setattr(tsgrasp.precision, "_faster", {"cpu": True})  # as if the probe measured bf16 faster
+    # as if the detector's pushes measured bf16 faster
+    monkeypatch.setattr(tsgrasp.precision, "workload_measures_faster", lambda device, workload: True)
     assert GraspDetector(tiny_model(1), DetectorConfig(precision="auto")).dtype == torch.bfloat16
+
+
+def test_auto_precision_times_the_detectors_own_pushes(monkeypatch, timed_auto):
+    """The decision is the faster synthetic push of this model and settings, timed once per process and key."""
+    pushed = []
+    real_push = GraspDetector.push_points
+    monkeypatch.setattr(GraspDetector, "push_points", lambda self, *a: pushed.append(self.dtype) or real_push(self, *a))
+    model = tiny_model(2)
+    det = GraspDetector(model, DetectorConfig(precision="auto"))
+    # one window filled per precision (1 frame), then a warm-up and two timed pushes each, alternating
+    assert pushed.count(torch.float32) == pushed.count(torch.bfloat16) == 4
+    key, = timed_auto._faster
+    assert key.startswith("cpu:TSGraspNet:") and det.dtype == (torch.bfloat16 if timed_auto._faster[key]
+                                                                else torch.float32)
+    pushed.clear()
+    assert GraspDetector(model, DetectorConfig(precision="auto")).dtype == det.dtype and not pushed  # cached
+    GraspDetector(model, DetectorConfig(precision="auto", max_points_per_frame=500))
+    assert len(timed_auto._faster) == 2 and pushed  # other settings: timed again
 
 
 def test_pushes_run_with_the_thread_policy_and_restore_torch_threads(monkeypatch):

@@ -51,6 +51,7 @@ from .checks import (
     range_warning,
 )
 from .keyed import KeyedStream
+from .probe import precision_workload
 from .selection import SelectionConfig, select_on_support, support_plane
 
 log = logging.getLogger(__name__)
@@ -76,8 +77,8 @@ class DetectorConfig:
     """Seed of the per-frame point subsampling."""
     precision: Precision = "auto"
     """auto, fp32 or bf16 (tsgrasp.precision): bf16 multiplies in bfloat16 with fp32 sums, batch norm and
-    grasp geometry; auto picks bf16 only where the device has native bf16 and a one-off probe measures it
-    faster."""
+    grasp geometry; auto picks bf16 only where the device has native bf16 and this model's push, timed once per
+    process on a synthetic window (stream.probe, ~1-3 s), runs faster in it."""
     threads: int | Literal["auto"] = "auto"
     """Torch threads per push: a count, or auto: the cores other processes leave free (tsgrasp.threads),
     re-checked every 0.5 s, at most torch's own setting. Oversubscribed OpenMP threads cost seconds per frame."""
@@ -165,7 +166,7 @@ class GraspDetector:
         if cfg.retain_memory:
             retain_freed_memory()
         with self.threads.applied():  # the precision probe runs with the threads pushes will get
-            self.dtype = resolve_precision(cfg.precision, self.device)
+            self.dtype = resolve_precision(cfg.precision, self.device, precision_workload(model, cfg))
         # one push at a time: the window, the RNG and the result must all belong to the same frame
         self._lock = threading.RLock()
         self._warned: set[str] = set()
