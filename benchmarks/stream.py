@@ -8,7 +8,8 @@ filling) are warm-up. Sections:
 1. fp32 vs bf16 at a fixed thread count: median and p95 per frame (pooled over ``--rounds`` interleaved
    rounds: this machine is shared, and one stream can catch another tenant's burst), bf16 / fp32, the ratios
    the issue asks for, and the bf16 accuracy on this scene: max |Δconf| over every scored point of every frame
-   and the AP of the per-point confidences against the scene's GT contacts (labels within 5 mm).
+   and the AP of the per-point confidences against the scene's GT contacts (labels within 5 mm); where bf16 is
+   timed, also what ``precision="auto"`` picks per model (the detector's own probe, ``tsgrasp.stream.probe``).
 2. A busy machine: the detector's defaults (``threads="auto"``, ``precision="auto"``) idle, then with one
    competing CPU-bound process (started and always stopped here), and the fixed thread count under the same
    load for comparison. "others" is how many cores the other processes kept busy meanwhile (/proc/stat).
@@ -76,6 +77,7 @@ from tsgrasp.model.net import predict_newest
 from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.precision import native_bf16
 from tsgrasp.stream import DetectorConfig, GraspDetector, SelectionConfig
+from tsgrasp.stream.probe import PROBE_POINTS
 from tsgrasp.stream.run import DemoSceneConfig, demo_recording, replay_at_rate
 from tsgrasp.stream.selection import reaches_below
 from tsgrasp.threads import machine_cpu_seconds
@@ -214,7 +216,26 @@ def precision_section(models, rec, scene, args) -> dict:
     for a, b, target in TARGETS:
         cells = [f"{med[p][a] / med[p][b]:.2f} {'ok' if med[p][a] / med[p][b] <= target else 'MISSED'}" for p in med]
         print(f"| {a} / {b} | <= {target} | " + " | ".join(cells) + " |")
+    if args.bf16:
+        auto_section(models, args)
     return med
+
+
+def auto_section(models, args) -> None:
+    """What the detector's ``precision="auto"`` picks for each model here: its own push on a synthetic window,
+    timed once per model in each precision (``tsgrasp.stream.probe``), as a user's detector decides."""
+    import tsgrasp.precision as precision
+
+    print('\n`precision="auto"` per model (the detector\'s probe: best of 2 synthetic pushes per precision, '
+          f"{min(args.points, PROBE_POINTS)} points a frame)\n")
+    print("| model | probe fp32 ms | probe bf16 ms | auto picks |\n|---|---|---|---|")
+    for name, model in models.items():
+        before = set(precision.measured)
+        det = GraspDetector(model, config(name, max_points_per_frame=args.points, threads=args.threads))
+        key = next(iter(set(precision.measured) - before), None)
+        fp32, bf16 = precision.measured.get(key, (float("nan"), float("nan")))
+        picked = "bf16" if det.dtype == torch.bfloat16 else "fp32"
+        print(f"| {name} | {1e3 * fp32:.0f} | {1e3 * bf16:.0f} | {picked} |")
 
 
 def realtime_section(models, args) -> None:

@@ -35,6 +35,8 @@ MARGIN = 0.1
 """bf16 must beat fp32 by this fraction in the probe: a tie (measured on 2-core CPUs for 32 channels) must
 not flip the choice from one process to the next with the machine's load."""
 _faster: dict[str, bool] = {}
+measured: dict[str, tuple[float, float]] = {}
+"""Seconds fp32, bf16 of each workload ``auto`` timed in this process, by its cache key (for benchmarks)."""
 
 
 def check_precision(value: object, name: str = "precision") -> None:
@@ -155,6 +157,7 @@ def workload_measures_faster(device: torch.device, workload: Workload) -> bool:
                     best[dtype] = min(best[dtype], time.perf_counter() - t0)
         fp32, bf16 = best[torch.float32], best[torch.bfloat16]
         _faster[key] = bf16 < (1 - MARGIN) * fp32
+        measured[key] = (fp32, bf16)
         log.info("precision auto for %s on %s: fp32 %.1f ms, bf16 %.1f ms -> %s", workload.key, device.type,
                  1e3 * fp32, 1e3 * bf16, "bf16" if _faster[key] else "fp32")
     return _faster[key]
