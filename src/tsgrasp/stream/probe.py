@@ -5,6 +5,7 @@ the faster generic convolution."""
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import logging
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -61,8 +62,10 @@ def precision_workload(model: torch.nn.Module, cfg: DetectorConfig) -> Workload:
 
         return push
 
-    key = f"{type(model).__name__}:{model.cfg!r}:{cfg.max_points_per_frame}:{cfg.keyframe_every}:{cfg.selection!r}"
-    return Workload(key, make)
+    # the model's shape and the settings that change a push's work; weights do not
+    settings = f"{model.cfg!r}:{cfg.max_points_per_frame}:{cfg.keyframe_every}:{cfg.selection!r}"
+    name = getattr(model, "pretrained_name", None) or type(model).__name__
+    return Workload(f"{type(model).__name__}:{name}:{hashlib.sha1(settings.encode()).hexdigest()[:10]}", make)
 
 
 @contextmanager
