@@ -44,12 +44,11 @@ def precision_workload(model: torch.nn.Module, cfg: DetectorConfig) -> Workload:
     """What ``precision="auto"`` times for this detector: a push of a synthetic window through the same model
     and settings (a generic convolution misjudges whole models: on a 2-core AMD EPYC with AVX512-BF16 a bf16
     probe convolution ran faster than fp32 while TSGrasp pushes ran slower)."""
-    frames = probe_frames(model.cfg.frames, min(cfg.max_points_per_frame, PROBE_POINTS))
-
     def make(dtype: torch.dtype):
-        name = "bf16" if dtype == torch.bfloat16 else "fp32"
         from .detector import GraspDetector  # the module that asks for this workload
 
+        frames = probe_frames(model.cfg.frames, min(cfg.max_points_per_frame, PROBE_POINTS))  # only when timed
+        name = "bf16" if dtype == torch.bfloat16 else "fp32"
         det = GraspDetector(model, dataclasses.replace(cfg, precision=name, workspace=None))
         stamp = iter(range(1, 10**9))
         with quiet(log):
