@@ -226,7 +226,7 @@ def auto_section(models, args) -> None:
     timed once per model in each precision (``tsgrasp.stream.probe``), as a user's detector decides."""
     import tsgrasp.precision as precision
 
-    print('\n`precision="auto"` per model (the detector\'s probe: best of 2 synthetic pushes per precision, '
+    print('\n`precision="auto"` per model (the detector\'s probe: best of 3 synthetic pushes per precision, '
           f"{min(args.points, PROBE_POINTS)} points a frame)\n")
     print("| model | probe fp32 ms | probe bf16 ms | auto picks |\n|---|---|---|---|")
     for name, model in models.items():

@@ -374,8 +374,8 @@ def test_auto_precision_times_the_detectors_own_pushes(monkeypatch, timed_auto):
     monkeypatch.setattr(GraspDetector, "push_points", lambda self, *a: pushed.append(self.dtype) or real_push(self, *a))
     model = tiny_model(2)
     det = GraspDetector(model, DetectorConfig(precision="auto"))
-    # one window filled per precision (1 frame), then a warm-up and two timed pushes each, alternating
-    assert pushed.count(torch.float32) == pushed.count(torch.bfloat16) == 4
+    # one window filled per precision (1 frame), then a warm-up and three timed pushes each, alternating
+    assert pushed.count(torch.float32) == pushed.count(torch.bfloat16) == 5
     key, = timed_auto._faster
     assert key.startswith("cpu:TSGraspNet:") and det.dtype == (torch.bfloat16 if timed_auto._faster[key]
                                                                 else torch.float32)

@@ -64,7 +64,8 @@ def precision_workload(model: torch.nn.Module, cfg: DetectorConfig) -> Workload:
     # the model's shape and the settings that change a push's work; weights do not
     settings = f"{model.cfg!r}:{cfg.max_points_per_frame}:{cfg.keyframe_every}:{cfg.selection!r}"
     name = getattr(model, "pretrained_name", None) or type(model).__name__
-    return Workload(f"{type(model).__name__}:{name}:{hashlib.sha1(settings.encode()).hexdigest()[:10]}", make)
+    # best of 3: with 2, CGN's probe (bf16 ~1.1x slower in whole streams) picked bf16 in one of two benchmark runs
+    return Workload(f"{type(model).__name__}:{name}:{hashlib.sha1(settings.encode()).hexdigest()[:10]}", make, reps=3)
 
 
 @contextmanager
