@@ -361,3 +361,59 @@ def test_a_cloud_in_a_body_frame_is_moved_into_the_optical_frame(tmp_path, caplo
     assert "expect an optical frame (x right, y down, z forward): set --bag.camera-frame" in caplog.text
     for got, exp in zip(back.points, want.points, strict=True):
         np.testing.assert_allclose(got, exp, atol=1e-5)
+
+
+def pose_msg(bag: BagWriter, T: np.ndarray, stamp: float, parent: str = "world"):
+    q = Rotation.from_matrix(T[:3, :3]).as_quat()
+    pose = bag.t("geometry_msgs/msg/Pose")(position=bag.t("geometry_msgs/msg/Point")(x=T[0, 3], y=T[1, 3], z=T[2, 3]),
+                                           orientation=bag.t("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2],
+                                                                                             w=q[3]))
+    return pose, bag.header(stamp, parent)
+
+
+def test_camera_poses_from_a_pose_topic(tmp_path):
+    """Motion capture's PoseStamped of the camera, or an Odometry of a body TF connects to the camera."""
+    rec = make_rec(3)
+    h, w = rec.depth.shape[1:]
+    bag = BagWriter(tmp_path / "clip", ros1=False)
+    T_base_cam = look_at([0.05, 0.0, 0.1], [1.0, 0.0, 0.1])
+    bag.write("/tf_static", "tf2_msgs/msg/TFMessage", bag.tf("base", "camera_optical", T_base_cam, 0.0), rec.stamps[0])
+    vec = bag.t("geometry_msgs/msg/Vector3")
+    for i, stamp in enumerate(rec.stamps):
+        bag.write("/depth", "sensor_msgs/msg/Image", bag.image(rec.depth[i], stamp), stamp)
+        bag.write("/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(rec.K, w, h, stamp), stamp)
+        pose, header = pose_msg(bag, rec.T_world_cams[i], stamp)
+        bag.write("/mocap/camera", "geometry_msgs/msg/PoseStamped",
+                  bag.t("geometry_msgs/msg/PoseStamped")(header=header, pose=pose), stamp)
+        pose, header = pose_msg(bag, rec.T_world_cams[i] @ np.linalg.inv(T_base_cam), stamp, "odom")
+        twist = bag.t("geometry_msgs/msg/Twist")(linear=vec(x=0.0, y=0.0, z=0.0), angular=vec(x=0.0, y=0.0, z=0.0))
+        odom = bag.t("nav_msgs/msg/Odometry")(
+            header=header, child_frame_id="base",
+            pose=bag.t("geometry_msgs/msg/PoseWithCovariance")(pose=pose, covariance=np.zeros(36)),
+            twist=bag.t("geometry_msgs/msg/TwistWithCovariance")(twist=twist, covariance=np.zeros(36)))
+        bag.write("/odom", "nav_msgs/msg/Odometry", odom, stamp)
+    bag.close()
+    with pytest.raises(ValueError, match=r"--bag.pose-topic /mocap/camera: TF frame camera_optical has two parents, "
+                                         r"base and world"):
+        read_bag(tmp_path / "clip", BagConfig(pose_topic="/mocap/camera"))  # /tf_static places the camera too
+    back = read_bag(tmp_path / "clip", BagConfig(pose_topic="/odom"))
+    np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams, atol=1e-9)  # odom -> base -> camera_optical
+    with pytest.raises(ValueError, match=r"--bag.pose-topic /depth is sensor_msgs/msg/Image; expected one of "
+                                         r"geometry_msgs/msg/PoseStamped"):
+        read_bag(tmp_path / "clip", BagConfig(pose_topic="/depth"))
+
+
+def test_a_pose_stamped_topic_alone_gives_the_poses(tmp_path):
+    rec = make_rec(3)
+    h, w = rec.depth.shape[1:]
+    bag = BagWriter(tmp_path / "clip.bag", ros1=True)
+    for i, stamp in enumerate(rec.stamps):
+        bag.write("/depth", "sensor_msgs/msg/Image", bag.image(rec.depth[i], stamp), stamp)
+        bag.write("/camera_info", "sensor_msgs/msg/CameraInfo", bag.info(rec.K, w, h, stamp), stamp)
+        pose, header = pose_msg(bag, rec.T_world_cams[i], stamp + 0.05)  # mocap samples between the frames
+        bag.write("/mocap/camera", "geometry_msgs/msg/PoseStamped",
+                  bag.t("geometry_msgs/msg/PoseStamped")(header=header, pose=pose), stamp)
+    bag.close()
+    back = read_recording(tmp_path / "clip.bag", BagConfig(pose_topic="/mocap/camera", tf_tolerance=0.06))
+    assert len(back) == 3
+    np.testing.assert_allclose(back.T_world_cams[0], rec.T_world_cams[0], atol=1e-9)  # before the first: nearest

@@ -32,6 +32,9 @@ log = logging.getLogger(__name__)
 IMAGE, COMPRESSED, CLOUD, INFO = (f"sensor_msgs/msg/{t}" for t in ("Image", "CompressedImage", "PointCloud2",
                                                                    "CameraInfo"))
 TF = "tf2_msgs/msg/TFMessage"
+POSE, TRANSFORM = "geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/TransformStamped"
+ODOMETRY = "nav_msgs/msg/Odometry"
+POSE_TYPES = (POSE, TRANSFORM, ODOMETRY)
 DEPTH_ENCODINGS = {"16uc1": "u2", "mono16": "u2", "32fc1": "f4"}
 FIELD_TYPES = {1: "i1", 2: "u1", 3: "i2", 4: "u2", 5: "i4", 6: "u4", 7: "f4", 8: "f8"}  # sensor_msgs/PointField
 ROS_DEPTH_UNIT = 0.001  # REP 118: integer depth images are millimetres
@@ -59,6 +62,10 @@ class BagConfig:
     """Stop after this many frames."""
     tf_tolerance: float = 0.05
     """Seconds a frame's stamp may lie beyond a moving link's first or last TF sample (the nearest is used)."""
+    pose_topic: str | None = None
+    """Camera poses from a topic instead of (or beside) /tf, as motion capture or SLAM record them: a
+    geometry_msgs/PoseStamped is the camera frame's pose in its header's frame_id; a nav_msgs/Odometry or a
+    geometry_msgs/TransformStamped the pose of its child_frame_id (the camera's, or one TF connects to it)."""
 
     def __post_init__(self) -> None:
         if self.every < 1:
@@ -110,6 +117,8 @@ def read_open_bag(reader, path: Path, cfg: BagConfig) -> Recording | PointClip:
         seen += 1
         if camera is None:
             camera = cfg.camera_frame or msg.header.frame_id.lstrip("/")
+            if cfg.pose_topic is not None:
+                add_pose_topic(reader, path, topics, cfg.pose_topic, tf, camera)
             world = check_frames(path, topic, tf, camera, cfg.world_frame)
         stamp = message_stamp(msg, t_ns)
         T_world_cam = tf.lookup(world, camera, stamp, cfg.tf_tolerance)
@@ -193,6 +202,25 @@ def check_frames(path: Path, topic: str, tf: TfTree, camera: str, world: str | N
     if world is None and camera not in tf.parent:  # no silent identity poses for a moving camera
         raise ValueError(f"{path}: no camera pose for {topic}: {tf.explain(camera, camera)}")
     return world or tf.root(camera)
+
+
+def add_pose_topic(reader, path: Path, topics: dict[str, str], topic: str, tf: TfTree, camera: str) -> None:
+    """The samples of a pose topic as links of ``tf`` (``BagConfig.pose_topic``)."""
+    kind = topics.get(topic)
+    if kind not in POSE_TYPES:
+        raise ValueError(f"{path}: --bag.pose-topic {topic} is {kind or 'not in the bag'}; expected one of "
+                         f"{', '.join(POSE_TYPES)}")
+    try:
+        for _, _, msg in messages_of(reader, [topic]):
+            pose = msg.pose.pose if kind == ODOMETRY else msg.pose if kind == POSE else msg.transform
+            p = pose.position if kind != TRANSFORM else pose.translation
+            q = pose.orientation if kind != TRANSFORM else pose.rotation
+            child = camera if kind == POSE else msg.child_frame_id.lstrip("/") or camera
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            tf.add_sample(msg.header.frame_id.lstrip("/"), child, stamp, (q.x, q.y, q.z, q.w), (p.x, p.y, p.z))
+    except ValueError as err:  # the camera frame already has a parent in /tf
+        raise ValueError(f"{path}: --bag.pose-topic {topic}: {err}; the pose topic and /tf both place that frame") \
+            from err
 
 
 def pick_topic(path: Path, topics: dict[str, str], topic: str | None) -> str:
