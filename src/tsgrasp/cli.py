@@ -73,7 +73,7 @@ def run_info(cfg: InfoConfig) -> None:
         # mujoco and coacd first: the physics judge and bin / pile settling depend on their versions
         for mod, dist in (("mujoco", "mujoco"), ("coacd", "coacd"), ("trimesh", "trimesh"), ("embreex", "embreex"),
                           ("manifold3d", "manifold3d"), ("h5py", "h5py"), ("safetensors", "safetensors"),
-                          ("spconv", "spconv"), ("rerun", "rerun-sdk")):
+                          ("spconv", "spconv"), ("rerun", "rerun-sdk"), ("rosbags", "rosbags")):
             table.add_row(mod, installed_version(mod, dist))
     console.print(table)
 
