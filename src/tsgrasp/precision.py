@@ -147,14 +147,16 @@ def workload_measures_faster(device: torch.device, workload: Workload) -> bool:
     """Best-of-``reps`` seconds of the workload in fp32 and bf16, alternating after one warm-up run each."""
     key = f"{device.type}:{workload.key}"
     if key not in _faster:
-        runs = {dtype: workload.make(dtype) for dtype in (torch.float32, torch.bfloat16)}
-        best = {dtype: float("inf") for dtype in runs}
-        for rep in range(workload.reps + 1):
-            for dtype, run in runs.items():
-                t0 = time.perf_counter()
-                run()
-                if rep:
-                    best[dtype] = min(best[dtype], time.perf_counter() - t0)
+        # the caller's random state is left as it was (Contact-GraspNet resamples with torch's global generator)
+        with torch.random.fork_rng(devices=[device] if device.type == "cuda" else []):
+            runs = {dtype: workload.make(dtype) for dtype in (torch.float32, torch.bfloat16)}
+            best = {dtype: float("inf") for dtype in runs}
+            for rep in range(workload.reps + 1):
+                for dtype, run in runs.items():
+                    t0 = time.perf_counter()
+                    run()
+                    if rep:
+                        best[dtype] = min(best[dtype], time.perf_counter() - t0)
         fp32, bf16 = best[torch.float32], best[torch.bfloat16]
         _faster[key] = bf16 < (1 - MARGIN) * fp32
         measured[key] = (fp32, bf16)

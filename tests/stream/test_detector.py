@@ -482,3 +482,24 @@ def test_geometry_heads_below_the_threshold_are_skipped_without_changing_the_gra
         np.testing.assert_array_equal(a.confidences, b.confidences)
         np.testing.assert_allclose(a.poses_cam, b.poses_cam, atol=1e-6)
         np.testing.assert_array_equal(a.widths, b.widths)
+
+
+def test_the_precision_probe_leaves_the_global_random_state_and_the_results_alone(timed_auto):
+    """A detector whose auto precision was timed streams exactly as one given that precision (CGN draws its
+    resampling from torch's global generator, which the probe's pushes must not advance)."""
+    from tsgrasp.model.pretrained import load_pretrained
+
+    model = load_pretrained("contact-graspnet")
+    depths, poses = clip(2)
+    torch.manual_seed(0)
+    before = torch.random.get_rng_state()
+    auto = GraspDetector(model, DetectorConfig(selection=ALL, precision="auto", threads=1), keep_dense=True)
+    assert torch.equal(torch.random.get_rng_state(), before)
+    got = [r.all_confidences for r in run(auto, depths, poses)]
+    torch.manual_seed(0)
+    name = "bf16" if auto.dtype == torch.bfloat16 else "fp32"
+    want = [r.all_confidences for r in run(GraspDetector(model, DetectorConfig(selection=ALL, precision=name,
+                                                                               threads=1), keep_dense=True),
+                                           depths, poses)]
+    for a, b in zip(got, want, strict=True):  # the same resampled points (another draw differs everywhere)
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
