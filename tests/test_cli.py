@@ -318,3 +318,21 @@ def test_stream_a_tum_sequence_gives_the_clips_grasps(tmp_path, tiny_dataset):
     np.testing.assert_allclose(tum["confidences"], clip["confidences"], atol=1e-5)
     main(["export", "--data", str(seq), "--out", str(tmp_path / "from-tum"), "--tum.depth-factor", str(factor)])
     np.testing.assert_array_equal(read_recording(tmp_path / "from-tum").depth, rec.depth)
+
+
+def test_export_writes_ros_bags(tmp_path, tiny_dataset, capsys):
+    pytest.importorskip("rosbags")
+    from tsgrasp.stream import read_recording
+
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "clip.npz"), "--split", "train"])
+    rec = read_recording(tmp_path / "clip.npz")
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "ros1.bag"), "--split", "train"])
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "ros2"), "--split", "train",
+          "--ros2-bag"])
+    for bag in ("ros1.bag", "ros2"):
+        back = read_recording(tmp_path / bag)
+        np.testing.assert_allclose(back.depth * back.depth_unit, np.round(rec.depth * rec.depth_unit, 3), atol=1e-9)
+        np.testing.assert_allclose(back.T_world_cams, rec.T_world_cams, atol=1e-9)
+    with pytest.raises(SystemExit):
+        main(["export", "--data", str(tiny_dataset.out), "--out", str(tmp_path / "x.bag"), "--ros2-bag"])
+    assert "a ROS 2 bag is a directory" in " ".join(capsys.readouterr().err.replace("│", " ").split())

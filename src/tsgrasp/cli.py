@@ -238,16 +238,11 @@ def run_demo(cfg: DemoConfig) -> None:
 
 
 def run_export(cfg: ExportConfig) -> None:
-    from tsgrasp.stream import PointClip, write_point_clip, write_recording
-    from tsgrasp.stream.run import export_source
+    from tsgrasp.stream.run import export_source, write_export
 
     with console.status(f"reading {cfg.data}"):
         rec = export_source(cfg)
-    if cfg.points:
-        written = write_point_clip(rec if isinstance(rec, PointClip) else PointClip.from_recording(rec), cfg.out)
-    else:
-        written = write_recording(rec, cfg.out)
-    console.print(f"{len(rec)} frames written to {written}")
+    console.print(f"{len(rec)} frames written to {write_export(rec, cfg)}")
 
 
 def run_evaluate(cfg: EvaluateConfig) -> None:

@@ -10,10 +10,10 @@ from scipy.spatial.transform import Rotation
 
 from tsgrasp.geometry import PinholeCamera, look_at
 from tsgrasp.stream import PointClip, Recording, read_recording
+from tsgrasp.stream.bagout import BagWriter
 from tsgrasp.stream.rosbag import BagConfig, read_bag
 
 rosbags = pytest.importorskip("rosbags")
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
 
 T_WORLD_BASE = look_at([0.3, -0.2, 0.5], [0, 0, 0])  # a static link above the moving one
 CLOUD_DTYPE = np.dtype([("x", "<f4"), ("intensity", "<f4"), ("y", "<f4"), ("z", "<f4")])  # a channel between
@@ -26,74 +26,6 @@ def make_rec(n: int = 4) -> Recording:
     depth[:, 0, 0] = 0
     poses = np.stack([look_at([1.0, 0.1 * i, 1.0], [0, 0, 0]) for i in range(n)])
     return Recording.from_metres(depth, cam.K, poses, stamps=100.0 + 0.1 * np.arange(n))
-
-
-class BagWriter:
-    """Messages of one typestore into a ROS 1 or ROS 2 bag."""
-
-    def __init__(self, path, ros1: bool, mcap: bool = False):
-        self.ros1 = ros1
-        self.ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-        if ros1:  # noetic's store lacks tf2_msgs; a ROS 1 bag carries its definitions, so the reader needs none
-            from rosbags.typesys import get_types_from_msg
-
-            tf = get_types_from_msg("geometry_msgs/TransformStamped[] transforms", "tf2_msgs/msg/TFMessage")
-            self.ts.register(tf)
-        if ros1:
-            from rosbags.rosbag1 import Writer
-
-            self.writer = Writer(path)
-        else:
-            from rosbags.rosbag2 import StoragePlugin, Writer
-
-            self.writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP if mcap else StoragePlugin.SQLITE3)
-        self.writer.open()
-        self.conns = {}
-
-    def t(self, name):
-        return self.ts.types[name]
-
-    def header(self, stamp: float, frame: str):
-        sec = int(stamp)
-        time = self.t("builtin_interfaces/msg/Time")(sec=sec, nanosec=round((stamp - sec) * 1e9))
-        extra = {"seq": 0} if self.ros1 else {}
-        return self.t("std_msgs/msg/Header")(stamp=time, frame_id=frame, **extra)
-
-    def write(self, topic: str, msgtype: str, msg, stamp: float):
-        if topic not in self.conns:
-            self.conns[topic] = self.writer.add_connection(topic, msgtype, typestore=self.ts)
-        raw = self.ts.serialize_ros1(msg, msgtype) if self.ros1 else self.ts.serialize_cdr(msg, msgtype)
-        self.writer.write(self.conns[topic], int(stamp * 1e9), raw)
-
-    def image(self, depth: np.ndarray, stamp: float, frame: str = "camera_optical", encoding="16UC1"):
-        data = np.frombuffer(depth.tobytes(), np.uint8)
-        h, w = depth.shape
-        return self.t("sensor_msgs/msg/Image")(header=self.header(stamp, frame), height=h, width=w,
-                                               encoding=encoding, is_bigendian=0, step=w * depth.itemsize, data=data)
-
-    def info(self, K: np.ndarray, w: int, h: int, stamp: float, distortion=(0.0,) * 5):
-        roi = self.t("sensor_msgs/msg/RegionOfInterest")(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        P = np.zeros((3, 4))
-        P[:, :3] = K
-        arrays = dict(zip("dkrp", (np.array(distortion, float), K.reshape(-1).astype(float), np.eye(3).reshape(-1),
-                                    P.reshape(-1)), strict=True))
-        if self.ros1:
-            arrays = {k.upper(): v for k, v in arrays.items()}
-        return self.t("sensor_msgs/msg/CameraInfo")(header=self.header(stamp, "camera_optical"), height=h, width=w,
-                                                    distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi,
-                                                    **arrays)
-
-    def tf(self, parent: str, child: str, T: np.ndarray, stamp: float):
-        q = Rotation.from_matrix(T[:3, :3]).as_quat()
-        vec = self.t("geometry_msgs/msg/Vector3")(x=T[0, 3], y=T[1, 3], z=T[2, 3])
-        quat = self.t("geometry_msgs/msg/Quaternion")(x=q[0], y=q[1], z=q[2], w=q[3])
-        ts = self.t("geometry_msgs/msg/TransformStamped")(
-            header=self.header(stamp, parent), child_frame_id=child,
-            transform=self.t("geometry_msgs/msg/Transform")(translation=vec, rotation=quat))
-        return self.t("tf2_msgs/msg/TFMessage")(transforms=[ts])
-
-    def close(self):
-        self.writer.close()
 
 
 def write_bag(path, rec: Recording, ros1=False, mcap=False, tf_offset=0.0, compressed=False, clouds=False):
@@ -417,3 +349,19 @@ def test_a_pose_stamped_topic_alone_gives_the_poses(tmp_path):
     back = read_recording(tmp_path / "clip.bag", BagConfig(pose_topic="/mocap/camera", tf_tolerance=0.06))
     assert len(back) == 3
     np.testing.assert_allclose(back.T_world_cams[0], rec.T_world_cams[0], atol=1e-9)  # before the first: nearest
+
+
+@pytest.mark.parametrize("name", ["clip.bag", "clip"])
+def test_a_clip_written_as_a_bag_reads_back(tmp_path, name):
+    from tsgrasp.stream.bagout import write_bag
+
+    rec = make_rec()
+    path = write_bag(rec, tmp_path / "out" / name)  # .bag: ROS 1; otherwise a ROS 2 bag directory
+    assert path.is_file() == name.endswith(".bag") and not list((tmp_path / "out").glob(".*partial*"))
+    assert_same_clip(read_recording(path), rec)
+    clouds = PointClip.from_recording(rec)
+    back = read_recording(write_bag(clouds, tmp_path / f"points-{name}"))
+    for got, want in zip(back.points, clouds.points, strict=True):
+        np.testing.assert_allclose(got, want, atol=1e-6)
+    with pytest.raises(ValueError, match="exists; expected a new name for the bag"):
+        write_bag(rec, path)

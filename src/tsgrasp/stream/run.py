@@ -313,12 +313,32 @@ class ExportConfig:
     points: bool = False
     """Write a point-cloud clip instead (``points/*.ply`` in each camera's frame, metres), as a stereo or lidar
     pipeline would deliver it; `tsgrasp stream` reads both kinds."""
+    ros2_bag: bool = False
+    """Write a ROS 2 bag directory at --out (stream.bagout; an --out ending in .bag writes a ROS 1 bag): depth in
+    millimetres, camera info and /tf, or with --points the clouds as PointCloud2."""
     bag: BagConfig = BagConfig()
     tum: TumConfig = TumConfig()
 
     def __post_init__(self) -> None:
         if self.points and self.out.suffix == ".npz":
             raise ValueError(f"--out {self.out}: a point-cloud clip is a directory of PLY files; drop the .npz")
+        if self.ros2_bag and self.out.suffix in (".bag", ".npz"):
+            raise ValueError(f"--out {self.out}: a ROS 2 bag is a directory; name it without {self.out.suffix} (a name "
+                             "ending in .bag without --ros2-bag writes a ROS 1 bag)")
+
+
+def write_export(rec: Recording | PointClip, cfg: ExportConfig) -> Path:
+    """``rec`` in the form ``cfg`` asks for: a ROS bag (``--ros2-bag`` or a ``.bag`` name, ``stream.bagout``), a
+    point clip (``--points``) or a depth clip (PNG directory or ``.npz``)."""
+    from .bagout import write_bag
+    from .clouds import write_point_clip
+    from .recording import write_recording
+
+    if cfg.points and not isinstance(rec, PointClip):
+        rec = PointClip.from_recording(rec)
+    if cfg.ros2_bag or cfg.out.suffix == ".bag":
+        return write_bag(rec, cfg.out, ros1=not cfg.ros2_bag)
+    return write_point_clip(rec, cfg.out) if cfg.points else write_recording(rec, cfg.out)
 
 
 def export_source(cfg: ExportConfig) -> Recording | PointClip:
