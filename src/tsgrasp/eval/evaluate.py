@@ -42,7 +42,7 @@ from .metrics import expected_calibration_error, thresholds
 from .physics import PhysicsEvalConfig, frame_job, physics_ranking, success_at_k
 from .provenance import command_for, data_format, data_made_with, generate_command, hash_dataset
 from .resume import CACHE_DIR, FrameCache, evaluation_key
-from .scoring import MethodStats, add_record, entry_names, scene_of, score_frame, width_summary
+from .scoring import MethodStats, add_record, entry_names, score_frame, width_summary
 
 log = logging.getLogger(__name__)
 
@@ -222,8 +222,7 @@ def run_evaluation(cfg: EvaluateConfig, methods: list[Method]) -> Iterator[tuple
         n_pos += int(record["n_pos"])
         test_objects.update(str(o) for o in record["object_ids"])
         if scene_objects is not None:
-            scene = scene_of(ds, i)
-            objects = scene_objects(scene["object_ids"], scene["T_world_objs"])
+            objects = scene_objects([str(o) for o in record["object_ids"]], record["T_world_objs"])
             for m in methods:
                 k = names.index(m.name)
                 jobs.append(frame_job(objects, record[f"e{k}_grasps"], record.get(f"e{k}_openings"), cfg.seed, i))

@@ -4,7 +4,7 @@ per-method sums the report is made from.
 A frame's record holds, for each entry of the evaluation (each method, and each sparse method's nearest-neighbour
 spread, in ``names`` order, ``e<k>_...``): its precision-recall, coverage and calibration counts, its time, the
 widths of its selected positive grasps, and the world poses (and openings) of the grasps its physics trials will
-execute; and for the frame: the coverage bound, point and positive counts, and the scene's object ids.
+execute; and for the frame: the coverage bound, point and positive counts, and the scene's object ids and poses.
 """
 
 from __future__ import annotations
@@ -101,7 +101,8 @@ def score_frame(ds: GraspDataset, i: int, methods: list[Method], ths: np.ndarray
     scene = scene_of(ds, i)
     record = {"bound": np.asarray(coverage_upper_bound(newest, contacts), np.int64),
               "n_points": np.int64(len(labels)), "n_pos": np.int64(labels.sum()),
-              "object_ids": np.array([str(o) for o in scene["object_ids"]])}
+              "object_ids": np.array([str(o) for o in scene["object_ids"]]),
+              "T_world_objs": np.asarray(scene["T_world_objs"], np.float64)}
     names = entry_names(methods)
     poses = poses_of(ex)
 

@@ -303,14 +303,14 @@ def check_frames(meta_path: Path, frames: list, file_key: str, expected: str) ->
                              "expected (4, 4)")
 
 
-def read_depth_file(file: Path, intr: dict) -> np.ndarray:
+def read_depth_file(file: Path, intr: dict | None) -> np.ndarray:
     """One frame's depth, ``(H, W)``: integer counts (16-bit PNG or TIFF, integer ``.npy``) or float metres
-    (32-bit float TIFF, float ``.npy``)."""
+    (32-bit float TIFF, float ``.npy``); its size checked against ``intr`` (width, height) where given."""
     if file.suffix.lower() not in DEPTH_SUFFIXES:
         raise ValueError(f"{file}: expected a depth image ending in {sorted(DEPTH_SUFFIXES)} (16-bit PNG counts, "
                          f"float TIFF or .npy metres), got {file.suffix or 'no suffix'}")
     img = read_npy_depth(file) if file.suffix.lower() == ".npy" else read_image_depth(file)
-    if img.shape != (intr["height"], intr["width"]):
+    if intr is not None and img.shape != (intr["height"], intr["width"]):
         raise ValueError(f"{file}: expected {intr['width']}x{intr['height']} like the intrinsics, "
                          f"got {img.shape[1] if img.ndim > 1 else '?'}x{img.shape[0] if img.ndim else '?'}")
     if np.issubdtype(img.dtype, np.floating):

@@ -25,7 +25,7 @@ from PIL import Image
 from ..geometry import transform_points
 from .clouds import PointClip
 from .recording import Recording, build, build_from_metres, check_memory
-from .tf import TfTree
+from .tf import TfTree, ros_seconds
 
 log = logging.getLogger(__name__)
 
@@ -216,8 +216,8 @@ def add_pose_topic(reader, path: Path, topics: dict[str, str], topic: str, tf: T
             p = pose.position if kind != TRANSFORM else pose.translation
             q = pose.orientation if kind != TRANSFORM else pose.rotation
             child = camera if kind == POSE else msg.child_frame_id.lstrip("/") or camera
-            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-            tf.add_sample(msg.header.frame_id.lstrip("/"), child, stamp, (q.x, q.y, q.z, q.w), (p.x, p.y, p.z))
+            tf.add_sample(msg.header.frame_id.lstrip("/"), child, ros_seconds(msg.header.stamp), (q.x, q.y, q.z, q.w),
+                          (p.x, p.y, p.z))
     except ValueError as err:  # the camera frame already has a parent in /tf
         raise ValueError(f"{path}: --bag.pose-topic {topic}: {err}; the pose topic and /tf both place that frame") \
             from err
@@ -268,7 +268,7 @@ def read_messages(reader, topic: str, cfg: BagConfig):
 def message_stamp(msg, receive_ns: int) -> float:
     """The header's stamp in seconds; a driver that leaves it zero gets the time the bag received the message."""
     s = msg.header.stamp
-    return s.sec + 1e-9 * s.nanosec if (s.sec or s.nanosec) else 1e-9 * receive_ns
+    return ros_seconds(s) if (s.sec or s.nanosec) else 1e-9 * receive_ns
 
 
 def decode_depth(msg, where: str) -> np.ndarray:
@@ -343,8 +343,9 @@ def camera_matrix(reader, path: Path, topics: dict[str, str], topic: str, info_t
         if (info.height, info.width) != shape:
             raise ValueError(f"{path}: {info_topic} describes {info.width}x{info.height} images; {topic} holds "
                              f"{shape[1]}x{shape[0]}")
-        Ks.append(np.asarray(getattr(info, "k", None) if hasattr(info, "k") else info.K, dtype=float).reshape(3, 3))
-        distortion = np.asarray(getattr(info, "d", None) if hasattr(info, "d") else info.D, dtype=float)
+        ros2 = hasattr(info, "k")  # ROS 1 names CameraInfo's arrays in capitals
+        Ks.append(np.asarray(info.k if ros2 else info.K, dtype=float).reshape(3, 3))
+        distortion = np.asarray(info.d if ros2 else info.D, dtype=float)
         if np.any(distortion != 0) and len(Ks) == 1:
             log.warning("%s: %s lists lens distortion; tsgrasp uses the pinhole K alone, so stream a rectified "
                         "depth topic (image_rect)", path, info_topic)

@@ -10,6 +10,11 @@ import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
 
+def ros_seconds(stamp) -> float:
+    """A ``builtin_interfaces/Time`` (``sec``, ``nanosec``) in seconds."""
+    return stamp.sec + 1e-9 * stamp.nanosec
+
+
 class TfTree:
     """Every link of ``/tf`` and ``/tf_static``: a child frame's parent and its pose there, fixed or sampled."""
 
@@ -30,7 +35,7 @@ class TfTree:
         """One ``geometry_msgs/TransformStamped``."""
         r, p = t.transform.rotation, t.transform.translation
         self.add_sample(t.header.frame_id.lstrip("/"), t.child_frame_id.lstrip("/"),
-                        t.header.stamp.sec + 1e-9 * t.header.stamp.nanosec, (r.x, r.y, r.z, r.w), (p.x, p.y, p.z))
+                        ros_seconds(t.header.stamp), (r.x, r.y, r.z, r.w), (p.x, p.y, p.z))
 
     def add_sample(self, parent: str, child: str, stamp: float, quat_xyzw, translation) -> None:
         """``child``'s pose in ``parent`` at ``stamp`` (seconds): a unit quaternion and a translation."""

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import resolve_inside
-from .recording import Recording, build, check_memory, read_image_depth
+from .recording import Recording, build, check_memory, read_depth_file
 from .tf import TfTree
 
 log = logging.getLogger(__name__)
@@ -153,10 +153,10 @@ def read_listed_depth(file: Path, line: int, root: Path) -> np.ndarray:
     """A listed depth PNG as ``(H, W)`` uint16 counts; a missing or non-16-bit file is named with its line."""
     if not file.is_file():
         raise ValueError(f"{root / 'depth.txt'}:{line}: lists {file.name}, which is missing")
-    img = read_image_depth(file)
-    if not np.issubdtype(img.dtype, np.integer) or img.dtype.itemsize < 2:
+    img = read_depth_file(file, None)
+    if not np.issubdtype(img.dtype, np.integer):
         raise ValueError(f"{file}: expected a 16-bit depth PNG, got dtype {img.dtype}")
-    return img.astype(np.uint16)
+    return img
 
 
 def camera_matrix(path: Path, intrinsics: tuple[float, float, float, float] | None) -> np.ndarray:
