@@ -23,6 +23,31 @@ def test_export_then_stream_a_clip(tmp_path, tiny_dataset):
     assert len(z["stamps"]) == 2 and z["poses_cam"].shape[1:] == (4, 4)
 
 
+def test_stream_writes_a_bag_of_the_clip_and_its_grasps(tmp_path, tiny_dataset, capsys):
+    pytest.importorskip("rosbags")
+    from tsgrasp.stream import read_recording
+    from tsgrasp.stream.bagout import GRASPS_TOPIC
+
+    from .stream.test_bagout import read_topics
+
+    clip = tmp_path / "clip"
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train"])
+    main(["stream", str(clip), "--out", str(tmp_path / "g.npz"), "--model", "tsgrasp-1"])
+    want = np.load(tmp_path / "g.npz")
+    for name, flags in (("g.bag", []), ("g-ros2", ["--ros2-bag"])):
+        main(["stream", str(clip), "--out", str(tmp_path / name), "--model", "tsgrasp-1", *flags])
+        poses = [msg for _, msg in read_topics(tmp_path / name)[GRASPS_TOPIC]]
+        assert [len(p.poses) for p in poses] == [int(np.sum(want["frame"] == i)) for i in range(2)]
+        assert len(read_recording(tmp_path / name)) == 2
+    capsys.readouterr()
+    for argv in (["--out", str(tmp_path / "g.bag")], ["--out", str(tmp_path / "x.npz"), "--ros2-bag"]):
+        with pytest.raises(SystemExit) as exit_info:  # refused before streaming: an existing bag, a file name
+            main(["stream", str(clip), "--model", "tsgrasp-1", *argv])
+        assert exit_info.value.code == 2
+    err = " ".join(capsys.readouterr().err.replace("│", " ").split())
+    assert "exists; expected a new name for the bag" in err and "a directory name for the ROS 2 bag" in err
+
+
 def test_stream_in_real_time_reports_what_it_pushed(tmp_path, tiny_dataset, capsys):
     clip = tmp_path / "clip"
     main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train"])

@@ -158,6 +158,10 @@ def run_stream(cfg: StreamConfig) -> None:
                          "integer depth only (convert a float image in another unit to metres first)")
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
+    if cfg.bag_out:  # a bag is never overwritten (stream.bagout); its parent is checked below like a file's
+        from tsgrasp.stream.bagout import check_new_bag
+
+        check_new_bag(cfg.out)
     for path in (cfg.out, cfg.figure):  # before minutes of streaming, not after
         if path is not None:
             prepare_output(path)
@@ -178,7 +182,12 @@ def run_stream(cfg: StreamConfig) -> None:
                 previous[:] = [res]
 
             results = stream_recording(detector, rec, on_frame)
-    save_results(results, cfg.out)
+    if cfg.bag_out:
+        from tsgrasp.stream.bagout import write_bag
+
+        write_bag(rec, cfg.out, ros1=not cfg.ros2_bag, grasps=results)
+    else:
+        save_results(results, cfg.out)
     console.print(f"{len(results)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
     if cfg.figure is not None:
         console.print(f"figure of the last frame written to {draw_last_frame(rec, results[-1], cfg.figure, cfg.model)}")

@@ -236,8 +236,13 @@ class StreamConfig:
     (ROS 1 .bag, ROS 2 bag directory; --bag.* picks topic and frames, tsgrasp.stream.rosbag) or a TUM RGB-D sequence
     (depth.txt + groundtruth.txt; --tum.*, tsgrasp.stream.tum)."""
     out: Path = Path("grasps.npz")
-    """Where to write every frame's grasps: ``.npz`` arrays, or per-frame lists of poses, widths and confidences
-    for a name ending in ``.json`` (parent directories are created; checked before streaming)."""
+    """Where to write every frame's grasps: ``.npz`` arrays, per-frame lists of poses, widths and confidences
+    for a name ending in ``.json``, or for one ending in ``.bag`` a ROS 1 bag of the clip with the grasps as
+    PoseArray, scores and RViz markers (stream.bagout; --ros2-bag for a ROS 2 bag directory). Parent directories
+    are created; checked before streaming."""
+    ros2_bag: bool = False
+    """Write --out as a ROS 2 bag directory: the clip (depth, camera info, /tf or clouds) and each pushed frame's
+    grasps, for Foxglove, RViz 2 or ``ros2 bag play``."""
     model: ModelName = "tsgrasp-4"
     """Shipped model."""
     training_crop: bool = True
@@ -271,8 +276,18 @@ class StreamConfig:
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
         if not 0 < self.speed < float("inf"):
             raise ValueError(f"speed: expected a positive replay rate, got {self.speed}")
+        if self.ros2_bag:
+            check_suffix(self.out, ("",), "a directory name for the ROS 2 bag (a name ending in .bag without "
+                         "--ros2-bag writes a ROS 1 bag)")
+            return
         # a bare name gets an .npz too (save_results); `--out grasps.csv` would hold one under another format's name
-        check_suffix(self.out, ("", ".npz", ".json"), "a file name ending in .npz (arrays) or .json (per-frame lists)")
+        check_suffix(self.out, ("", ".npz", ".json", ".bag"),
+                     "a file name ending in .npz (arrays), .json (per-frame lists) or .bag (a ROS 1 bag)")
+
+    @property
+    def bag_out(self) -> bool:
+        """Whether --out is a ROS bag (of the clip and its grasps) rather than grasps alone."""
+        return self.ros2_bag or self.out.suffix.lower() == ".bag"
 
 
 @dataclass(frozen=True)
