@@ -155,7 +155,7 @@ def test_outputs_are_checked_before_the_work(tmp_path, tiny_dataset, monkeypatch
     with pytest.raises(SystemExit):  # a suffix naming another format would get an .npz under its name
         main(["stream", str(clip), "--out", str(tmp_path / "grasps.csv"), "--model", "tsgrasp-1"])
     err = " ".join(capsys.readouterr().err.replace("│", " ").split())  # tyro wraps its message in a box
-    assert ".npz (arrays) or .json" in err and not (tmp_path / "grasps.csv").exists()
+    assert ".npz (arrays), .json (per-frame lists) or .bag" in err and not (tmp_path / "grasps.csv").exists()
 
 
 def test_evaluate_objects_builds_its_scenes_with_progress_and_library_options(tmp_path, monkeypatch):

@@ -144,10 +144,8 @@ def print_latency(results) -> None:
 
 
 def run_stream(cfg: StreamConfig) -> None:
-    from tsgrasp.atomic import prepare_output
-    from tsgrasp.stream import PointClip, read_recording
+    from tsgrasp.stream import PointClip, read_recording, run
     from tsgrasp.stream.process import detector_in_process
-    from tsgrasp.stream.run import detector_for, draw_last_frame, replay_at_rate, save_results, stream_recording
 
     with console.status(f"reading {cfg.input}"):  # a long bag or sequence decodes for a while before streaming
         rec = read_recording(cfg.input, cfg.bag, cfg.tum)
@@ -158,20 +156,14 @@ def run_stream(cfg: StreamConfig) -> None:
                          "integer depth only (convert a float image in another unit to metres first)")
     if cfg.depth_unit is not None:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
-    if cfg.bag_out:  # a bag is never overwritten (stream.bagout); its parent is checked below like a file's
-        from tsgrasp.stream.bagout import check_new_bag
-
-        check_new_bag(cfg.out)
-    for path in (cfg.out, cfg.figure):  # before minutes of streaming, not after
-        if path is not None:
-            prepare_output(path)
-    make = detector_in_process if cfg.realtime and cfg.in_process else detector_for  # the child builds its own
+    run.check_stream_outputs(cfg)  # before minutes of streaming, not after
+    make = detector_in_process if cfg.realtime and cfg.in_process else run.detector_for  # the child builds its own
     dense = cfg.figure is not None  # the figure colours every point of the last frame by its confidence
     detector = make(cfg.model, cfg.detector, keep_dense=dense, training_crop=cfg.training_crop)
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
         if cfg.realtime:
-            results, summary = replay_at_rate(detector, rec, cfg.speed, lambda i: bar.update(task, completed=i + 1))
+            results, summary = run.replay_at_rate(detector, rec, cfg.speed, lambda i: bar.update(task, completed=i + 1))
         else:
             previous: list = []
 
@@ -181,16 +173,12 @@ def run_stream(cfg: StreamConfig) -> None:
                     previous[0].all_points_cam = previous[0].all_confidences = None
                 previous[:] = [res]
 
-            results = stream_recording(detector, rec, on_frame)
-    if cfg.bag_out:
-        from tsgrasp.stream.bagout import write_bag
-
-        write_bag(rec, cfg.out, ros1=not cfg.ros2_bag, grasps=results)
-    else:
-        save_results(results, cfg.out)
+            results = run.stream_recording(detector, rec, on_frame)
+    run.save_stream(rec, results, cfg)
     console.print(f"{len(results)} frames, {sum(len(r) for r in results)} grasps written to {cfg.out}")
     if cfg.figure is not None:
-        console.print(f"figure of the last frame written to {draw_last_frame(rec, results[-1], cfg.figure, cfg.model)}")
+        figure = run.draw_last_frame(rec, results[-1], cfg.figure, cfg.model)
+        console.print(f"figure of the last frame written to {figure}")
     if cfg.realtime:
         delay = (f"; arrival to grasps median {1000 * summary['delay_median']:.0f} ms, p95 "
                  f"{1000 * summary['delay_p95']:.0f} ms" if "delay_median" in summary else "")

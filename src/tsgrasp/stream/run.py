@@ -15,7 +15,7 @@ from typing import Literal
 import numpy as np
 import tyro
 
-from ..atomic import atomic_path, check_figure_path, check_suffix, write_text_atomic
+from ..atomic import atomic_path, check_figure_path, check_suffix, prepare_output, write_text_atomic
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
 from .background import BackgroundDetector
@@ -151,6 +151,28 @@ def results_json(results: list[Grasps]) -> dict:
         return {"stamp": float(r.stamp), "support_plane_world": plane, "grasps": grasps}
 
     return {"format": JSON_FORMAT, "frames": [frame_entry(r) for r in results]}
+
+
+def check_stream_outputs(cfg: StreamConfig) -> None:
+    """Refuse what :func:`save_stream` and the figure could not write, before any frame is streamed: an existing
+    bag (never overwritten), an unwritable folder. Raises ``ValueError``."""
+    if cfg.bag_out:
+        from .bagout import check_new_bag
+
+        check_new_bag(cfg.out)
+    for path in (cfg.out, cfg.figure):
+        if path is not None:
+            prepare_output(path)
+
+
+def save_stream(rec: Recording | PointClip, results: list[Grasps], cfg: StreamConfig) -> Path:
+    """A stream's grasps where ``cfg.out`` says: a ROS bag of the clip with them (``stream.bagout``), else
+    :func:`save_results`' ``.npz`` or ``.json``."""
+    if cfg.bag_out:
+        from .bagout import write_bag
+
+        return write_bag(rec, cfg.out, ros1=not cfg.ros2_bag, grasps=results)
+    return save_results(results, cfg.out)
 
 
 @dataclass(frozen=True)
