@@ -48,6 +48,28 @@ def test_stream_writes_a_bag_of_the_clip_and_its_grasps(tmp_path, tiny_dataset, 
     assert "exists; expected a new name for the bag" in err and "a directory name for the ROS 2 bag" in err
 
 
+def test_stream_a_lone_cloud_or_depth_image(tmp_path, tiny_dataset, capsys):
+    clip = tmp_path / "cloud-clip"
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train", "--points"])
+    main(["stream", str(clip / "points" / "000000.ply"), "--out", str(tmp_path / "one.npz"), "--model", "tsgrasp-4"])
+    z = np.load(tmp_path / "one.npz")
+    assert z["stamps"].tolist() == [0.0] and np.allclose(z["poses_cam"], z["poses_world"])  # its own camera frame
+    assert "tsgrasp-1 is the model for one view" in " ".join(capsys.readouterr().out.split())
+    depth_clip = tmp_path / "clip"
+    main(["export", "--data", str(tiny_dataset.out), "--out", str(depth_clip), "--split", "train"])
+    png = depth_clip / "depth" / "000000.png"
+    for argv, message in (([str(png)], "a lone depth image needs its camera's intrinsics"),
+                          ([str(depth_clip), "--intrinsics", "500", "500", "20", "15"], "--intrinsics: they describe"),
+                          ([str(png), "--intrinsics", "-1", "500", "20", "15"], "expected positive focal lengths")):
+        with pytest.raises(SystemExit) as exit_info:
+            main(["stream", *argv, "--out", str(tmp_path / "x.npz"), "--model", "tsgrasp-1"])
+        assert exit_info.value.code == 2
+        assert message in " ".join(capsys.readouterr().err.replace("│", " ").split())
+    main(["stream", str(png), "--intrinsics", "500", "500", "20", "15", "--out", str(tmp_path / "d.npz"),
+          "--model", "tsgrasp-1"])
+    assert np.load(tmp_path / "d.npz")["stamps"].tolist() == [0.0]
+
+
 def test_stream_in_real_time_reports_what_it_pushed(tmp_path, tiny_dataset, capsys):
     clip = tmp_path / "clip"
     main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train"])

@@ -41,7 +41,8 @@ if TYPE_CHECKING:  # annotations only: importing these at run time would pull to
     from tsgrasp.data.generate import GenerateConfig
     from tsgrasp.eval.evaluate import EvaluateConfig
     from tsgrasp.sim.audit import AuditConfig
-    from tsgrasp.stream.run import DemoConfig, ExportConfig, StreamConfig
+    from tsgrasp.stream.export import ExportConfig
+    from tsgrasp.stream.run import DemoConfig, StreamConfig
     from tsgrasp.train.trainer import TrainConfig
 
 console = Console()
@@ -144,22 +145,20 @@ def print_latency(results) -> None:
 
 
 def run_stream(cfg: StreamConfig) -> None:
-    from tsgrasp.stream import PointClip, read_recording, run
+    from tsgrasp.stream import run
     from tsgrasp.stream.process import detector_in_process
+    from tsgrasp.stream.single import single_file_detector_config
 
     with console.status(f"reading {cfg.input}"):  # a long bag or sequence decodes for a while before streaming
-        rec = read_recording(cfg.input, cfg.bag, cfg.tum)
-    if cfg.depth_unit is not None and isinstance(rec, PointClip):
-        raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
-    if cfg.depth_unit is not None and rec.from_float:
-        raise ValueError(f"--depth-unit: {cfg.input} holds float depth, read as metres; the unit applies to "
-                         "integer depth only (convert a float image in another unit to metres first)")
-    if cfg.depth_unit is not None:
-        rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
+        rec, single = run.read_stream_input(cfg)
     run.check_stream_outputs(cfg)  # before minutes of streaming, not after
     make = detector_in_process if cfg.realtime and cfg.in_process else run.detector_for  # the child builds its own
     dense = cfg.figure is not None  # the figure colours every point of the last frame by its confidence
-    detector = make(cfg.model, cfg.detector, keep_dense=dense, training_crop=cfg.training_crop)
+    det_cfg = single_file_detector_config(cfg.detector) if single else cfg.detector
+    detector = make(cfg.model, det_cfg, keep_dense=dense, training_crop=cfg.training_crop,
+                    training_workspace=not single)
+    if single and cfg.model.startswith("tsgrasp-4"):
+        console.print(f"[yellow]one frame: {cfg.model} fuses a moving camera's 4; tsgrasp-1 is the model for one view")
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))
         if cfg.realtime:
@@ -235,7 +234,7 @@ def run_demo(cfg: DemoConfig) -> None:
 
 
 def run_export(cfg: ExportConfig) -> None:
-    from tsgrasp.stream.run import export_source, write_export
+    from tsgrasp.stream.export import export_source, write_export
 
     with console.status(f"reading {cfg.data}"):
         rec = export_source(cfg)
@@ -325,10 +324,10 @@ COMMANDS: dict[str, tuple[str, Callable[[Any], Any], str]] = {
                  "Generate a synthetic grasp data set of depth videos."),
     "train": ("tsgrasp.train.trainer:TrainConfig", run_train, "Train a model (single process, or DDP under torchrun)."),
     "stream": ("tsgrasp.stream.run:StreamConfig", run_stream,
-               "Detect grasps frame by frame in a recorded depth video."),
+               "Detect grasps frame by frame in a recorded depth video (or one cloud or depth image)."),
     "demo": ("tsgrasp.stream.run:DemoConfig", run_demo,
              "Generate a scene, stream it through a shipped model, draw the grasps."),
-    "export": ("tsgrasp.stream.run:ExportConfig", run_export,
+    "export": ("tsgrasp.stream.export:ExportConfig", run_export,
                "Export a generated trajectory as a recorded clip, or convert a recording (ROS bag, TUM, .npz)."),
     "evaluate": ("tsgrasp.eval.evaluate:EvaluateConfig", run_evaluate,
                  "Compare models on held-out scenes: curves, timing, consistency."),

@@ -119,9 +119,10 @@ def test_malformed_clip_directories_name_the_file(tmp_path, damage, message):
 def test_files_that_are_not_clips_name_the_file(tmp_path):
     np.save(tmp_path / "depth.npy", np.zeros((2, 4, 4), np.uint16))
     (tmp_path / "notes.txt").write_text("hello")
-    for f in ("depth.npy", "notes.txt"):
-        with pytest.raises(ValueError, match=rf"{f}: expected a recording \(.npz archive"):
-            read_recording(tmp_path / f)
+    with pytest.raises(ValueError, match=r"notes.txt: expected a recording \(.npz archive"):
+        read_recording(tmp_path / "notes.txt")
+    with pytest.raises(ValueError, match=r"depth.npy: looks like depth \(uint16 array of shape \(2, 4, 4\)\)"):
+        read_recording(tmp_path / "depth.npy")  # a lone .npy is a cloud (stream.single), unless it looks like this
     good = write_recording(make_rec(), tmp_path / "clip.npz")
     (tmp_path / "cut.npz").write_bytes(good.read_bytes()[: good.stat().st_size // 2])
     with pytest.raises(ValueError, match=r"cut.npz: .*(corrupt|truncated|not a zip)"):

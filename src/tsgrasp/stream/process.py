@@ -41,12 +41,13 @@ START_TIMEOUT_S = 120.0
 
 
 def detector_in_process(model: str, cfg: DetectorConfig = DetectorConfig(), keep_dense: bool = False,
-                        training_crop: bool = False, device: str = "cpu") -> Callable[[], GraspDetector]:
+                        training_crop: bool = False, device: str = "cpu",
+                        training_workspace: bool = True) -> Callable[[], GraspDetector]:
     """A picklable factory of a shipped model's detector on ``device`` ("cuda": the child owns the GPU; spawn
     is what CUDA needs in a child anyway), for :class:`ProcessDetector`."""
     from .run import detector_for
 
-    return functools.partial(detector_for, model, cfg, keep_dense, training_crop, device)
+    return functools.partial(detector_for, model, cfg, keep_dense, training_crop, device, training_workspace)
 
 
 def _serve(factory: Callable[[], GraspDetector], frames: Connection, results: Connection) -> None:

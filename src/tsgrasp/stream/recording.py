@@ -155,12 +155,14 @@ def write_recording(rec: Recording, path: Path) -> Path:
 def read_recording(path: Path, bag: BagConfig | None = None, tum: TumConfig | None = None
                    ) -> Recording | PointClip:
     """Read any form (a depth clip directory or ``.npz``, a point-cloud clip directory, ``tsgrasp.stream.clouds``,
-    a ROS bag, ``tsgrasp.stream.rosbag``, whose topics and frames ``bag`` picks, or a TUM RGB-D layout,
-    ``tsgrasp.stream.tum``, read as ``tum`` says); every error names the file and what was expected there.
+    a ROS bag, ``tsgrasp.stream.rosbag``, whose topics and frames ``bag`` picks, a TUM RGB-D layout,
+    ``tsgrasp.stream.tum``, read as ``tum`` says, or a lone point cloud, ``tsgrasp.stream.single``, which also
+    reads a lone depth image given its intrinsics); every error names the file and what was expected there.
 
     Depth file names in ``cameras.json`` must stay inside the clip directory (``tsgrasp.files``).
     """
     from .rosbag import is_bag, read_bag
+    from .single import is_single_file, read_single
     from .tum import is_tum, read_tum
 
     path = Path(path)
@@ -176,6 +178,8 @@ def read_recording(path: Path, bag: BagConfig | None = None, tum: TumConfig | No
         rec = read_bag(path, bag) if bag is not None else read_bag(path)
     elif is_tum(path):
         rec = read_tum(path, tum) if tum is not None else read_tum(path)
+    elif is_single_file(path):
+        rec = read_single(path)
     elif path.is_file():
         rec = read_npz(path)
     else:

@@ -4,6 +4,7 @@ configs of ``tsgrasp stream``, ``demo`` and ``export`` (the CLI imports them onl
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import time
@@ -23,6 +24,7 @@ from .clouds import PointClip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
 from .rosbag import BagConfig
+from .single import check_intrinsics
 from .tum import TumConfig
 
 log = logging.getLogger(__name__)
@@ -153,6 +155,28 @@ def results_json(results: list[Grasps]) -> dict:
     return {"format": JSON_FORMAT, "frames": [frame_entry(r) for r in results]}
 
 
+def read_stream_input(cfg: StreamConfig) -> tuple[Recording | PointClip, bool]:
+    """The clip ``cfg.input`` names with ``--depth-unit`` applied, and whether it is a lone file
+    (``stream.single``: one frame, no pose). Raises ``ValueError`` for options the input cannot take."""
+    from .recording import read_recording
+    from .single import is_single_file, read_single
+
+    single = is_single_file(cfg.input)
+    if cfg.intrinsics is not None and not single:
+        raise ValueError(f"--intrinsics: they describe a lone depth image given as the input; {cfg.input} is a clip "
+                         "(its intrinsics are its own)")
+    rec = read_single(cfg.input, cfg.intrinsics, cfg.depth_unit) if single else read_recording(
+        cfg.input, cfg.bag, cfg.tum)
+    if cfg.depth_unit is not None and isinstance(rec, PointClip):
+        raise ValueError(f"--depth-unit: {cfg.input} is a point-cloud clip (points in metres), it has no depth unit")
+    if cfg.depth_unit is not None and rec.from_float:
+        raise ValueError(f"--depth-unit: {cfg.input} holds float depth, read as metres; the unit applies to "
+                         "integer depth only (convert a float image in another unit to metres first)")
+    if cfg.depth_unit is not None:
+        rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
+    return rec, single
+
+
 def check_stream_outputs(cfg: StreamConfig) -> None:
     """Refuse what :func:`save_stream` and the figure could not write, before any frame is streamed: an existing
     bag (never overwritten), an unwritable folder. Raises ``ValueError``."""
@@ -227,11 +251,11 @@ def demo_recording(cfg: DemoSceneConfig = DemoSceneConfig()) -> tuple[Recording,
 
 
 def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
-                 training_crop: bool = True, device: str = "cpu") -> GraspDetector:
-    """A detector around a shipped model on ``device``. With ``training_crop`` the points per frame and the
-    world-frame workspace default to what the model was trained on (the generator's table: top at z = 0,
-    centred on the origin) unless ``cfg`` sets a workspace; point density changes the voxel features, so it
-    matters."""
+                 training_crop: bool = True, device: str = "cpu", training_workspace: bool = True) -> GraspDetector:
+    """A detector around a shipped model on ``device``. With ``training_crop`` the points per frame and (with
+    ``training_workspace``) the world-frame workspace default to what the model was trained on (the generator's
+    table: top at z = 0, centred on the origin) unless ``cfg`` sets a workspace; point density changes the voxel
+    features, so it matters."""
     import dataclasses
 
     from ..model.pretrained import load_pretrained
@@ -239,7 +263,8 @@ def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
     model = load_pretrained(model_name).to(device)
     data = getattr(model, "training_data", {}) or {}
     if training_crop and data:
-        ws = tuple(data["workspace"]) if data.get("workspace") and cfg.workspace is None else cfg.workspace
+        trained = data.get("workspace") and training_workspace and cfg.workspace is None
+        ws = tuple(data["workspace"]) if trained else cfg.workspace
         cfg = dataclasses.replace(cfg, workspace=ws, max_points_per_frame=data["points_per_frame"])
     return GraspDetector(model, cfg, keep_dense=keep_dense)
 
@@ -256,7 +281,8 @@ class StreamConfig:
     """A recording: a directory with cameras.json + 16-bit PNGs, or an .npz (see tsgrasp.stream.recording), a
     directory with cameras.json + per-frame point clouds, PLY / PCD / .npy (tsgrasp.stream.clouds), or a ROS bag
     (ROS 1 .bag, ROS 2 bag directory; --bag.* picks topic and frames, tsgrasp.stream.rosbag) or a TUM RGB-D sequence
-    (depth.txt + groundtruth.txt; --tum.*, tsgrasp.stream.tum)."""
+    (depth.txt + groundtruth.txt; --tum.*, tsgrasp.stream.tum), or one frame: a lone PLY / PCD / .npy cloud, or a
+    lone depth image with --intrinsics (tsgrasp.stream.single)."""
     out: Path = Path("grasps.npz")
     """Where to write every frame's grasps: ``.npz`` arrays, per-frame lists of poses, widths and confidences
     for a name ending in ``.json``, or for one ending in ``.bag`` a ROS 1 bag of the clip with the grasps as
@@ -283,6 +309,9 @@ class StreamConfig:
     in_process: bool = False
     """With --realtime: run the detector in a process of its own (stream.ProcessDetector) instead of a thread,
     as a control loop would that must not share the interpreter with it."""
+    intrinsics: tuple[float, float, float, float] | None = None
+    """fx fy cx cy (pixels) of a lone depth image given as the input (16-bit PNG counts of --depth-unit, default
+    millimetres, or float metres in a TIFF / .npy); its camera frame is the world frame."""
     figure: Path | None = None
     """Also draw the last frame: its points coloured by confidence and its most confident grasps in the world
     frame, beside the window's depth images (PNG, PDF, SVG or JPEG by the name's suffix; checked before
@@ -296,6 +325,7 @@ class StreamConfig:
             check_figure_path(self.figure)
         if self.depth_unit is not None and not 0 < self.depth_unit < float("inf"):
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
+        check_intrinsics(self.intrinsics)
         if not 0 < self.speed < float("inf"):
             raise ValueError(f"speed: expected a positive replay rate, got {self.speed}")
         if self.ros2_bag:
@@ -331,73 +361,6 @@ class DemoConfig:
 
     def __post_init__(self) -> None:
         check_figure_path(self.out)
-
-
-@dataclass(frozen=True)
-class ExportConfig:
-    """Export a generated trajectory as a recorded clip (PNG directory or .npz; --points: PLY point clouds) for
-    `tsgrasp stream`, or convert a recording (a ROS bag, an .npz, a float-depth clip) into one."""
-
-    data: Path
-    """Data set directory from `tsgrasp generate`, or any recording `tsgrasp stream` reads (clip directory, .npz,
-    ROS bag, TUM RGB-D sequence: --bag.* / --tum.* as there) to write in another form."""
-    out: Path
-    """Output: a directory name, or a file ending in .npz."""
-    index: int = 0
-    """Which trajectory of the split (data sets only)."""
-    split: Literal["train", "val", "test"] = "test"
-    """Split the trajectory is taken from (data sets only)."""
-    points: bool = False
-    """Write a point-cloud clip instead (``points/*.ply`` in each camera's frame, metres), as a stereo or lidar
-    pipeline would deliver it; `tsgrasp stream` reads both kinds."""
-    ros2_bag: bool = False
-    """Write a ROS 2 bag directory at --out (stream.bagout; an --out ending in .bag writes a ROS 1 bag): depth in
-    millimetres, camera info and /tf, or with --points the clouds as PointCloud2."""
-    bag: BagConfig = BagConfig()
-    tum: TumConfig = TumConfig()
-
-    def __post_init__(self) -> None:
-        if self.points and self.out.suffix == ".npz":
-            raise ValueError(f"--out {self.out}: a point-cloud clip is a directory of PLY files; drop the .npz")
-        if self.ros2_bag and self.out.suffix in (".bag", ".npz"):
-            raise ValueError(f"--out {self.out}: a ROS 2 bag is a directory; name it without {self.out.suffix} (a name "
-                             "ending in .bag without --ros2-bag writes a ROS 1 bag)")
-
-
-def write_export(rec: Recording | PointClip, cfg: ExportConfig) -> Path:
-    """``rec`` in the form ``cfg`` asks for: a ROS bag (``--ros2-bag`` or a ``.bag`` name, ``stream.bagout``), a
-    point clip (``--points``) or a depth clip (PNG directory or ``.npz``)."""
-    from .bagout import write_bag
-    from .clouds import write_point_clip
-    from .recording import write_recording
-
-    if cfg.points and not isinstance(rec, PointClip):
-        rec = PointClip.from_recording(rec)
-    if cfg.ros2_bag or cfg.out.suffix == ".bag":
-        return write_bag(rec, cfg.out, ros1=not cfg.ros2_bag)
-    return write_point_clip(rec, cfg.out) if cfg.points else write_recording(rec, cfg.out)
-
-
-def export_source(cfg: ExportConfig) -> Recording | PointClip:
-    """The trajectory or recording ``cfg.data`` names, as the clip to write."""
-    from .recording import read_recording, recording_from_dataset
-
-    if (cfg.data / "meta.json").is_file() and (cfg.data / "shards").is_dir():
-        if not (cfg.bag.is_default() and cfg.tum.is_default()):
-            raise ValueError(f"--bag.* / --tum.* options apply to ROS bags / TUM sequences; {cfg.data} is a generated "
-                             "data set")
-        return recording_from_dataset(cfg.data, cfg.index, cfg.split)
-    marks = ("meta.json", "cameras.json", "metadata.yaml", "depth.txt")
-    if cfg.data.is_dir() and not any((cfg.data / f).is_file() for f in marks):
-        raise ValueError(f"--data {cfg.data}: expected a data set (meta.json and shards/ from `tsgrasp generate`) or a "
-                         "recording (cameras.json, a ROS 2 bag's metadata.yaml, a TUM sequence's depth.txt); it holds "
-                         "none of them")
-    if (cfg.index, cfg.split) != (0, "test"):
-        raise ValueError(f"--index / --split choose a trajectory of a generated data set; {cfg.data} is a recording")
-    rec = read_recording(cfg.data, cfg.bag, cfg.tum)
-    if isinstance(rec, PointClip) and not cfg.points:
-        raise ValueError(f"{cfg.data} is a point-cloud clip; it has no depth images to write (add --points)")
-    return rec
 
 
 def draw_last_frame(rec: Recording | PointClip, last: Grasps, figure: Path, model: str) -> Path:

@@ -52,6 +52,10 @@ class SelectionConfig:
     """World-frame height of the surface the objects stand on (a table top), metres, where it is known: used
     instead of the fitted plane (needs the camera pose; ``GraspDetector`` passes it). None: fitted
     (``fit_support``) or unchecked."""
+    support_up: Literal["world-z", "any"] = "world-z"
+    """Which planes the fit may take for the table: near-horizontal in a z-up world (the camera poses say where up
+    is), or any orientation, for points whose pose says nothing about gravity (a lone file, whose world is its
+    camera's frame: ``stream.single``)."""
 
     def __post_init__(self) -> None:
         if not 0 <= self.threshold <= 1:
@@ -62,6 +66,8 @@ class SelectionConfig:
             raise ValueError(f"collision_screen must be >= 1, got {self.collision_screen}")
         if self.collision_opening not in ("predicted", "max"):
             raise ValueError(f"collision_opening must be 'predicted' or 'max', got {self.collision_opening!r}")
+        if self.support_up not in ("world-z", "any"):
+            raise ValueError(f"support_up must be 'world-z' or 'any', got {self.support_up!r}")
         z = self.support_z
         if z is not None and not (isinstance(z, int | float) and not isinstance(z, bool) and math.isfinite(z)):
             raise ValueError(f"support_z must be a finite height in metres or None, got {self.support_z!r}")
@@ -113,7 +119,8 @@ def support_plane(cloud: torch.Tensor | None, cfg: SelectionConfig,
         return plane_from_height(T_world_cam, cfg.support_z)
     if cfg.fit_support and cloud is not None and len(cloud):
         # world z is up, as for support_z: only near-horizontal planes where the camera pose is known
-        up = None if T_world_cam is None else np.asarray(T_world_cam, dtype=np.float64)[2, :3]
+        known = T_world_cam is not None and cfg.support_up == "world-z"
+        up = np.asarray(T_world_cam, dtype=np.float64)[2, :3] if known else None
         return fit_support_plane(cloud.numpy(), up=up)
     return None
 
