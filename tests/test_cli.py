@@ -1,3 +1,5 @@
+import json
+
 import numpy as np
 import pytest
 
@@ -51,10 +53,17 @@ def test_stream_writes_a_bag_of_the_clip_and_its_grasps(tmp_path, tiny_dataset, 
 def test_stream_a_lone_cloud_or_depth_image(tmp_path, tiny_dataset, capsys):
     clip = tmp_path / "cloud-clip"
     main(["export", "--data", str(tiny_dataset.out), "--out", str(clip), "--split", "train", "--points"])
-    main(["stream", str(clip / "points" / "000000.ply"), "--out", str(tmp_path / "one.npz"), "--model", "tsgrasp-4"])
-    z = np.load(tmp_path / "one.npz")
-    assert z["stamps"].tolist() == [0.0] and np.allclose(z["poses_cam"], z["poses_world"])  # its own camera frame
+    lone = str(clip / "points" / "000000.ply")
+    main(["stream", lone, "--out", str(tmp_path / "one.npz"), "--model", "tsgrasp-4"])
     assert "tsgrasp-1 is the model for one view" in " ".join(capsys.readouterr().out.split())
+    z = np.load(tmp_path / "one.npz")
+    assert z["stamps"].tolist() == [0.0] and len(z["widths"])
+    T_world_cam = z["poses_world"][0] @ np.linalg.inv(z["poses_cam"][0])  # levelled on the table it saw
+    T_true = np.array(json.loads((clip / "cameras.json").read_text())["frames"][0]["T_world_cam"])
+    assert abs(T_world_cam[2, 3] - T_true[2, 3]) < 0.01 and np.allclose(T_world_cam[2, :3], T_true[2, :3], atol=0.01)
+    main(["stream", lone, "--out", str(tmp_path / "flat.npz"), "--model", "tsgrasp-1", "--no-level"])
+    z = np.load(tmp_path / "flat.npz")
+    assert np.allclose(z["poses_cam"], z["poses_world"])  # its own camera frame
     depth_clip = tmp_path / "clip"
     main(["export", "--data", str(tiny_dataset.out), "--out", str(depth_clip), "--split", "train"])
     png = depth_clip / "depth" / "000000.png"

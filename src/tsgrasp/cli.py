@@ -150,14 +150,14 @@ def run_stream(cfg: StreamConfig) -> None:
     from tsgrasp.stream.single import single_file_detector_config
 
     with console.status(f"reading {cfg.input}"):  # a long bag or sequence decodes for a while before streaming
-        rec, single = run.read_stream_input(cfg)
+        rec, unposed = run.read_stream_input(cfg)
     run.check_stream_outputs(cfg)  # before minutes of streaming, not after
     make = detector_in_process if cfg.realtime and cfg.in_process else run.detector_for  # the child builds its own
     dense = cfg.figure is not None  # the figure colours every point of the last frame by its confidence
-    det_cfg = single_file_detector_config(cfg.detector) if single else cfg.detector
+    det_cfg = single_file_detector_config(cfg.detector) if unposed else cfg.detector
     detector = make(cfg.model, det_cfg, keep_dense=dense, training_crop=cfg.training_crop,
-                    training_workspace=not single)
-    if single and cfg.model.startswith("tsgrasp-4"):
+                    training_workspace=not unposed)
+    if len(rec) == 1 and cfg.model.startswith("tsgrasp-4"):
         console.print(f"[yellow]one frame: {cfg.model} fuses a moving camera's 4; tsgrasp-1 is the model for one view")
     with progress_bar() as bar:
         task = bar.add_task(f"streaming {cfg.input.name}", total=len(rec))

@@ -10,7 +10,7 @@ from tsgrasp.stream import PointClip, Recording, read_recording
 from tsgrasp.stream.clouds import write_ply
 from tsgrasp.stream.detector import DetectorConfig
 from tsgrasp.stream.selection import SelectionConfig, support_plane
-from tsgrasp.stream.single import check_intrinsics, read_single, single_file_detector_config
+from tsgrasp.stream.single import check_intrinsics, level_clip, level_on_table, read_single, single_file_detector_config
 
 
 def test_a_lone_cloud_is_one_frame_in_its_own_camera_frame(tmp_path):
@@ -52,19 +52,27 @@ def test_a_lone_depth_image_needs_and_takes_its_intrinsics(tmp_path):
             check_intrinsics(bad)
 
 
-def tilted_table(tilt_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    """A table's points seen by a camera pitched ``tilt_deg`` from looking straight down, and the table's
-    normal in the camera frame."""
-    eye = [0.0, -np.sin(np.radians(tilt_deg)), np.cos(np.radians(tilt_deg))]
-    T_world_cam = look_at(np.array(eye) * 0.8, [0, 0, 0])
+def tilted_table(tilt_deg: float, boxes: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A table's points (and with ``boxes`` two boxes' tops and sides on it) seen by a camera 0.8 m from the
+    origin, pitched ``tilt_deg`` from looking straight down at it; also the table's normal in the camera frame
+    and ``T_world_cam``."""
+    eye = [0.3 * np.sin(np.radians(tilt_deg)), -np.sin(np.radians(tilt_deg)), np.cos(np.radians(tilt_deg))]
+    T_world_cam = look_at(np.array(eye) * 0.8 / np.linalg.norm(eye), [0, 0, 0])
     rng = np.random.default_rng(2)
-    table = np.c_[rng.uniform(-0.4, 0.4, (3000, 2)), np.zeros(3000)]
+    world = [np.c_[rng.uniform(-0.4, 0.4, (3000, 2)), np.zeros(3000)]]
+    if boxes:
+        for centre in ([0.1, 0.05], [-0.12, -0.1]):
+            top = np.c_[rng.uniform(-0.04, 0.04, (300, 2)) + centre, np.full(300, 0.1)]
+            side = np.c_[rng.uniform(-0.04, 0.04, 300) + centre[0], np.full(300, centre[1] - 0.04),
+                         rng.uniform(0, 0.1, 300)]
+            world += [top, side]
+    world = np.concatenate(world)
     T_cam_world = np.linalg.inv(T_world_cam)
-    return table @ T_cam_world[:3, :3].T + T_cam_world[:3, 3], T_cam_world[:3, 2]
+    return world @ T_cam_world[:3, :3].T + T_cam_world[:3, 3], T_cam_world[:3, 2], T_world_cam
 
 
 def test_without_a_pose_the_table_is_found_at_any_tilt():
-    cloud, normal = tilted_table(55.0)
+    cloud, normal, _ = tilted_table(55.0)
     identity = np.eye(4)  # a lone file: its world is its camera's frame, so its "up" is the optical axis
     assert support_plane(torch.from_numpy(cloud), SelectionConfig(), identity) is None  # 55° > the 20° allowed
     plane = support_plane(torch.from_numpy(cloud), SelectionConfig(support_up="any"), identity)
@@ -82,3 +90,25 @@ def test_a_lone_files_detector_keeps_the_density_but_not_the_tabletop_workspace(
     clip = detector_for("tsgrasp-1", DetectorConfig())
     assert lone.cfg.workspace is None and clip.cfg.workspace is not None
     assert lone.cfg.max_points_per_frame == clip.cfg.max_points_per_frame == 12000
+
+
+@pytest.mark.parametrize("tilt_deg", [5.0, 35.0, 60.0])
+def test_a_lone_frame_is_levelled_on_its_table(tilt_deg):
+    cloud, _, T_true = tilted_table(tilt_deg, boxes=True)
+    T = level_on_table(cloud)
+    np.testing.assert_allclose(T[2, :3], T_true[2, :3], atol=1e-3)  # up in the camera frame, as the true world's
+    assert abs(T[2, 3] - T_true[2, 3]) < 1e-3  # the camera's height above the table
+    tops = (T[:3, :3] @ cloud.T).T + T[:3, 3]
+    assert abs(np.percentile(tops[:, 2], 99) - 0.1) < 2e-3  # the box tops stand 0.1 m up
+    assert np.linalg.norm(np.linalg.inv(T)[:3, 3] - [0, 0, np.linalg.norm(T_true[:3, 3])]) < 1e-3  # axis meets at 0
+    clip, levelled = level_clip(PointClip([cloud.astype(np.float32)], np.eye(4)[None], np.zeros(1)))
+    assert levelled and np.allclose(clip.T_world_cams[0], T)
+
+
+def test_a_frame_without_a_table_stays_in_the_camera_frame():
+    sphere = np.random.default_rng(3).normal(size=(2000, 3))
+    sphere = 0.1 * sphere / np.linalg.norm(sphere, axis=1, keepdims=True) + [0, 0, 1]
+    clip = PointClip([sphere.astype(np.float32)], np.eye(4)[None], np.zeros(1))
+    assert level_on_table(sphere) is None
+    back, levelled = level_clip(clip)
+    assert not levelled and back is clip

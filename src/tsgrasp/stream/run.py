@@ -156,10 +156,10 @@ def results_json(results: list[Grasps]) -> dict:
 
 
 def read_stream_input(cfg: StreamConfig) -> tuple[Recording | PointClip, bool]:
-    """The clip ``cfg.input`` names with ``--depth-unit`` applied, and whether it is a lone file
-    (``stream.single``: one frame, no pose). Raises ``ValueError`` for options the input cannot take."""
+    """The clip ``cfg.input`` names with ``--depth-unit`` applied, and whether it has no world pose (a lone file,
+    ``stream.single``, that was not levelled on a table). Raises ``ValueError`` for options the input cannot take."""
     from .recording import read_recording
-    from .single import is_single_file, read_single
+    from .single import is_single_file, level_clip, read_single
 
     single = is_single_file(cfg.input)
     if cfg.intrinsics is not None and not single:
@@ -172,8 +172,11 @@ def read_stream_input(cfg: StreamConfig) -> tuple[Recording | PointClip, bool]:
     if cfg.depth_unit is not None and rec.from_float:
         raise ValueError(f"--depth-unit: {cfg.input} holds float depth, read as metres; the unit applies to "
                          "integer depth only (convert a float image in another unit to metres first)")
-    if cfg.depth_unit is not None:
+    if cfg.depth_unit is not None and not single:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
+    if single and cfg.level:
+        rec, levelled = level_clip(rec)
+        return rec, not levelled
     return rec, single
 
 
@@ -309,6 +312,10 @@ class StreamConfig:
     in_process: bool = False
     """With --realtime: run the detector in a process of its own (stream.ProcessDetector) instead of a thread,
     as a control loop would that must not share the interpreter with it."""
+    level: bool = True
+    """A lone file (no pose): put its world on the table plane fitted to its points (z up, origin where the optical
+    axis meets it), as the shipped models' training world is, so their tabletop workspace and table check apply.
+    --no-level keeps the camera's frame (no workspace, the table looked for at any tilt)."""
     intrinsics: tuple[float, float, float, float] | None = None
     """fx fy cx cy (pixels) of a lone depth image given as the input (16-bit PNG counts of --depth-unit, default
     millimetres, or float metres in a TIFF / .npy); its camera frame is the world frame."""

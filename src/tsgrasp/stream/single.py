@@ -1,11 +1,13 @@
 """One point cloud or one depth image as a one-frame clip: ``tsgrasp stream scene.ply``, ``tsgrasp stream
 depth.png --intrinsics FX FY CX CY``, the first thing to try on a scene of one's own.
 
-A lone file has no camera pose, so its frame is its camera's (``T_world_cam`` the identity) and two things the
-shipped models' tabletop world gives a clip are unknown: where the table is (the training workspace is a box in
-the table's frame, so it is left out: ``single_file_detector_config``) and which way is up (the support-plane
-fit then considers planes of any orientation, ``SelectionConfig.support_up = "any"``). A 4-frame model given
-one frame sees one view, where TSGrasp-1 is the better model (``reports/still-window/``).
+A lone file has no camera pose. The shipped models were trained in the generator's tabletop world (z up, the
+table top at z = 0, the scene around the origin) and crop each frame to a box in it, so by default the frame is
+*levelled* (:func:`level_on_table`): the table plane is fitted to its points at any tilt and the world placed on
+it, with its origin where the optical axis meets the table (where a camera aimed at a scene points). Where no
+table is found (or ``--no-level``) the world is the camera's frame: the tabletop workspace is then left out and
+the support-plane fit considers planes of any orientation (:func:`single_file_detector_config`). A 4-frame model
+given one frame sees one view, where TSGrasp-1 is the better model (``reports/still-window/``).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..geometry.plane import fit_support_plane
 from .clouds import PointClip, read_cloud
 from .detector import DetectorConfig
 from .recording import DEPTH_SUFFIXES, Recording, build, build_from_metres, default_unit, read_depth_file
@@ -85,10 +88,43 @@ def check_intrinsics(intrinsics: tuple[float, float, float, float] | None) -> No
                          f"{tuple(intrinsics)}")
 
 
+def level_on_table(points_cam: np.ndarray, max_reach: float = 10.0) -> np.ndarray | None:
+    """``T_world_cam (4, 4)`` of a tabletop world for one frame's camera-frame points ``(P, 3)``: z along the
+    normal of the table plane fitted at any tilt (``geometry.plane``), origin where the optical axis meets it
+    (within ``max_reach`` metres; else below the points' centroid), x the camera's x laid into the plane. None
+    where no plane is found or the camera is not above it."""
+    plane = fit_support_plane(points_cam)  # oriented with the camera above: height = n . x + d, d at the camera
+    if plane is None or not plane[3] > 0:
+        return None
+    n, d = plane[:3] / np.linalg.norm(plane[:3]), plane[3] / np.linalg.norm(plane[:3])
+    along = -d / n[2] if n[2] < 0 else np.inf  # where the optical axis (0, 0, t) reaches height 0
+    if along <= max_reach:
+        origin = np.array([0.0, 0.0, along])
+    else:  # a view along or above the table: the centroid's foot on it
+        centroid = np.asarray(points_cam, dtype=np.float64).mean(0)
+        origin = centroid - (centroid @ n + d) * n
+    x = np.eye(3)[0] - n[0] * n if abs(n[0]) < 0.9 else np.eye(3)[1] - n[1] * n
+    x /= np.linalg.norm(x)
+    T_cam_world = np.eye(4)
+    T_cam_world[:3, :3] = np.stack([x, np.cross(n, x), n], axis=1)
+    T_cam_world[:3, 3] = origin
+    return np.linalg.inv(T_cam_world)
+
+
+def level_clip(clip: Recording | PointClip) -> tuple[Recording | PointClip, bool]:
+    """A lone frame's clip with its pose from :func:`level_on_table`, and whether a table was found (else the
+    clip as it was, in its camera's frame)."""
+    points = (clip if isinstance(clip, PointClip) else PointClip.from_recording(clip)).points[0]
+    T_world_cam = level_on_table(points)
+    if T_world_cam is None:
+        log.warning("no table plane found in the lone frame: its points stay in the camera's frame, uncropped")
+        return clip, False
+    log.info("levelled the lone frame on the table plane fitted to it: the camera %.2f m above it",
+             T_world_cam[2, 3])
+    return dataclasses.replace(clip, T_world_cams=T_world_cam[None]), True
+
+
 def single_file_detector_config(cfg: DetectorConfig) -> DetectorConfig:
     """``cfg`` for a lone file's frame: no world-frame workspace unless one was given (the table's frame is not
     known) and the support plane fitted at any orientation (nor is up)."""
-    if cfg.workspace is None:
-        log.info("a lone file has no camera pose: its points are not cropped to the tabletop workspace, and the "
-                 "table plane is looked for at any orientation")
     return dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, support_up="any"))
