@@ -8,6 +8,7 @@ from .process import ProcessDetector, detector_in_process
 from .recording import Recording, read_recording, recording_from_dataset, write_recording
 from .rosbag import BagConfig, read_bag
 from .selection import SelectionConfig, select_grasps
+from .single import level_on_table, read_single
 
 __all__ = [
     "BackgroundDetector",
@@ -20,9 +21,11 @@ __all__ = [
     "Recording",
     "SelectionConfig",
     "detector_in_process",
+    "level_on_table",
     "read_bag",
     "read_cloud",
     "read_recording",
+    "read_single",
     "recording_from_dataset",
     "select_grasps",
     "write_point_clip",
