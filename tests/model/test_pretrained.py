@@ -166,3 +166,12 @@ def test_the_width_read_out_can_be_chosen_at_load():
     assert mode.cfg.heads == mode.heads.cfg and wide.cfg.heads == wide.heads.cfg  # a record written from it agrees
     with pytest.raises(ValueError, match="width_decode"):
         load_pretrained("tsgrasp-1", width_decode="mean")
+
+
+def test_the_training_workspace_is_read_from_the_record_alone():
+    from tsgrasp.model.pretrained import load_pretrained, training_workspace
+
+    for name in ("tsgrasp-1", "contact-graspnet-noisy"):
+        assert training_workspace(name) == tuple(load_pretrained(name).training_data["workspace"])
+    with pytest.raises(ValueError):
+        training_workspace("../etc/passwd")

@@ -10,7 +10,15 @@ from tsgrasp.stream import PointClip, Recording, read_recording
 from tsgrasp.stream.clouds import write_ply
 from tsgrasp.stream.detector import DetectorConfig
 from tsgrasp.stream.selection import SelectionConfig, support_plane
-from tsgrasp.stream.single import check_intrinsics, level_clip, level_on_table, read_single, single_file_detector_config
+from tsgrasp.stream.single import (
+    check_intrinsics,
+    level_clip,
+    level_on_table,
+    most_inside_yaw,
+    read_single,
+    single_file_detector_config,
+    yaw_about_z,
+)
 
 
 def test_a_lone_cloud_is_one_frame_in_its_own_camera_frame(tmp_path):
@@ -112,3 +120,19 @@ def test_a_frame_without_a_table_stays_in_the_camera_frame():
     assert level_on_table(sphere) is None
     back, levelled = level_clip(clip)
     assert not levelled and back is clip
+
+
+def test_the_crop_box_is_turned_onto_the_table():
+    rng = np.random.default_rng(4)
+    table = rng.uniform(-0.42, 0.42, (5000, 2))  # a table just larger than the 0.8 m box, turned 30 degrees
+    c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
+    xy = table @ np.array([[c, s], [-s, c]])
+    box = (-0.4, -0.4, -0.02, 0.4, 0.4, 0.4)
+    angle = np.degrees(most_inside_yaw(xy, box))
+    assert min(abs(angle - 30) % 90, 90 - abs(angle - 30) % 90) <= 3
+    turned = (yaw_about_z(np.radians(angle))[:2, :2] @ xy.T).T
+    assert np.mean(np.all(np.abs(turned) <= 0.4, axis=1)) > 0.85  # (0.8 / 0.84)^2 = 0.91 of the table inside
+    assert np.mean(np.all(np.abs(xy) <= 0.4, axis=1)) < 0.8  # unturned, the corners hang over
+    cloud, _, T_true = tilted_table(35.0, boxes=True)
+    T = level_on_table(cloud, box)
+    np.testing.assert_allclose(T[2], level_on_table(cloud)[2], atol=1e-9)  # turning keeps up and the height

@@ -79,6 +79,14 @@ def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
     return float(span[0]), float(span[1])
 
 
+def training_workspace(name: str) -> tuple[float, ...] | None:
+    """The world-frame crop box ``(x, y, z minima, then maxima)`` a shipped model was trained in, from its record
+    alone (no weights loaded); None where it was trained uncropped."""
+    meta = json.loads(resolve_inside(WEIGHTS_DIR, f"{name}.json", "model name").read_text())
+    box = (meta.get("data_config") or {}).get("workspace")
+    return tuple(float(v) for v in box) if box else None
+
+
 def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
                     weights_dir: Path | None = None, width_decode: str | None = None,
                     width_quantile: float | None = None) -> nn.Module:

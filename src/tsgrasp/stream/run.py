@@ -175,7 +175,10 @@ def read_stream_input(cfg: StreamConfig) -> tuple[Recording | PointClip, bool]:
     if cfg.depth_unit is not None and not single:
         rec = dataclasses.replace(rec, depth_unit=cfg.depth_unit)
     if single and cfg.level:
-        rec, levelled = level_clip(rec)
+        from ..model.pretrained import training_workspace
+
+        box = cfg.detector.workspace or (training_workspace(cfg.model) if cfg.training_crop else None)
+        rec, levelled = level_clip(rec, box)
         return rec, not levelled
     return rec, single
 

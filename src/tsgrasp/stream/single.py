@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..geometry.plane import fit_support_plane
+from ..geometry.plane import SupportFitConfig, fit_support_plane
 from .clouds import PointClip, read_cloud
 from .detector import DetectorConfig
 from .recording import DEPTH_SUFFIXES, Recording, build, build_from_metres, default_unit, read_depth_file
@@ -88,11 +88,15 @@ def check_intrinsics(intrinsics: tuple[float, float, float, float] | None) -> No
                          f"{tuple(intrinsics)}")
 
 
-def level_on_table(points_cam: np.ndarray, max_reach: float = 10.0) -> np.ndarray | None:
+def level_on_table(points_cam: np.ndarray, box: tuple[float, ...] | None = None,
+                   max_reach: float = 10.0) -> np.ndarray | None:
     """``T_world_cam (4, 4)`` of a tabletop world for one frame's camera-frame points ``(P, 3)``: z along the
     normal of the table plane fitted at any tilt (``geometry.plane``), origin where the optical axis meets it
-    (within ``max_reach`` metres; else below the points' centroid), x the camera's x laid into the plane. None
+    (within ``max_reach`` metres; else below the points' centroid), x the camera's x laid into the plane, or with
+    a crop ``box`` (x, y, z minima, then maxima) turned about z so that the box holds the most of the table: in
+    training the box lies on the table, and a box whose corners hang over its edges crops another scene. None
     where no plane is found or the camera is not above it."""
+    points_cam = np.asarray(points_cam, dtype=np.float64)
     plane = fit_support_plane(points_cam)  # oriented with the camera above: height = n . x + d, d at the camera
     if plane is None or not plane[3] > 0:
         return None
@@ -108,14 +112,39 @@ def level_on_table(points_cam: np.ndarray, max_reach: float = 10.0) -> np.ndarra
     T_cam_world = np.eye(4)
     T_cam_world[:3, :3] = np.stack([x, np.cross(n, x), n], axis=1)
     T_cam_world[:3, 3] = origin
-    return np.linalg.inv(T_cam_world)
+    T_world_cam = np.linalg.inv(T_cam_world)
+    if box is None:
+        return T_world_cam
+    table = points_cam[np.abs(points_cam @ n + d) < SupportFitConfig().inlier_distance]
+    table_xy = (table @ T_world_cam[:3, :3].T + T_world_cam[:3, 3])[:, :2]
+    return yaw_about_z(most_inside_yaw(table_xy, box)) @ T_world_cam
 
 
-def level_clip(clip: Recording | PointClip) -> tuple[Recording | PointClip, bool]:
-    """A lone frame's clip with its pose from :func:`level_on_table`, and whether a table was found (else the
-    clip as it was, in its camera's frame)."""
+def most_inside_yaw(xy: np.ndarray, box: tuple[float, ...], step_deg: float = 3.0) -> float:
+    """The turn about z (radians, in [0, pi), the smallest of equals) after which ``box``'s x-y rectangle holds
+    the most of the points ``xy (N, 2)``."""
+    xy = xy[np.random.default_rng(0).integers(0, len(xy), 4096)] if len(xy) > 4096 else xy
+    angles = np.radians(np.arange(0.0, 180.0, step_deg))
+    c, s = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    u, v = c * xy[:, 0] + s * xy[:, 1], -s * xy[:, 0] + c * xy[:, 1]  # the points in the turned world
+    inside = (u >= box[0]) & (u <= box[3]) & (v >= box[1]) & (v <= box[4])
+    return float(angles[np.argmax(inside.sum(1))])
+
+
+def yaw_about_z(angle: float) -> np.ndarray:
+    """``T_turned_world (4, 4)``: world points expressed in axes turned by ``angle`` about z."""
+    c, s = np.cos(angle), np.sin(angle)
+    T = np.eye(4)
+    T[:2, :2] = [[c, s], [-s, c]]
+    return T
+
+
+def level_clip(clip: Recording | PointClip, box: tuple[float, ...] | None = None
+               ) -> tuple[Recording | PointClip, bool]:
+    """A lone frame's clip with its pose from :func:`level_on_table` (turned to fit ``box``), and whether a table
+    was found (else the clip as it was, in its camera's frame)."""
     points = (clip if isinstance(clip, PointClip) else PointClip.from_recording(clip)).points[0]
-    T_world_cam = level_on_table(points)
+    T_world_cam = level_on_table(points, box)
     if T_world_cam is None:
         log.warning("no table plane found in the lone frame: its points stay in the camera's frame, uncropped")
         return clip, False
