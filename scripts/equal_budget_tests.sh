@@ -6,6 +6,7 @@
 # then clean and through the structured-light model; many-test (100 scenes, physics top-1) with the continued model's
 # predecessor too, through the underwater-stereo model and clean.
 #   bash scripts/equal_budget_tests.sh DATA_ROOT t1|cgn
+#   PARTS=large / PARTS=many: one of the two halves (two invocations side by side use both cores)
 set -euo pipefail
 root=${1:-data}
 arm=${2:?which continued arm: t1 or cgn}
@@ -18,10 +19,17 @@ for ext in json safetensors md; do  # the 4-frame model is not continued in this
 done
 export OMP_NUM_THREADS=1
 common=(--consistency.no-enabled --weights-dir "$weights")
-large=("${common[@]}" --methods "shipped-tsgrasp-4-noisy,eq-$arm" --data "$root/large-test" --scenes 400)
-tsgrasp evaluate "${large[@]}" --physics.top-k 1 --sensor underwater-stereo --out "$out/test-large-underwater-$arm"
-tsgrasp evaluate "${large[@]}" --physics.no-enabled --out "$out/test-large-clean-$arm"
-tsgrasp evaluate "${large[@]}" --physics.no-enabled --sensor structured-light --out "$out/test-large-structured-light-$arm"
-many=("${common[@]}" --methods "shipped-tsgrasp-4-noisy,eq-$arm,$pred" --physics.top-k 1 --data "$root/many-test" --scenes 100)
-tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/test-underwater-$arm"
-tsgrasp evaluate "${many[@]}" --out "$out/test-clean-$arm"
+parts=${PARTS:-large many}
+if [[ " $parts " == *" large "* ]]; then
+    large=("${common[@]}" --methods "shipped-tsgrasp-4-noisy,eq-$arm" --data "$root/large-test" --scenes 400)
+    tsgrasp evaluate "${large[@]}" --physics.top-k 1 --sensor underwater-stereo --out "$out/test-large-underwater-$arm"
+    tsgrasp evaluate "${large[@]}" --physics.no-enabled --out "$out/test-large-clean-$arm"
+    tsgrasp evaluate "${large[@]}" --physics.no-enabled --sensor structured-light \
+        --out "$out/test-large-structured-light-$arm"
+fi
+if [[ " $parts " == *" many "* ]]; then
+    many=("${common[@]}" --methods "shipped-tsgrasp-4-noisy,eq-$arm,$pred" --physics.top-k 1 --data "$root/many-test"
+          --scenes 100)
+    tsgrasp evaluate "${many[@]}" --sensor underwater-stereo --out "$out/test-underwater-$arm"
+    tsgrasp evaluate "${many[@]}" --out "$out/test-clean-$arm"
+fi
