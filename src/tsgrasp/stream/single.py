@@ -154,6 +154,7 @@ def level_clip(clip: Recording | PointClip, box: tuple[float, ...] | None = None
 
 
 def single_file_detector_config(cfg: DetectorConfig) -> DetectorConfig:
-    """``cfg`` for a lone file's frame: no world-frame workspace unless one was given (the table's frame is not
-    known) and the support plane fitted at any orientation (nor is up)."""
+    """``cfg`` for a lone frame left in its camera's frame: the support plane fitted at any orientation (its pose
+    says nothing about up). The training workspace, a box in the table's frame, is left out by the caller
+    (``stream.run.detector_for(..., training_workspace=False)``); a workspace ``cfg`` sets is kept."""
     return dataclasses.replace(cfg, selection=dataclasses.replace(cfg.selection, support_up="any"))
