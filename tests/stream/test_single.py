@@ -7,11 +7,11 @@ from PIL import Image
 
 from tsgrasp.geometry import PinholeCamera, look_at
 from tsgrasp.stream import PointClip, Recording, read_recording
+from tsgrasp.stream.checks import check_pixel_intrinsics
 from tsgrasp.stream.clouds import write_ply
 from tsgrasp.stream.detector import DetectorConfig
 from tsgrasp.stream.selection import SelectionConfig, support_plane
 from tsgrasp.stream.single import (
-    check_intrinsics,
     level_clip,
     level_on_table,
     most_inside_yaw,
@@ -57,7 +57,7 @@ def test_a_lone_depth_image_needs_and_takes_its_intrinsics(tmp_path):
         read_single(tmp_path / "c.ply", intrinsics)
     for bad in ((0.0, 1.0, 2.0, 3.0), (1.0, 1.0, np.nan, 3.0)):
         with pytest.raises(ValueError, match="expected positive focal lengths"):
-            check_intrinsics(bad)
+            check_pixel_intrinsics(bad)
 
 
 def tilted_table(tilt_deg: float, boxes: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

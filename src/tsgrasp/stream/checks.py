@@ -68,6 +68,23 @@ def check_points(points: np.ndarray) -> None:
         raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
 
 
+def check_pixel_intrinsics(intrinsics: Sequence[float] | None, name: str = "intrinsics") -> None:
+    """Refuse ``(fx, fy, cx, cy)`` (pixels, as ``--tum.intrinsics`` and ``--intrinsics`` take them) whose focal
+    lengths are not positive or whose principal point is not finite; None passes. Raises ``ValueError``."""
+    if intrinsics is None:
+        return
+    fx, fy, cx, cy = intrinsics
+    if not (0 < fx < np.inf and 0 < fy < np.inf and np.isfinite(cx) and np.isfinite(cy)):
+        raise ValueError(f"{name}: expected positive focal lengths fx fy and finite cx cy in pixels, got "
+                         f"{tuple(intrinsics)}")
+
+
+def pinhole_matrix(intrinsics: Sequence[float]) -> np.ndarray:
+    """``K (3, 3)`` of ``(fx, fy, cx, cy)`` in pixels, without skew."""
+    fx, fy, cx, cy = (float(v) for v in intrinsics)
+    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+
+
 def check_intrinsics(K: np.ndarray, width: int, height: int) -> tuple[np.ndarray, str | None]:
     """``K`` as a float ``(3, 3)`` matrix checked against a ``width × height`` image.
 

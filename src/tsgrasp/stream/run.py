@@ -20,11 +20,11 @@ from ..atomic import atomic_path, check_figure_path, check_suffix, prepare_outpu
 from ..data.sensors import SensorName
 from ..geometry import OrbitConfig, sample_orbit
 from .background import BackgroundDetector
+from .checks import check_pixel_intrinsics
 from .clouds import PointClip
 from .detector import DetectorConfig, GraspDetector, Grasps
 from .recording import Recording
 from .rosbag import BagConfig
-from .single import check_intrinsics
 from .tum import TumConfig
 
 log = logging.getLogger(__name__)
@@ -335,7 +335,7 @@ class StreamConfig:
             check_figure_path(self.figure)
         if self.depth_unit is not None and not 0 < self.depth_unit < float("inf"):
             raise ValueError(f"depth_unit: expected positive metres per count, got {self.depth_unit}")
-        check_intrinsics(self.intrinsics)
+        check_pixel_intrinsics(self.intrinsics)
         if not 0 < self.speed < float("inf"):
             raise ValueError(f"speed: expected a positive replay rate, got {self.speed}")
         if self.ros2_bag:

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..geometry.plane import SupportFitConfig, fit_support_plane
+from .checks import pinhole_matrix
 from .clouds import PointClip, read_cloud
 from .detector import DetectorConfig
 from .recording import DEPTH_SUFFIXES, Recording, build, build_from_metres, default_unit, read_depth_file
@@ -56,8 +57,7 @@ def read_single(path: Path, intrinsics: tuple[float, float, float, float] | None
     if suffix not in DEPTH_SUFFIXES:
         raise ValueError(f"{path}: --intrinsics describe a depth image ({', '.join(sorted(DEPTH_SUFFIXES))}), got "
                          f"{suffix or 'no suffix'}; drop --intrinsics for a point cloud")
-    fx, fy, cx, cy = (float(v) for v in intrinsics)
-    K = np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    K = pinhole_matrix(intrinsics)
     depth = read_depth_file(path, None)
     pose, stamp = np.eye(4)[None], np.zeros(1)
     if np.issubdtype(depth.dtype, np.floating):
@@ -78,16 +78,6 @@ def refuse_depth_like_npy(path: Path) -> None:
                          "give --intrinsics FX FY CX CY to read one depth image, or save x, y, z as (P, 3) floats")
 
 
-def check_intrinsics(intrinsics: tuple[float, float, float, float] | None) -> None:
-    """Refuse focal lengths that are not positive and principal points that are not finite. Raises ``ValueError``."""
-    if intrinsics is None:
-        return
-    fx, fy, cx, cy = intrinsics
-    if not (0 < fx < np.inf and 0 < fy < np.inf and np.isfinite(cx) and np.isfinite(cy)):
-        raise ValueError(f"intrinsics: expected positive focal lengths fx fy and finite cx cy in pixels, got "
-                         f"{tuple(intrinsics)}")
-
-
 def level_on_table(points_cam: np.ndarray, box: tuple[float, ...] | None = None,
                    max_reach: float = 10.0) -> np.ndarray | None:
     """``T_world_cam (4, 4)`` of a tabletop world for one frame's camera-frame points ``(P, 3)``: z along the
@@ -105,7 +95,7 @@ def level_on_table(points_cam: np.ndarray, box: tuple[float, ...] | None = None,
     if along <= max_reach:
         origin = np.array([0.0, 0.0, along])
     else:  # a view along or above the table: the centroid's foot on it
-        centroid = np.asarray(points_cam, dtype=np.float64).mean(0)
+        centroid = points_cam.mean(0)
         origin = centroid - (centroid @ n + d) * n
     x = np.eye(3)[0] - n[0] * n if abs(n[0]) < 0.9 else np.eye(3)[1] - n[1] * n
     x /= np.linalg.norm(x)

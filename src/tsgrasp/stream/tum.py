@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..files import resolve_inside
+from .checks import check_pixel_intrinsics, pinhole_matrix
 from .recording import Recording, build, check_memory, read_depth_file
 from .tf import TfTree
 
@@ -59,8 +60,7 @@ class TumConfig:
             raise ValueError(f"max_gap: expected seconds >= 0, got {self.max_gap}")
         if self.every < 1 or (self.max_frames is not None and self.max_frames < 1):
             raise ValueError(f"every / max_frames: expected positive counts, got {self.every} / {self.max_frames}")
-        if self.intrinsics is not None and not (np.all(np.isfinite(self.intrinsics)) and min(self.intrinsics[:2]) > 0):
-            raise ValueError(f"intrinsics: expected fx fy cx cy with positive focal lengths, got {self.intrinsics}")
+        check_pixel_intrinsics(self.intrinsics)
 
     def is_default(self) -> bool:
         return self == TumConfig()
@@ -165,8 +165,7 @@ def camera_matrix(path: Path, intrinsics: tuple[float, float, float, float] | No
     if intrinsics is None:
         raise ValueError(f"{path}: no intrinsics: pass --tum.intrinsics FX FY CX CY (a calibration.txt 'fx fy cx cy' "
                          "or a freiburg1/2/3 directory name gives them)")
-    fx, fy, cx, cy = intrinsics
-    return np.array([[fx, 0.0, cx], [0.0, fy, cy], [0.0, 0.0, 1.0]])
+    return pinhole_matrix(intrinsics)
 
 
 def read_calibration(path: Path) -> tuple[float, float, float, float] | None:
