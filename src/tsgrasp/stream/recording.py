@@ -168,7 +168,7 @@ def read_recording(path: Path, bag: BagConfig | None = None, tum: TumConfig | No
     path = Path(path)
     if not path.exists():
         raise ValueError(f"recording {path} does not exist (expected a directory with cameras.json, a .npz, a ROS "
-                         "bag or a TUM RGB-D sequence)")
+                         "bag, a TUM RGB-D sequence, or one PLY / PCD / .npy cloud or depth image)")
     for options, flag, kind, what in (
             (bag, "--bag.*", is_bag, "ROS bags (a ROS 1 .bag, a ROS 2 bag directory with metadata.yaml)"),
             (tum, "--tum.*", is_tum, "TUM RGB-D sequences (a directory with depth.txt)")):
