@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from tsgrasp.atomic import write_text_atomic
 from tsgrasp.eval.metrics import bootstrap_ap_lost, pooled_ap
 from tsgrasp.eval.report import read_frame_counts
 
@@ -69,9 +70,7 @@ def main() -> None:
     lines = table(clean, noisy, pairs)
     print("\n".join(lines))
     if args.out:
-        tmp = args.out.with_suffix(".tmp")
-        tmp.write_text("\n".join(lines) + "\n")
-        tmp.replace(args.out)
+        write_text_atomic(args.out, "\n".join(lines) + "\n")
 
 
 if __name__ == "__main__":

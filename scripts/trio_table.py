@@ -14,6 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
+from tsgrasp.atomic import write_text_atomic
+
 HEADER = ("| report | T4 | T1 | CGN | T4 / T1 (95 %) | T4 / CGN (95 %) | T4 / CGN at one positive rate (95 %) "
           "| coverage@0.5 T4 / T1 / CGN | physics@1 T4 / T1 / CGN |\n|---|---|---|---|---|---|---|---|---|")
 
@@ -79,9 +81,7 @@ def main(argv: list[str] | None = None) -> None:
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.out:
-        tmp = args.out.with_suffix(args.out.suffix + ".tmp")
-        tmp.write_text(text)
-        tmp.replace(args.out)
+        write_text_atomic(args.out, text)
 
 
 if __name__ == "__main__":
