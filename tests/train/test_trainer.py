@@ -11,7 +11,6 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from tsgrasp.data.generate import generate
 from tsgrasp.train import presets
 from tsgrasp.train.trainer import TrainConfig, resumed_wall_s, train
 
@@ -24,14 +23,6 @@ def tiny_preset(frames: int = 2) -> presets.Preset:
     model = presets.TSGraspConfig(frames=frames, unet=TINY_UNET, heads=presets.HeadConfig(in_dim=16, hidden=16))
     data = presets.DatasetConfig(frames=frames, points_per_frame=1500)
     return presets.Preset("tiny", model, data, batch_size=1, lr=3e-3, epochs=50)
-
-
-@pytest.fixture(scope="module")
-def data_dir(tmp_path_factory) -> Path:
-    cfg = tiny_config(tmp_path_factory.mktemp("train") / "data", scenes=4, split_fractions=(1.0, 0.0, 0.0))
-    for _ in generate(cfg):
-        pass
-    return cfg.out
 
 
 @pytest.fixture

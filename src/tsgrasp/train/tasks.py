@@ -28,6 +28,9 @@ class TSGraspTask(nn.Module):
         self.loss_cfg = loss_cfg
         self.dtype = torch.float32
         """bf16: the network runs in a bf16 autocast region (mixed precision; the trainer sets it)."""
+        self.frame_dropout = 0.0
+        """In training, the probability that each older frame of a window is left out (the trainer sets it from
+        ``TrainConfig.frame_dropout``; :func:`drop_older_frames`)."""
 
     def outputs(self, batch: dict) -> dict[str, Tensor]:
         points = batch["points"]
@@ -44,8 +47,28 @@ class TSGraspTask(nn.Module):
         return {k: v[:, -1:] if k in PER_POINT_KEYS else v for k, v in batch.items()}
 
     def forward(self, batch: dict) -> dict[str, Tensor]:
-        out, target = self.outputs(batch), self.scored(batch)
+        if self.training and self.frame_dropout > 0:
+            keep = drop_older_frames(batch["points"].shape[:2], self.frame_dropout, batch["points"].device)
+            out, target = self.kept_outputs(batch["points"], keep), without_frames(batch, keep)
+        else:
+            out, target = self.outputs(batch), self.scored(batch)
         return grasp_losses(target["points"], out, target, self.loss_cfg)
+
+    def kept_outputs(self, points: Tensor, keep: Tensor) -> dict[str, Tensor]:
+        """Outputs ``(B, T, P, ...)`` of the net run on the kept frames alone (``keep (B, T)``), zero at the
+        others: a dropped frame costs nothing, and the kept ones keep their time index, as in a stream that lost
+        frames."""
+        B, T, P, _ = points.shape
+        rows = keep[:, :, None].expand(B, T, P)
+        batch_of, frame_of = (torch.arange(n, device=points.device) for n in (B, T))
+        with autocast(self.dtype, points.device):
+            out = self.net.forward_points(points[rows], batch_of[:, None, None].expand(B, T, P)[rows],
+                                          frame_of[None, :, None].expand(B, T, P)[rows])
+        full = {}
+        for k, v in out.items():
+            full[k] = v.new_zeros((B, T, P, *v.shape[1:]))
+            full[k][rows] = v
+        return full
 
     @torch.no_grad()
     def point_scores(self, batch: dict) -> tuple[Tensor, Tensor]:
@@ -53,6 +76,19 @@ class TSGraspTask(nn.Module):
         conf, target = torch.sigmoid(self.outputs(batch)["logit"]), self.scored(batch)
         valid = target["point_valid"]
         return conf[valid], target["labels"][valid]
+
+
+def drop_older_frames(shape: tuple[int, int], p: float, device: torch.device) -> Tensor:
+    """``keep (B, T)`` bool for windows of ``shape = (B, T)``: each older frame kept with probability ``1 - p``,
+    the newest always (the frame a stream predicts for)."""
+    keep = torch.rand(shape, device=device) >= p
+    keep[:, -1] = True
+    return keep
+
+
+def without_frames(batch: dict, keep: Tensor) -> dict:
+    """``batch`` with the points of dropped frames (``keep (B, T)`` False) marked padding, so no loss reads them."""
+    return {**batch, "point_valid": batch["point_valid"] & keep[:, :, None]}
 
 
 PER_POINT_KEYS = ("points", "point_valid", "labels", "grasp_index", "width")

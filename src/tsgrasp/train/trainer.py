@@ -72,6 +72,10 @@ class TrainConfig:
     levels (``UNetConfig.time_taps``; about half a streamed frame's cost; on clean depth the shipped TSGrasp-4 lost
     no validation AP without them, under the underwater-stereo model its noisy twin lost 15 %: reports/time-taps).
     True keeps the preset's kernels."""
+    frame_dropout: float = 0.0
+    """Leave each older frame of a training window out with this probability (4-D TSGrasp presets; the newest
+    frame always stays, the kept ones keep their time index): the net learns windows with missing frames, as a
+    stream that is filling or dropped frames gives it, and a dropped frame costs no compute. 0: every frame."""
     warmup_steps: int = 0
     """Ramp the learning rate linearly from lr / warmup_steps to lr over the first steps. For fine-tunes:
     a fresh Adam's first steps move every weight by ~lr whatever its gradient, which lowered the shipped
@@ -117,6 +121,8 @@ class TrainConfig:
             v = getattr(self, name)
             if v is not None and v < 1:
                 raise ValueError(f"{name} must be >= 1, got {v}")
+        if not 0.0 <= self.frame_dropout < 1.0:
+            raise ValueError(f"frame_dropout must be in [0, 1), got {self.frame_dropout}")
         if self.warmup_steps < 0:
             raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
         if not (math.isfinite(self.time_tap_lr_scale) and self.time_tap_lr_scale > 0):
@@ -156,6 +162,10 @@ def resolve_preset(cfg: TrainConfig) -> Preset:
         if unet is None or unet.D != 4 or getattr(p.model, "coarse", False):
             raise ValueError(f"time_taps: only a 4-D TSGrasp preset has time taps, got preset {cfg.preset}")
         changes["model"] = dataclasses.replace(p.model, unet=dataclasses.replace(unet, time_taps=False))
+    model = changes.get("model", p.model)
+    if cfg.frame_dropout > 0 and (getattr(model, "frames", 1) < 2 or getattr(model, "coarse", True)):
+        raise ValueError(f"frame_dropout: only a multi-frame 4-D TSGrasp preset has older frames to drop, got "
+                         f"preset {cfg.preset}")
     return dataclasses.replace(p, **changes)
 
 
@@ -298,6 +308,8 @@ def train(cfg: TrainConfig, on_step: Callable[[StepEvent], None] | None = None) 
                     "say so, or generate more scenes so some fall in the val split)", cfg.data)
     task = build_task(preset.model, preset.loss).to(device)
     task.dtype = resolve_precision(cfg.precision, device)
+    if cfg.frame_dropout > 0:
+        task.frame_dropout = cfg.frame_dropout
     model = nn.parallel.DistributedDataParallel(task, find_unused_parameters=True) if world > 1 else task
     optimizer = torch.optim.Adam(task.parameters(), lr=preset.lr)
     scheduler = torch.optim.lr_scheduler.ExponentialLR(optimizer, gamma=preset.lr_decay)
