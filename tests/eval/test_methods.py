@@ -30,6 +30,21 @@ def test_a_still_method_sees_its_newest_frame_in_every_slot_of_the_window():
             load_methods((one_frame,))
 
 
+def test_a_newest_k_method_sees_only_the_newest_k_frames_in_the_last_slots():
+    torch.manual_seed(0)
+    window = [torch.rand(3000, 3) * torch.tensor([0.4, 0.4, 0.1]) + torch.tensor([-0.2, -0.2, 1.0]) for _ in range(4)]
+    plain, two = load_methods(("tsgrasp-4", "tsgrasp-4@newest2"))
+    assert two.newest == 2 and not two.still and plain.newest is None
+    short, full, direct = two.predict(window), plain.predict(window), plain.predict(window[-2:])
+    assert torch.equal(short.positions, window[-1]) and torch.equal(short.grasp_conf, direct.grasp_conf)
+    assert float((short.grasp_conf - full.grasp_conf).abs().max()) > 1e-3  # the two oldest frames do change it
+    for bad, why in (("tsgrasp-4@newest4", "keeps fewer frames than the model's window, which holds 4"),
+                     ("tsgrasp-1@newest1", "which holds 1"), ("tsgrasp-4@newest0", "expected @newestK"),
+                     ("tsgrasp-4@newestx", "expected @newestK")):
+        with pytest.raises(ValueError, match=f"methods: {bad}: .*{why}"):
+            load_methods((bad,))
+
+
 def test_evaluate_config_names_a_bad_precision():
     with pytest.raises(ValueError, match="EvaluateConfig.precision: expected one of"):
         EvaluateConfig(precision="fp16")

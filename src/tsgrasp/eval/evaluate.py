@@ -37,7 +37,7 @@ from ..train.presets import TABLETOP_WORKSPACE
 from ..versions import made_with
 from .clutter import ClutterConfig
 from .consistency import ConsistencyConfig, consistency_rmse
-from .methods import STILL_SUFFIX, Method
+from .methods import Method, check_window_suffix, parse_method_name
 from .metrics import expected_calibration_error, thresholds
 from .physics import PhysicsEvalConfig, frame_job, physics_ranking, success_at_k
 from .provenance import command_for, data_format, data_made_with, generate_command, hash_dataset
@@ -58,7 +58,8 @@ class EvaluateConfig:
     """Report directory: report.md, PNG figures, CSV/JSON numbers."""
     methods: tuple[str, ...] = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
     """Shipped models to compare; ``NAME@still`` runs a multi-frame model on its window's newest frame repeated, which
-    measures what the older frames add (``methods.Method.still``)."""
+    measures what the older frames add (``methods.Method.still``); ``NAME@newestK`` on the newest K frames only, as
+    in a stream's first pushes (``methods.Method.newest``)."""
     weights_dir: Path | None = None
     """Load the methods from this directory of model records (``<name>.json`` + ``.safetensors``, as
     ``export_pretrained`` writes them) instead of the shipped weights."""
@@ -127,13 +128,12 @@ def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module
     from ..model.pretrained import load_pretrained
 
     loader = loader or load_pretrained
-    models = [(n, loader(n.removesuffix(STILL_SUFFIX))) for n in names]
-    for n, m in models:
-        if n.endswith(STILL_SUFFIX) and m.cfg.frames == 1:
-            raise ValueError(f"methods: {n}: {STILL_SUFFIX} repeats the newest frame across a multi-frame "
-                             f"window, but {n.removesuffix(STILL_SUFFIX)} sees one frame")
+    parsed = [(n, *parse_method_name(n)) for n in names]
+    models = [(n, loader(base), still, newest) for n, base, still, newest in parsed]
+    for n, m, _, _ in models:
+        check_window_suffix(n, m.cfg.frames)
     return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device), threads=threads,
-                   still=n.endswith(STILL_SUFFIX)) for n, m in models]
+                   still=still, newest=newest) for n, m, still, newest in models]
 
 
 def dataset_for(cfg: EvaluateConfig) -> GraspDataset:

@@ -2,7 +2,8 @@
 
 TSGrasp-N sees the last N frames of the window (already in the newest camera frame) and predicts at every
 newest-frame point (``NAME@still``: the newest frame repeated N times instead, as a still camera without the
-noise's variation from frame to frame would give it, which measures what the older frames add);
+noise's variation from frame to frame would give it, which measures what the older frames add; ``NAME@newestK``:
+only the newest K < N frames, in the last K slots, as a stream that has just started gives them);
 Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its own (fewer) points. Each
 method is timed from raw points to *selected* grasps — the streaming API's selection (``stream.selection``), the
 same for every method — with nothing dropped inside the timer (CGN's own FPS selection is not run) and nothing
@@ -30,6 +31,32 @@ RANKING = SelectionConfig(threshold=0.0, collision_check=False, fit_support=Fals
 
 #: A method name ending so runs the model on its window's newest frame repeated (``Method.still``).
 STILL_SUFFIX = "@still"
+#: A method name ending in this and a count K runs the model on the newest K frames of its window (``Method.newest``).
+NEWEST_SUFFIX = "@newest"
+
+
+def parse_method_name(name: str) -> tuple[str, bool, int | None]:
+    """``(model name, still, newest)`` of a method name: ``NAME``, ``NAME@still`` or ``NAME@newestK``."""
+    if name.endswith(STILL_SUFFIX):
+        return name.removesuffix(STILL_SUFFIX), True, None
+    base, sep, count = name.rpartition(NEWEST_SUFFIX)
+    if not sep:
+        return name, False, None
+    if not count.isdigit() or int(count) < 1:
+        raise ValueError(f"methods: {name}: expected {NEWEST_SUFFIX}K with a frame count K >= 1, got "
+                         f"{NEWEST_SUFFIX}{count}")
+    return base, False, int(count)
+
+
+def check_window_suffix(name: str, frames: int) -> None:
+    """Refuse a suffix that a model seeing ``frames`` frames cannot honour."""
+    _, still, newest = parse_method_name(name)
+    if still and frames == 1:
+        raise ValueError(f"methods: {name}: {STILL_SUFFIX} repeats the newest frame across a multi-frame window, "
+                         f"but {name.removesuffix(STILL_SUFFIX)} sees one frame")
+    if newest is not None and newest >= frames:
+        raise ValueError(f"methods: {name}: {NEWEST_SUFFIX}{newest} keeps fewer frames than the model's window, "
+                         f"which holds {frames}: expected K from 1 to {frames - 1}")
 
 
 @dataclass
@@ -56,11 +83,14 @@ class Method:
     """A named model with the window length it consumes."""
 
     def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING,
-                 dtype: torch.dtype = torch.float32, threads: int | str = "auto", still: bool = False) -> None:
+                 dtype: torch.dtype = torch.float32, threads: int | str = "auto", still: bool = False,
+                 newest: int | None = None) -> None:
         self.name, self.model, self.selection = name, model.eval(), selection
         self.frames = model.cfg.frames
         self.still = still
         """The newest frame stands for every frame of the window (``STILL_SUFFIX``)."""
+        self.newest = newest
+        """Only the newest this many frames of the window (``NEWEST_SUFFIX``); None: all of them."""
         self.dtype = dtype
         """bf16: the network runs in a bf16 autocast region (``tsgrasp.precision``)."""
         self.threads = ThreadPolicy(threads)
@@ -89,6 +119,8 @@ class Method:
         if self.still:
             window = [window[-1]] * self.frames
             poses = None if poses is None else [np.eye(4)] * self.frames
+        elif self.newest is not None:
+            window, poses = window[-self.newest :], None if poses is None else list(poses)[-self.newest :]
         if self.dense:
             pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
                                                      poses=poses)

@@ -171,7 +171,9 @@ def write_report(results: dict, out: Path) -> Path:
         "frames (micro average)."
         + (" A name ending in @still is that model on its window's newest frame repeated in every slot (the "
            "same points, no older frame): what the older frames add is its ratio to the plain name."
-           if any(m.endswith("@still") for m in results["methods"]) else ""),
+           if any(m.endswith("@still") for m in results["methods"]) else "")
+        + (" A name ending in @newestK is that model on the newest K frames of its window alone, in the window's "
+           "last K slots (a stream's first pushes)." if any("@newest" in m for m in results["methods"]) else ""),
         "",
         "| method | AP | AP 95 % interval | success @ 0.5 | coverage @ 0.5 | time per frame (s) "
         "| consistency RMSE (all cells) | RMSE (shared cells) |",
