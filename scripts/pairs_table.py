@@ -13,9 +13,7 @@ import argparse
 import json
 from pathlib import Path
 
-from trio_table import summary_value
-
-from tsgrasp.atomic import write_text_atomic
+from trio_table import emit_table, summary_value
 
 
 def read_report(report: Path, methods: tuple[str, ...]) -> dict:
@@ -65,16 +63,10 @@ def main(argv: list[str] | None = None) -> None:
         if p.count("/") != 1 or any(side not in methods for side in p.split("/")):
             raise SystemExit(f"--pairs: expected A/B with both in --methods ({args.methods}), got {p!r}")
     names = " / ".join(methods)
-    lines = ["| report | AP " + names + " | " + " | ".join(f"{p} (95 %)" for p in pairs)
-             + f" | coverage@0.5 {names} | physics@1 {names} |",
-             "|---" * (4 + len(pairs)) + "|"]
-    for spec in args.reports:
-        path, _, label = spec.partition("=")
-        lines.append(row(Path(path), label or Path(path).name, methods, pairs))
-    text = "\n".join(lines) + "\n"
-    print(text, end="")
-    if args.out:
-        write_text_atomic(args.out, text)
+    head = ["| report | AP " + names + " | " + " | ".join(f"{p} (95 %)" for p in pairs)
+            + f" | coverage@0.5 {names} | physics@1 {names} |",
+            "|---" * (4 + len(pairs)) + "|"]
+    emit_table(head, args.reports, lambda path, label: row(path, label, methods, pairs), args.out)
 
 
 if __name__ == "__main__":

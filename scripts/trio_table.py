@@ -74,14 +74,19 @@ def main(argv: list[str] | None = None) -> None:
     trio = tuple(args.trio.split(","))
     if len(trio) != 3:
         raise SystemExit(f"--trio: expected three comma-separated method names, got {args.trio!r}")
-    lines = [HEADER]
-    for spec in args.reports:
+    emit_table([HEADER], args.reports, lambda path, label: row(path, label, trio), args.out)
+
+
+def emit_table(head: list[str], reports: list[str], make_row, out: Path | None) -> None:
+    """Print ``head`` and one ``make_row(path, label)`` per ``REPORT[=LABEL]`` spec; also write them to ``out``."""
+    lines = list(head)
+    for spec in reports:
         path, _, label = spec.partition("=")
-        lines.append(row(Path(path), label or Path(path).name, trio))
+        lines.append(make_row(Path(path), label or Path(path).name))
     text = "\n".join(lines) + "\n"
     print(text, end="")
-    if args.out:
-        write_text_atomic(args.out, text)
+    if out:
+        write_text_atomic(out, text)
 
 
 if __name__ == "__main__":
