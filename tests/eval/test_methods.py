@@ -38,7 +38,12 @@ def test_a_newest_k_method_sees_only_the_newest_k_frames_in_the_last_slots():
     short, full, direct = two.predict(window), plain.predict(window), plain.predict(window[-2:])
     assert torch.equal(short.positions, window[-1]) and torch.equal(short.grasp_conf, direct.grasp_conf)
     assert float((short.grasp_conf - full.grasp_conf).abs().max()) > 1e-3  # the two oldest frames do change it
+    padded = load_methods(("tsgrasp-4@pad2",))[0]
+    assert padded.newest == 2 and padded.pad
+    by_hand = plain.predict([window[-2]] * 3 + [window[-1]])  # the oldest of the two in every empty slot
+    assert torch.equal(padded.predict(window).grasp_conf, by_hand.grasp_conf)
     for bad, why in (("tsgrasp-4@newest4", "keeps fewer frames than the model's window, which holds 4"),
+                     ("tsgrasp-4@pad4", "@pad4 keeps fewer frames"), ("tsgrasp-4@pad0", "expected @padK"),
                      ("tsgrasp-1@newest1", "which holds 1"), ("tsgrasp-4@newest0", "expected @newestK"),
                      ("tsgrasp-4@newestx", "expected @newestK")):
         with pytest.raises(ValueError, match=f"methods: {bad}: .*{why}"):

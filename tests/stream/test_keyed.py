@@ -9,7 +9,7 @@ import torch
 
 from tsgrasp.geometry import invert, transform_points
 from tsgrasp.model.inflate import inflate
-from tsgrasp.model.net import predict_newest
+from tsgrasp.model.net import pad_window, predict_newest
 from tsgrasp.stream import DetectorConfig, GraspDetector
 
 from ..model.test_inflate import single_frame_net
@@ -38,10 +38,10 @@ def test_the_default_stream_of_a_keyable_net_is_the_keyed_one():
     assert auto.keyed.keys_made == 2  # pushes 0 and 4 re-keyed
 
 
-def keyed_detector(every: int | str) -> GraspDetector:
+def keyed_detector(every: int | str, pad: bool = True) -> GraspDetector:
     every_grasp = dataclasses.replace(ALL, collision_check=False, fit_support=False)
     return GraspDetector(keyed_net(), DetectorConfig(selection=every_grasp, threads=1, max_points_per_frame=3000,
-                                                     keyframe_every=every), keep_dense=True)
+                                                     keyframe_every=every, pad_window=pad), keep_dense=True)
 
 
 def test_a_keyed_stream_equals_the_window_expressed_in_its_keyframe():
@@ -62,6 +62,7 @@ def test_a_keyed_stream_equals_the_window_expressed_in_its_keyframe():
         T_K_world = invert(key)
         frames = [transform_points(torch.from_numpy(T_K_world @ f.T_world_cam).float(), f.points_cam)
                   for f in window]
+        frames = pad_window(frames, 4)  # pushes 1-2 fill the window (DetectorConfig.pad_window)
         with torch.no_grad():
             _, poses_K, conf, _ = predict_newest(keyed.model, frames)
         np.testing.assert_allclose(b.all_confidences, conf.numpy(), atol=1e-5)
@@ -128,3 +129,25 @@ def test_a_keyed_stream_started_afresh_is_a_fresh_stream(how):
         assert a.window_reset == (how == "backwards stamp" and i == 3)
         np.testing.assert_array_equal(a.all_confidences, b.all_confidences)
         np.testing.assert_array_equal(a.poses_cam, b.poses_cam)
+
+
+@pytest.mark.parametrize("every", [1, 4])
+def test_a_filling_window_is_padded_with_its_oldest_frame_or_left_short(every):
+    """Pushes 0-2 of a 4-frame stream: with ``pad_window`` (the default) the window holds its oldest frame in every
+    empty older slot, Eq. 5 and keyed alike (the first keyframe is the first camera, so both see the same grid);
+    without, the frames alone at the last slots."""
+    depths, poses = clip(3)
+    padded, short = keyed_detector(every), keyed_detector(every, pad=False)
+    for i, (d, T) in enumerate(zip(depths, poses, strict=True)):
+        a, b = padded.push(d, CAM.K, T, float(i)), short.push(d, CAM.K, T, float(i))
+        key = poses[0] if every == 4 else T
+        T_K_world = invert(key)
+        frames = [transform_points(torch.from_numpy(T_K_world @ f.T_world_cam).float(), f.points_cam)
+                  for f in padded.window]
+        with torch.no_grad():
+            with_pad = predict_newest(padded.model, pad_window(frames, 4))[2].numpy()
+            alone = predict_newest(padded.model, frames)[2].numpy()
+        np.testing.assert_allclose(a.all_confidences, with_pad, atol=1e-5)
+        np.testing.assert_allclose(b.all_confidences, alone, atol=1e-5)
+        assert a.frames_fused == b.frames_fused == i + 1  # the frames it had, not the slots filled
+        assert not np.allclose(a.all_confidences, b.all_confidences)

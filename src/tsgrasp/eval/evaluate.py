@@ -59,7 +59,8 @@ class EvaluateConfig:
     methods: tuple[str, ...] = ("tsgrasp-4", "tsgrasp-1", "contact-graspnet")
     """Shipped models to compare; ``NAME@still`` runs a multi-frame model on its window's newest frame repeated, which
     measures what the older frames add (``methods.Method.still``); ``NAME@newestK`` on the newest K frames only, as
-    in a stream's first pushes (``methods.Method.newest``)."""
+    in a stream's first pushes (``methods.Method.newest``), ``NAME@padK`` on them padded as the detector pads a
+    filling window."""
     weights_dir: Path | None = None
     """Load the methods from this directory of model records (``<name>.json`` + ``.safetensors``, as
     ``export_pretrained`` writes them) instead of the shipped weights."""
@@ -129,11 +130,11 @@ def load_methods(names: tuple[str, ...], loader: Callable[[str], torch.nn.Module
 
     loader = loader or load_pretrained
     parsed = [(n, *parse_method_name(n)) for n in names]
-    models = [(n, loader(base), still, newest) for n, base, still, newest in parsed]
-    for n, m, _, _ in models:
+    models = [(n, loader(base), still, newest, pad) for n, base, still, newest, pad in parsed]
+    for n, m, *_ in models:
         check_window_suffix(n, m.cfg.frames)
     return [Method(n, m, dtype=resolve_precision(precision, next(m.parameters()).device), threads=threads,
-                   still=still, newest=newest) for n, m, still, newest in models]
+                   still=still, newest=newest, pad=pad) for n, m, still, newest, pad in models]
 
 
 def dataset_for(cfg: EvaluateConfig) -> GraspDataset:

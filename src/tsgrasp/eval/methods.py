@@ -3,7 +3,9 @@
 TSGrasp-N sees the last N frames of the window (already in the newest camera frame) and predicts at every
 newest-frame point (``NAME@still``: the newest frame repeated N times instead, as a still camera without the
 noise's variation from frame to frame would give it, which measures what the older frames add; ``NAME@newestK``:
-only the newest K < N frames, in the last K slots, as a stream that has just started gives them);
+only the newest K < N frames, in the last K slots, as a stream that has just started gives them; ``NAME@padK``:
+the same K frames with the oldest of them repeated into the empty older slots, as the detector fills a window,
+``stream.detector.pad_window``);
 Contact-GraspNet sees the newest frame, resampled as it expects, and predicts at its own (fewer) points. Each
 method is timed from raw points to *selected* grasps — the streaming API's selection (``stream.selection``), the
 same for every method — with nothing dropped inside the timer (CGN's own FPS selection is not run) and nothing
@@ -20,7 +22,7 @@ import numpy as np
 import torch
 
 from ..model.cgn import ContactGraspNet, nearest_index
-from ..model.net import predict_newest
+from ..model.net import pad_window, predict_newest
 from ..stream.selection import SelectionConfig, select_grasps
 from ..threads import ThreadPolicy
 
@@ -31,31 +33,34 @@ RANKING = SelectionConfig(threshold=0.0, collision_check=False, fit_support=Fals
 
 #: A method name ending so runs the model on its window's newest frame repeated (``Method.still``).
 STILL_SUFFIX = "@still"
-#: A method name ending in this and a count K runs the model on the newest K frames of its window (``Method.newest``).
-NEWEST_SUFFIX = "@newest"
+#: A method name ending in one of these and a count K runs the model on the newest K frames of its window, alone
+#: (``Method.newest``) or padded with the oldest of them (``Method.pad``).
+NEWEST_SUFFIX, PAD_SUFFIX = "@newest", "@pad"
 
 
-def parse_method_name(name: str) -> tuple[str, bool, int | None]:
-    """``(model name, still, newest)`` of a method name: ``NAME``, ``NAME@still`` or ``NAME@newestK``."""
+def parse_method_name(name: str) -> tuple[str, bool, int | None, bool]:
+    """``(model name, still, newest K, padded)`` of ``NAME``, ``NAME@still``, ``NAME@newestK`` or ``NAME@padK``."""
     if name.endswith(STILL_SUFFIX):
-        return name.removesuffix(STILL_SUFFIX), True, None
-    base, sep, count = name.rpartition(NEWEST_SUFFIX)
-    if not sep:
-        return name, False, None
-    if not count.isdigit() or int(count) < 1:
-        raise ValueError(f"methods: {name}: expected {NEWEST_SUFFIX}K with a frame count K >= 1, got "
-                         f"{NEWEST_SUFFIX}{count}")
-    return base, False, int(count)
+        return name.removesuffix(STILL_SUFFIX), True, None, False
+    for suffix in (NEWEST_SUFFIX, PAD_SUFFIX):
+        base, sep, count = name.rpartition(suffix)
+        if not sep:
+            continue
+        if not count.isdigit() or int(count) < 1:
+            raise ValueError(f"methods: {name}: expected {suffix}K with a frame count K >= 1, got {suffix}{count}")
+        return base, False, int(count), suffix == PAD_SUFFIX
+    return name, False, None, False
 
 
 def check_window_suffix(name: str, frames: int) -> None:
     """Refuse a suffix that a model seeing ``frames`` frames cannot honour."""
-    _, still, newest = parse_method_name(name)
+    _, still, newest, pad = parse_method_name(name)
     if still and frames == 1:
         raise ValueError(f"methods: {name}: {STILL_SUFFIX} repeats the newest frame across a multi-frame window, "
                          f"but {name.removesuffix(STILL_SUFFIX)} sees one frame")
     if newest is not None and newest >= frames:
-        raise ValueError(f"methods: {name}: {NEWEST_SUFFIX}{newest} keeps fewer frames than the model's window, "
+        suffix = PAD_SUFFIX if pad else NEWEST_SUFFIX
+        raise ValueError(f"methods: {name}: {suffix}{newest} keeps fewer frames than the model's window, "
                          f"which holds {frames}: expected K from 1 to {frames - 1}")
 
 
@@ -84,13 +89,15 @@ class Method:
 
     def __init__(self, name: str, model: torch.nn.Module, selection: SelectionConfig = RANKING,
                  dtype: torch.dtype = torch.float32, threads: int | str = "auto", still: bool = False,
-                 newest: int | None = None) -> None:
+                 newest: int | None = None, pad: bool = False) -> None:
         self.name, self.model, self.selection = name, model.eval(), selection
         self.frames = model.cfg.frames
         self.still = still
         """The newest frame stands for every frame of the window (``STILL_SUFFIX``)."""
         self.newest = newest
         """Only the newest this many frames of the window (``NEWEST_SUFFIX``); None: all of them."""
+        self.pad = pad
+        """With ``newest``: the oldest kept frame repeated into the empty older slots (``PAD_SUFFIX``)."""
         self.dtype = dtype
         """bf16: the network runs in a bf16 autocast region (``tsgrasp.precision``)."""
         self.threads = ThreadPolicy(threads)
@@ -121,6 +128,9 @@ class Method:
             poses = None if poses is None else [np.eye(4)] * self.frames
         elif self.newest is not None:
             window, poses = window[-self.newest :], None if poses is None else list(poses)[-self.newest :]
+            if self.pad:
+                window = pad_window(window, self.frames)
+                poses = None if poses is None else pad_window(poses, self.frames)
         if self.dense:
             pts, poses, conf, width = predict_newest(self.model, window[-self.frames :], dtype=self.dtype,
                                                      poses=poses)

@@ -106,6 +106,15 @@ def stamp_window(frames: list[Tensor], window: int) -> tuple[Tensor, Tensor]:
     return torch.cat(frames), t
 
 
+def pad_window(frames: list, window: int) -> list:
+    """``frames`` (oldest first, at most ``window`` of them) with the oldest repeated into the empty older slots:
+    a window that is still filling then looks like one from a camera that stood still before its first frame,
+    which a net trained on full windows scores better than the short window (``reports/frame-dropout``)."""
+    if not frames or len(frames) > window:
+        raise ValueError(f"pad_window: expected 1 to {window} frames, got {len(frames)}")
+    return [frames[0]] * (window - len(frames)) + list(frames)
+
+
 @torch.no_grad()
 def predict_newest(model: TSGraspNet, frames: list[Tensor], timings: dict[str, float] | None = None,
                    restrict: bool = True, dtype: torch.dtype = torch.float32,

@@ -34,7 +34,7 @@ from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
 from ..model.fusion import FrameCode, encode_frame, predict_cached
 from ..model.keyframe import AUTO_KEYFRAME_EVERY, KeyedFrame, check_keyed, keyable
-from ..model.net import TSGraspNet, decode_grasps, predict_newest
+from ..model.net import TSGraspNet, decode_grasps, pad_window, predict_newest
 from ..precision import Precision, autocast, check_precision, resolve_precision
 from ..threads import ThreadPolicy
 from .checks import (
@@ -92,6 +92,12 @@ class DetectorConfig:
     level once (tsgrasp.model.keyframe); every k-th push re-keys. auto: 4 where the net allows it, 1 otherwise.
     4 keeps the shipped tsgrasp-4's AP (scripts/keyframe_accuracy.py) at a lower median and p95 per push than 1
     (benchmarks/stream.py, reports/keyframe)."""
+    pad_window: bool = True
+    """While the window fills (a stream's first N - 1 pushes, and after a reset), repeat its oldest frame in the
+    empty older slots, as if the camera had stood still before the stream began (4-D nets; coarse fusion fuses
+    the frames it has). The shipped tsgrasp-4 scores 0.966x / 0.993x TSGrasp-1's AP so on one / two frames against
+    0.916x / 0.952x on the short window (reports/frame-dropout); a padded push costs a full window's work.
+    False: the short window, at times N - k .. N - 1."""
 
     def __post_init__(self) -> None:
         check_precision(self.precision, "DetectorConfig.precision")
@@ -350,6 +356,8 @@ class GraspDetector:
             return self.run_keyed(timings)
         window, self._dropped_window = self.window_within_range()
         frames = [f.to(self.device) for f in window]
+        if self.cfg.pad_window:
+            frames = pad_window(frames, self.frames)
         return predict_newest(self.model, frames, timings, dtype=self.dtype, min_conf=self.min_conf)
 
     def run_coarse(self, timings: dict[str, float]):
@@ -374,7 +382,7 @@ class GraspDetector:
     def run_keyed(self, timings: dict[str, float]):
         """A keyframe push (``stream.keyed``)."""
         *out, self._dropped_window = self.keyed.run(self.window, self.frames, timings, self.dtype, self.device,
-                                                    self.min_conf)
+                                                    self.min_conf, pad=self.cfg.pad_window)
         return out
 
     def empty(self, frame: _Frame, timings: dict[str, float]) -> Grasps:
