@@ -8,6 +8,8 @@
 #   bash scripts/frame_dropout.sh [DATA_ROOT] [MINUTES]        # train (a rerun resumes) + export + validation
 #   TRAIN=0 TEST=1 bash scripts/frame_dropout.sh [DATA_ROOT]    # the one test evaluation
 set -euo pipefail
+# shellcheck source=scripts/arms.sh
+source "$(dirname "$0")/arms.sh"
 root=${1:-data}
 minutes=${2:-60}
 tag=${TAG:-fd}
@@ -27,19 +29,13 @@ new=$(for a in $arms; do printf '%s,' "$tag-$a"; done) new=${new%,}
 export OMP_NUM_THREADS=1
 if [ "${TRAIN:-1}" = 1 ]; then
     for a in $arms; do
-        run=runs/$tag-$a
-        # shellcheck disable=SC2206  # EXTRA holds flags to split
-        flags=(--data "$root/big-train" --preset "${PRESET[$a]}" --init-from "shipped-${FROM[$a]}"
-               --init-weights-dir "$weights" --out "$run" --checkpoint-every 100 --val-examples 32 --lr 0.0001
-               --warmup-steps 50 --num-workers 0 --max-minutes "$minutes" ${EXTRA[$a]})
-        [ -d "$run/checkpoints" ] && flags+=(--resume)
-        tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+        # shellcheck disable=SC2086  # EXTRA holds flags to split
+        train_arm "runs/$tag-$a" --data "$root/big-train" --preset "${PRESET[$a]}" --init-from "shipped-${FROM[$a]}" \
+            --init-weights-dir "$weights" --checkpoint-every 100 --val-examples 32 --lr 0.0001 --warmup-steps 50 \
+            --num-workers 0 --max-minutes "$minutes" ${EXTRA[$a]}
     done
-    wait
-    runs=()
-    for a in $arms; do runs+=(--run "$tag-$a=runs/$tag-$a"); done
-    python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
-        --made-by '`scripts/frame_dropout.sh` makes them' "${runs[@]}"
+    # shellcheck disable=SC2086  # $arms is a list of names
+    export_arms "$root" "$weights" "$tag" '`scripts/frame_dropout.sh` makes them' $arms
 fi
 export OMP_NUM_THREADS=2
 old=shipped-tsgrasp-4,shipped-tsgrasp-1

@@ -13,6 +13,8 @@
 #   bash scripts/noisy_continue.sh [DATA_ROOT] [MINUTES]        # train (a rerun resumes) + validation
 #   TRAIN=0 TEST=1 bash scripts/noisy_continue.sh [DATA_ROOT]    # the one test evaluation
 set -euo pipefail
+# shellcheck source=scripts/arms.sh
+source "$(dirname "$0")/arms.sh"
 root=${1:-data}
 minutes=${2:-50}
 tag=${TAG:-nc}
@@ -33,19 +35,12 @@ done
 export OMP_NUM_THREADS=1
 if [ "${TRAIN:-1}" = 1 ]; then
     for name in $arms; do
-        preset=${PRESET[$name]} from=shipped-${MODEL[$name]}
-        run=runs/$tag-$name
-        flags=(--data "$root/big-train" --preset "$preset" --init-from "$from" --init-weights-dir "$weights"
-               --out "$run" --checkpoint-every 100 --val-examples 32 --lr 0.0001 --warmup-steps 50 --num-workers 0
-               --max-minutes "$minutes" --sensor random)
-        [ -d "$run/checkpoints" ] && flags+=(--resume)
-        tsgrasp train "${flags[@]}" >> "$run.log" 2>&1 &
+        train_arm "runs/$tag-$name" --data "$root/big-train" --preset "${PRESET[$name]}" \
+            --init-from "shipped-${MODEL[$name]}" --init-weights-dir "$weights" --checkpoint-every 100 --val-examples 32 \
+            --lr 0.0001 --warmup-steps 50 --num-workers 0 --max-minutes "$minutes" --sensor random
     done
-    wait
-    runs=()
-    for a in $arms; do runs+=(--run "$tag-$a=runs/$tag-$a"); done
-    python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" \
-        --made-by "\`scripts/${MADE_BY:-noisy_continue.sh}\` makes them" "${runs[@]}"
+    # shellcheck disable=SC2086  # $arms is a list of names
+    export_arms "$root" "$weights" "$tag" "\`scripts/${MADE_BY:-noisy_continue.sh}\` makes them" $arms
 fi
 export OMP_NUM_THREADS=2
 if [ "${VAL:-1}" = 1 ] && [ "${TEST:-0}" = 0 ]; then
