@@ -95,8 +95,9 @@ class DetectorConfig:
     pad_window: bool = True
     """While the window fills (a stream's first N - 1 pushes, and after a reset), repeat its oldest frame in the
     empty older slots, as if the camera had stood still before the stream began (4-D nets; coarse fusion fuses
-    the frames it has). The shipped tsgrasp-4 scores 0.966x / 0.993x TSGrasp-1's AP so on one / two frames against
-    0.916x / 0.952x on the short window (reports/frame-dropout); a padded push costs a full window's work.
+    the frames it has). The shipped tsgrasp-4 scores 0.96-0.97x / 0.99-1.00x TSGrasp-1's AP so on one / two frames
+    against 0.90-0.92x / 0.95x on the short window, tsgrasp-4-noisy under underwater-stereo noise 1.17x / 1.40x its
+    short-window AP (reports/frame-dropout); a padded push costs a full window's work.
     False: the short window, at times N - k .. N - 1."""
 
     def __post_init__(self) -> None:
