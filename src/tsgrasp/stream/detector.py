@@ -2,8 +2,9 @@
 
 Per push the detector keeps a sliding window of the model's N frames, expresses them in the newest camera
 frame (``T_latest_i = inv(T_world_latest) @ T_world_i``, Eq. 5), gives them integer time indices so the 4-D
-convolutions fuse them (newest = N − 1; a window that is still filling uses N − k … N − 1), predicts on the
-newest frame's points and selects grasps. A 4-D net without time taps (the shipped ``tsgrasp-4``) is streamed
+convolutions fuse them (newest = N − 1; a window that is still filling repeats its oldest frame in the empty
+older slots, ``DetectorConfig.pad_window``, or with it off uses N − k … N − 1), predicts on the newest frame's
+points and selects grasps. A 4-D net without time taps (the shipped ``tsgrasp-4``) is streamed
 in a keyframe camera's frame instead by default (``DetectorConfig.keyframe_every``, ``tsgrasp.model.keyframe``),
 so that each frame's finest work is done once (``keyed.py``); ``keyframe_every=1`` gives Eq. 5 for it too.
 Invalid depth (0, NaN, inf) is ignored; bad poses, mismatched
