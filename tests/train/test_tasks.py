@@ -21,7 +21,7 @@ def test_the_newest_frame_is_never_dropped_and_older_ones_at_the_rate():
     assert abs(float((~keep[:, :-1]).float().mean()) - 0.3) < 0.02
 
 
-def test_kept_outputs_are_the_net_on_the_kept_frames_alone():
+def test_outputs_of_kept_frames_are_the_net_on_the_kept_frames_alone():
     """Oracle: the window with the dropped frame's points removed, through ``forward_points`` with the kept
     frames' own time indices; every frame kept gives the plain forward."""
     p = tiny_preset(frames=3)
@@ -30,10 +30,10 @@ def test_kept_outputs_are_the_net_on_the_kept_frames_alone():
     batch = window()
     B, T, P, _ = batch["points"].shape
     with torch.no_grad():
-        full = task.kept_outputs(batch["points"], torch.ones((B, T), dtype=torch.bool))
+        full = task.outputs(batch, torch.ones((B, T), dtype=torch.bool))
         plain = task.outputs(batch)
         keep = torch.tensor([[False, True, True], [True, False, True]])
-        kept = task.kept_outputs(batch["points"], keep)
+        kept = task.outputs(batch, keep)
         for b in range(B):
             frames = keep[b].nonzero()[:, 0]
             pts = batch["points"][b, frames].reshape(-1, 3)

@@ -89,12 +89,20 @@ class TSGraspNet(nn.Module):
         feats = sp.slice(self.backbone(x), x.cache.point_index)
         return self.heads(feats)
 
-    def forward(self, points: Tensor) -> dict[str, Tensor]:
+    def forward(self, points: Tensor, keep: Tensor | None = None) -> dict[str, Tensor]:
+        """``keep (B, T)`` bool: run on the kept frames alone (each at its own time index), outputs zero at the
+        others; a left-out frame costs nothing (training with ``TrainConfig.frame_dropout``)."""
         if points.ndim != 4 or points.shape[-1] != 3:
             raise ValueError(f"points: expected shape (B, T, P, 3), got {tuple(points.shape)}")
         B, T, P, _ = points.shape
+        if keep is not None and keep.shape != (B, T):
+            raise ValueError(f"keep: expected shape {(B, T)} (batch, frames), got {tuple(keep.shape)}")
         idx = torch.arange(B * T * P, device=points.device)
-        out = self.forward_points(points.reshape(-1, 3), idx // (T * P), (idx // P) % T)
+        if keep is not None:
+            idx = idx[keep.repeat_interleave(P, dim=1).reshape(-1)]
+        out = self.forward_points(points.reshape(-1, 3)[idx], idx // (T * P), (idx // P) % T)
+        if keep is not None:
+            out = {k: v.new_zeros((B * T * P, *v.shape[1:])).index_copy(0, idx, v) for k, v in out.items()}
         return {k: v.reshape(B, T, P, *v.shape[1:]) for k, v in out.items()}
 
 

@@ -32,13 +32,14 @@ class TSGraspTask(nn.Module):
         """In training, the probability that each older frame of a window is left out (the trainer sets it from
         ``TrainConfig.frame_dropout``; :func:`drop_older_frames`)."""
 
-    def outputs(self, batch: dict) -> dict[str, Tensor]:
+    def outputs(self, batch: dict, keep: Tensor | None = None) -> dict[str, Tensor]:
+        """Outputs ``(B, T, P, ...)``; ``keep (B, T)``: of the kept frames alone, zero at the others (4-D nets)."""
         points = batch["points"]
         # the heads return fp32, so the losses below (and their matmuls) run outside the autocast region
         with autocast(self.dtype, points.device):
             if self.net.cfg.coarse:
                 return forward_window(self.net, *window_in_own_frames(points, batch["T_world_cams"]))
-            return self.net(points)
+            return self.net(points, keep)
 
     def scored(self, batch: dict) -> dict:
         """The batch a loss compares outputs with: a coarse-fusion net predicts at the newest frame only."""
@@ -49,26 +50,10 @@ class TSGraspTask(nn.Module):
     def forward(self, batch: dict) -> dict[str, Tensor]:
         if self.training and self.frame_dropout > 0:
             keep = drop_older_frames(batch["points"].shape[:2], self.frame_dropout, batch["points"].device)
-            out, target = self.kept_outputs(batch["points"], keep), without_frames(batch, keep)
+            out, target = self.outputs(batch, keep), without_frames(batch, keep)
         else:
             out, target = self.outputs(batch), self.scored(batch)
         return grasp_losses(target["points"], out, target, self.loss_cfg)
-
-    def kept_outputs(self, points: Tensor, keep: Tensor) -> dict[str, Tensor]:
-        """Outputs ``(B, T, P, ...)`` of the net run on the kept frames alone (``keep (B, T)``), zero at the
-        others: a dropped frame costs nothing, and the kept ones keep their time index, as in a stream that lost
-        frames."""
-        B, T, P, _ = points.shape
-        rows = keep[:, :, None].expand(B, T, P)
-        batch_of, frame_of = (torch.arange(n, device=points.device) for n in (B, T))
-        with autocast(self.dtype, points.device):
-            out = self.net.forward_points(points[rows], batch_of[:, None, None].expand(B, T, P)[rows],
-                                          frame_of[None, :, None].expand(B, T, P)[rows])
-        full = {}
-        for k, v in out.items():
-            full[k] = v.new_zeros((B, T, P, *v.shape[1:]))
-            full[k][rows] = v
-        return full
 
     @torch.no_grad()
     def point_scores(self, batch: dict) -> tuple[Tensor, Tensor]:
