@@ -19,7 +19,7 @@ import torch
 
 from ..geometry import compose, invert, transform_points
 from ..model.keyframe import KeyedFrame, SliceCache, encode_keyed, predict_keyed, rotate_outputs
-from ..model.net import TSGraspNet, decode_grasps
+from ..model.net import TSGraspNet, decode_grasps, pad_window
 from ..precision import autocast
 
 log = logging.getLogger(__name__)
@@ -90,17 +90,18 @@ class KeyedStream:
             device: torch.device, min_conf: float, pad: bool = False):
         """A keyframe push over ``window`` (oldest first, at most ``frames``): encode what is new, assemble the
         window from the frames' pieces, run the rest of the net, rotate the grasps from the keyframe's camera
-        into the newest's. ``pad``: a window still filling repeats its oldest frame with points in the empty
-        older slots (``DetectorConfig.pad_window``). Returns the newest points, poses, confidences, widths and
-        the points left out (beyond ``max_range`` of the keyframe camera)."""
+        into the newest's. ``pad``: a window still filling repeats its oldest frame in the empty older slots
+        (``DetectorConfig.pad_window``). Returns the newest points, poses, confidences, widths and the points left
+        out (beyond ``max_range`` of the keyframe camera)."""
         t0 = time.perf_counter()
         key, T_world_K, newest_K = self.keyframe(window)
         self.encode_new(window, key, T_world_K, newest_K, dtype, device)
         t1 = time.perf_counter()
-        first = frames - len(window)
-        kept = [(first + j, f.keyed) for j, f in enumerate(window) if f.keyed is not None]
-        if pad and kept:  # a slice of one frame repeated is a slice like any other: the cache keys it by its members
-            kept = [(s, kept[0][1]) for s in range(kept[0][0])] + kept
+        # padded, the oldest frame fills the empty slots as in the Eq. 5 path (a slice of one frame repeated is a
+        # slice like any other: the cache keys it by its members)
+        slotted = pad_window(list(window), frames) if pad else window
+        first = frames - len(slotted)
+        kept = [(first + j, f.keyed) for j, f in enumerate(slotted) if f.keyed is not None]
         with autocast(dtype, device):
             out = predict_keyed(self.model, [k for _, k in kept], [s for s, _ in kept], min_conf, self.slices)
         out = rotate_outputs(out, compose(invert(window[-1].T_world_cam), T_world_K))
