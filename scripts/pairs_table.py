@@ -10,17 +10,13 @@ methods a report lacks is the same; a report that holds none of the named method
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
-from trio_table import emit_table, summary_value
+from trio_table import emit_table, load_metrics, summary_value
 
 
 def read_report(report: Path, methods: tuple[str, ...]) -> dict:
-    path = report / "metrics.json"
-    if not path.is_file():
-        raise SystemExit(f"{report}: expected a `tsgrasp evaluate` report directory with metrics.json, found none")
-    m = json.loads(path.read_text())
+    m = load_metrics(report)
     if not any(name in m["methods"] for name in methods):
         raise SystemExit(f"{report}: holds none of {', '.join(methods)} (it holds {', '.join(m['methods'])})")
     return m

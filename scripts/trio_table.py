@@ -20,12 +20,17 @@ HEADER = ("| report | T4 | T1 | CGN | T4 / T1 (95 %) | T4 / CGN (95 %) | T4 / CG
           "| coverage@0.5 T4 / T1 / CGN | physics@1 T4 / T1 / CGN |\n|---|---|---|---|---|---|---|---|---|")
 
 
-def read_metrics(report: Path, trio: tuple[str, str, str]) -> dict:
-    """``metrics.json`` of ``report``, checked to hold all three methods."""
+def load_metrics(report: Path) -> dict:
+    """``metrics.json`` of a `tsgrasp evaluate` report directory."""
     path = report / "metrics.json"
     if not path.is_file():
         raise SystemExit(f"{report}: expected a `tsgrasp evaluate` report directory with metrics.json, found none")
-    m = json.loads(path.read_text())
+    return json.loads(path.read_text())
+
+
+def read_metrics(report: Path, trio: tuple[str, str, str]) -> dict:
+    """``metrics.json`` of ``report``, checked to hold all three methods."""
+    m = load_metrics(report)
     missing = [name for name in trio if name not in m["methods"]]
     if missing:
         raise SystemExit(f"{report}: expected methods {', '.join(trio)}; {', '.join(missing)} missing "
