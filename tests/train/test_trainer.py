@@ -281,6 +281,22 @@ def test_loss_overrides_reach_the_preset_and_bad_values_are_refused():
         resolve_preset(TrainConfig(preset="tsgrasp-1-cpu", adds_weight=-1.0))
 
 
+def test_data_overrides_reach_the_preset_together_and_bad_values_are_refused():
+    from tsgrasp.train.trainer import resolve_preset
+
+    base = resolve_preset(TrainConfig(preset="tsgrasp-4-cpu"))
+    tuned = resolve_preset(TrainConfig(preset="tsgrasp-4-cpu", points_per_frame=3000, sensor="underwater-stereo"))
+    assert base.data.points_per_frame == 12000 and base.data.sensor == "none"
+    assert (tuned.data.points_per_frame, tuned.data.sensor) == (3000, "underwater-stereo")
+    assert tuned.data.workspace == base.data.workspace and tuned.model == base.model
+    with pytest.raises(ValueError, match="points_per_frame"):
+        TrainConfig(preset="tsgrasp-4-cpu", points_per_frame=0)
+    import tyro
+
+    cfg = tyro.cli(TrainConfig, args=["--preset", "tsgrasp-1-cpu", "--points-per-frame", "1500"])
+    assert resolve_preset(cfg).data.points_per_frame == 1500
+
+
 def test_the_time_taps_override_reaches_a_4d_preset_only():
     from tsgrasp.train.trainer import resolve_preset
 

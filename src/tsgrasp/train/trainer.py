@@ -84,6 +84,10 @@ class TrainConfig:
     """Override the preset's sensor augmentation (``data.sensors``): ``random`` trains on clean,
     structured-light and underwater-stereo depth in equal shares (the noisy-sensor ablation); ``wrist-fingers``
     hides the gripper's fingers in every frame."""
+    points_per_frame: int | None = None
+    """Override the preset's points sampled per frame (``DatasetConfig.points_per_frame``; the CPU presets take
+    12 000 inside the tabletop workspace): train for a sparser sensor or a tighter point budget than that
+    (reports/density: a model scores much worse on frames sparser than it was trained on)."""
     checkpoint_every: int = 200
     """Steps between checkpoints (one is always written at the end)."""
     log_every: int = 10
@@ -127,6 +131,8 @@ class TrainConfig:
             raise ValueError(f"warmup_steps must be >= 0, got {self.warmup_steps}")
         if not (math.isfinite(self.time_tap_lr_scale) and self.time_tap_lr_scale > 0):
             raise ValueError(f"time_tap_lr_scale must be a finite number > 0, got {self.time_tap_lr_scale}")
+        if self.points_per_frame is not None and self.points_per_frame < 1:
+            raise ValueError(f"points_per_frame must be >= 1, got {self.points_per_frame}")
         if self.checkpoint_every < 1 or self.log_every < 1 or self.val_every < 1:
             raise ValueError("checkpoint_every, log_every and val_every must be >= 1")
         if self.num_workers < 0 or self.prefetch_factor < 1:
@@ -152,8 +158,9 @@ class StepEvent:
 def resolve_preset(cfg: TrainConfig) -> Preset:
     p = get_preset(cfg.preset)
     changes = {k: getattr(cfg, k) for k in ("epochs", "batch_size", "lr") if getattr(cfg, k) is not None}
-    if cfg.sensor is not None:
-        changes["data"] = dataclasses.replace(p.data, sensor=cfg.sensor)
+    data = {k: getattr(cfg, k) for k in ("sensor", "points_per_frame") if getattr(cfg, k) is not None}
+    if data:
+        changes["data"] = dataclasses.replace(p.data, **data)  # DatasetConfig validates the values
     loss = {k: getattr(cfg, k) for k in ("bce_top_fraction", "adds_weight") if getattr(cfg, k) is not None}
     if loss:
         changes["loss"] = dataclasses.replace(p.loss, **loss)  # LossConfig validates the values
