@@ -18,3 +18,15 @@ export_arms() {
     for a in "$@"; do runs+=(--run "$tag-$a=runs/$tag-$a"); done
     python scripts/export_shipped.py --data "$root/big-train" --weights-dir "$weights" --made-by "$made_by" "${runs[@]}"
 }
+# keep_shipped WEIGHTS MODEL...: copy each shipped model into WEIGHTS as shipped-MODEL, once: the copies outlive a
+# round that ships its arms, after which src/tsgrasp/weights holds the arms instead of the models they replaced.
+keep_shipped() {
+    local weights=$1 m ext
+    shift
+    mkdir -p "$weights"
+    for m in "$@"; do
+        for ext in json safetensors md; do
+            [ -f "$weights/shipped-$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"
+        done
+    done
+}

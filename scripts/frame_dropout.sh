@@ -19,12 +19,8 @@ declare -A PRESET=([t4drop]=tsgrasp-4-cpu [t4]=tsgrasp-4-cpu [t1]=tsgrasp-1-cpu)
 declare -A FROM=([t4drop]=tsgrasp-4 [t4]=tsgrasp-4 [t1]=tsgrasp-1)
 declare -A EXTRA=([t4drop]="--no-time-taps --frame-dropout 0.5" [t4]="--no-time-taps" [t1]="")
 arms="t4drop t4 t1"
-mkdir -p "$weights" "$out"
-for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do  # the shipped weights as they were when the round began
-    for ext in json safetensors md; do
-        [ -f "$weights/shipped-$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"
-    done
-done
+mkdir -p "$out"
+keep_shipped "$weights" tsgrasp-4 tsgrasp-1 contact-graspnet  # the shipped weights as they were when the round began
 new=$(for a in $arms; do printf '%s,' "$tag-$a"; done) new=${new%,}
 export OMP_NUM_THREADS=1
 if [ "${TRAIN:-1}" = 1 ]; then

@@ -25,13 +25,8 @@ declare -A PRESET=([t4]=tsgrasp-4-cpu [t1]=tsgrasp-1-cpu [cgn]=cgn-cpu)
 declare -A MODEL=([t4]=tsgrasp-4-noisy [t1]=tsgrasp-1-noisy [cgn]=contact-graspnet-noisy)
 new=$(for a in $arms; do printf '%s,' "$tag-$a"; done) new=${new%,}
 old=$(for a in $arms; do printf '%s,' "shipped-${MODEL[$a]}"; done) old=${old%,}
-mkdir -p "$weights"
-for a in $arms; do
-    m=${MODEL[$a]}
-    for ext in json safetensors md; do
-        [ -f "$weights/shipped-$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"
-    done
-done
+# shellcheck disable=SC2046  # one model name per word
+keep_shipped "$weights" $(for a in $arms; do echo "${MODEL[$a]}"; done)
 export OMP_NUM_THREADS=1
 if [ "${TRAIN:-1}" = 1 ]; then
     for name in $arms; do
