@@ -173,7 +173,7 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
         record["calibration"] = calibrate(method, val, val_examples)
     text = card(name, run_cfg["preset"]["name"], run_cfg, extra, data_meta, n_train, n_val, lineage,
                 record["calibration"], reports, made_by, report_method)
-    text = text.rstrip("\n") + "\n\n" + views_line(record["views"])
+    text = text.rstrip("\n") + "\n\n" + views_line(record["views"], run_cfg["preset"]["data"])
     if reuse_calibration:  # the same weights again: what was evaluated on them since still holds
         text += carried_sections(previous_card)
     return export_pretrained(run, name, text, record, weights_dir)
@@ -186,12 +186,18 @@ def measure_views(train: GraspDataset) -> dict:
     return {"median_range_m": [round(lo, 3), round(hi, 3)], "examples": VIEW_EXAMPLES, "data": train.root.name}
 
 
-def views_line(views: dict) -> str:
-    """The card's paragraph on the training views (generated text: no ``## `` heading, see carried_sections)."""
+def views_line(views: dict, data_config: dict) -> str:
+    """The card's paragraph on the training views and density (generated text: no ``## `` heading, see
+    carried_sections)."""
     lo, hi = views["median_range_m"]
+    box = data_config.get("workspace")
+    inside = "" if box is None else f" inside the workspace box {tuple(round(v, 3) for v in box)} m"
     return (f"Training views: the newest frames of {views['examples']} training examples (`{views['data']}`) "
             f"have median point ranges {lo:.2f}-{hi:.2f} m (2nd-98th percentile); a stream whose frames lie "
-            "well outside this span is warned once (`stream.checks.range_warning`).\n")
+            "well outside this span is warned once (`stream.checks.range_warning`). Training frames held "
+            f"{data_config['points_per_frame']} points each{inside}: on sparser frames a model loses AP fast "
+            "(`reports/density/`: at 3 000 points the clean TSGrasp-1 trained at 12 000 lost a third of its AP, "
+            "TSGrasp-4 a fifth, Contact-GraspNet a tenth).\n")
 
 
 def add_views(name: str, data: Path, weights_dir: Path) -> Path:
@@ -204,10 +210,13 @@ def add_views(name: str, data: Path, weights_dir: Path) -> Path:
     card_path = path.with_suffix(".md")
     lines = [line for line in card_path.read_text().splitlines(keepends=True)
              if not line.startswith("Training views: ")]
-    end = next((i for i, line in enumerate(lines) if line.startswith("## ")), len(lines))
+    heading = next((i for i, line in enumerate(lines) if line.startswith("## ")), len(lines))
+    end = heading
     while end > 0 and lines[end - 1].strip() == "":  # the paragraph goes after the generated text's last one
         end -= 1
-    lines[end:end] = ["\n", views_line(record["views"])]
+    # the blank lines it stands between are replaced too, so that a second run leaves the same card
+    after = ["\n"] if heading < len(lines) else []
+    lines[end:heading] = ["\n", views_line(record["views"], record["data_config"]), *after]
     with atomic_path(card_path) as tmp:
         tmp.write_text("".join(lines))
     return path

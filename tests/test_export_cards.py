@@ -45,8 +45,11 @@ def test_add_views_measures_the_training_frames_and_keeps_the_card_s_sections(ex
     for ext in ("json", "safetensors", "md"):
         shutil.copy(WEIGHTS_DIR / f"tsgrasp-1.{ext}", tmp_path / f"tsgrasp-1.{ext}")
     before = (tmp_path / "tsgrasp-1.md").read_text()
+    cards = []
     for _ in range(2):  # a second run replaces the paragraph instead of adding another
         export_shipped.add_views("tsgrasp-1", tiny_dataset.out, tmp_path)
+        cards.append((tmp_path / "tsgrasp-1.md").read_text())
+    assert cards[0] == cards[1]  # nor a blank line
     views = json.loads((tmp_path / "tsgrasp-1.json").read_text())["views"]
     lo, hi = views["median_range_m"]
     d_lo, d_hi = tiny_dataset.orbit.distance_range
@@ -55,6 +58,8 @@ def test_add_views_measures_the_training_frames_and_keeps_the_card_s_sections(ex
     assert card.count("Training views: ") == 1
     assert export_shipped.carried_sections(card) == export_shipped.carried_sections(before)
     assert card.index("Training views: ") < card.index("\n## ")
+    assert "Training frames held 12000 points each inside the workspace box" in card
+    assert "\n\n\n" not in card[card.index("Training views: ") - 3 :]
     assert (tmp_path / "tsgrasp-1.safetensors").read_bytes() == (WEIGHTS_DIR / "tsgrasp-1.safetensors").read_bytes()
 
 
