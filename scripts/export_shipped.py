@@ -17,7 +17,7 @@ import platform
 from pathlib import Path
 
 from tsgrasp.atomic import atomic_path
-from tsgrasp.data.dataset import DatasetConfig, GraspDataset, view_ranges
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset, view_ranges, view_spacings
 from tsgrasp.eval.calibration import calibrate
 from tsgrasp.eval.methods import Method
 from tsgrasp.model.pretrained import WEIGHTS_DIR, config_from_dict, export_pretrained, load_pretrained
@@ -180,10 +180,12 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
 
 
 def measure_views(train: GraspDataset) -> dict:
-    """A record's ``views``: the span of median point ranges of the training frames (the streaming detector
-    warns when a camera's frames lie outside it)."""
+    """A record's ``views``: the spans of median point ranges and of angular point spacings of the training
+    frames (the streaming detector warns when a camera's frames lie outside the first or well above the second)."""
     lo, hi = view_ranges(train, VIEW_EXAMPLES)
-    return {"median_range_m": [round(lo, 3), round(hi, 3)], "examples": VIEW_EXAMPLES, "data": train.root.name}
+    s_lo, s_hi = view_spacings(train, VIEW_EXAMPLES)
+    return {"median_range_m": [round(lo, 3), round(hi, 3)], "angular_spacing_rad": [round(s_lo, 6), round(s_hi, 6)],
+            "examples": VIEW_EXAMPLES, "data": train.root.name}
 
 
 def views_line(views: dict, data_config: dict) -> str:
@@ -195,9 +197,19 @@ def views_line(views: dict, data_config: dict) -> str:
     return (f"Training views: the newest frames of {views['examples']} training examples (`{views['data']}`) "
             f"have median point ranges {lo:.2f}-{hi:.2f} m (2nd-98th percentile); a stream whose frames lie "
             "well outside this span is warned once (`stream.checks.range_warning`). Training frames held "
-            f"{data_config['points_per_frame']} points each{inside}: on sparser frames a model loses AP fast "
+            f"{data_config['points_per_frame']} points each{inside}{spacing_clause(views)}: on sparser frames a "
+            "model loses AP fast "
             "(`reports/density/`: at 3 000 points the clean TSGrasp-1 trained at 12 000 lost a third of its AP, "
             "TSGrasp-4 a fifth, Contact-GraspNet a tenth).\n")
+
+
+def spacing_clause(views: dict) -> str:
+    """The card's words on the training frames' point spacing, where the record has it."""
+    span = views.get("angular_spacing_rad")
+    if span is None:
+        return ""
+    return (f", {span[0] * 1e3:.1f}-{span[1] * 1e3:.1f} mrad apart (`geometry.angular_spacing`; a stream whose first "
+            "frame is 20 % sparser than that is warned, `stream.checks.sparse_warning`)")
 
 
 def add_views(name: str, data: Path, weights_dir: Path) -> Path:

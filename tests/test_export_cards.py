@@ -59,6 +59,8 @@ def test_add_views_measures_the_training_frames_and_keeps_the_card_s_sections(ex
     assert export_shipped.carried_sections(card) == export_shipped.carried_sections(before)
     assert card.index("Training views: ") < card.index("\n## ")
     assert "Training frames held 12000 points each inside the workspace box" in card
+    lo, hi = views["angular_spacing_rad"]
+    assert 0 < lo <= hi and f"{lo * 1e3:.1f}-{hi * 1e3:.1f} mrad apart" in card
     assert "\n\n\n" not in card[card.index("Training views: ") - 3 :]
     assert (tmp_path / "tsgrasp-1.safetensors").read_bytes() == (WEIGHTS_DIR / "tsgrasp-1.safetensors").read_bytes()
 

@@ -4,7 +4,7 @@ import pytest
 import torch
 
 from tsgrasp.data import shards
-from tsgrasp.data.dataset import DatasetConfig, GraspDataset, collate, view_ranges
+from tsgrasp.data.dataset import DatasetConfig, GraspDataset, collate, view_ranges, view_spacings
 from tsgrasp.data.generate import generate, shard_path, write_preview
 from tsgrasp.data.grasps import gripper_collides
 from tsgrasp.data.library import load_library
@@ -62,6 +62,16 @@ def test_dataset_example(tiny_dataset):
     assert torch.equal(ex["points"], again["points"])
     batch = collate([ds[0], ds[1]])
     assert batch["points"].shape == (2, 2, 2000, 3) and isinstance(batch["grasps"], list)
+
+
+def test_view_spacings_grow_when_frames_hold_fewer_points(tiny_dataset):
+    def span(points):
+        ds = GraspDataset(tiny_dataset.out, split=None, cfg=DatasetConfig(frames=2, points_per_frame=points))
+        return view_spacings(ds, 3)
+
+    dense, sparse = span(2000), span(500)
+    assert 0 < dense[0] <= dense[1] and sparse[0] <= sparse[1]
+    assert 1.5 < sparse[0] / dense[0] < 3 and 1.5 < sparse[1] / dense[1] < 3  # a quarter of the points: ~x2
 
 
 def test_view_ranges_span_the_orbit_distances(tiny_dataset):

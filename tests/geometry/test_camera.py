@@ -76,3 +76,27 @@ def test_integer_depth_needs_a_unit():
 def test_bad_intrinsics(kwargs):
     with pytest.raises(ValueError):
         PinholeCamera(**kwargs)
+
+
+@given(st.floats(0.3, 5.0), st.integers(0, 2**31 - 1))
+def test_angular_spacing_is_the_pixel_angle_of_a_full_frame_whatever_the_distance(distance, seed):
+    """A wall seen face-on at any distance: every pixel kept gives about one pixel's angle (a little less: an
+    off-axis pixel's neighbour is as far in metres, its range longer); keeping a quarter of them at random,
+    about twice that (spacing goes as one over the square root of the density)."""
+    from tsgrasp.geometry import angular_spacing
+
+    cam = PinholeCamera.from_fov(120, 90, 45.0)
+    points = cam.depth_to_points(np.full((90, 120), distance, dtype=np.float32))
+    full = angular_spacing(points)
+    assert 0.85 / cam.fx < full <= 1.001 / cam.fx
+    rng = np.random.default_rng(seed)
+    quarter = angular_spacing(points[rng.choice(len(points), len(points) // 4, replace=False)])
+    assert 1.6 < quarter / full < 2.6
+
+
+def test_angular_spacing_of_too_few_points_is_nan_and_a_bad_shape_is_named():
+    from tsgrasp.geometry import angular_spacing
+
+    assert math.isnan(angular_spacing(np.ones((4, 3))))
+    with pytest.raises(ValueError, match=r"expected shape \(P, 3\), got \(4, 2\)"):
+        angular_spacing(np.zeros((4, 2)))

@@ -122,6 +122,17 @@ def test_a_record_s_training_views_reach_the_model(tmp_path):
     assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_views == (1.4, 2.6)
 
 
+def test_a_record_s_training_spacing_reaches_the_model_and_a_bad_one_is_named(tmp_path):
+    path = copy_shipped(tmp_path)
+    edit_record(path, lambda m: m.update(views={"median_range_m": [1.4, 2.6], "examples": 64}))
+    assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_spacing is None  # older records
+    edit_record(path, lambda m: m["views"].update(angular_spacing_rad=[0.0036, 0.0052]))
+    assert tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path).training_spacing == (0.0036, 0.0052)
+    edit_record(path, lambda m: m["views"].update(angular_spacing_rad=[0.005, 0.001]))
+    with pytest.raises(ValueError, match=r"views.angular_spacing_rad: expected \[lo, hi\] radians"):
+        tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path)
+
+
 def test_a_weights_dir_that_is_missing_or_holds_no_models_says_so(tmp_path):
     with pytest.raises(ValueError, match="does not exist or is not a directory"):
         tsgrasp.load_pretrained("tsgrasp-1", weights_dir=tmp_path / "nope")

@@ -3,7 +3,7 @@ import pytest
 
 from tsgrasp.geometry import PinholeCamera
 from tsgrasp.stream import DetectorConfig
-from tsgrasp.stream.checks import check_intrinsics, depth_in_metres
+from tsgrasp.stream.checks import SPARSE_SLACK, check_intrinsics, depth_in_metres, sparse_warning
 
 CAM = PinholeCamera.from_fov(64, 48, 45.0)
 
@@ -102,3 +102,14 @@ def test_range_warning_names_the_frame_and_the_training_span():
     assert range_warning(points, (0.46 * RANGE_SLACK * 0.99, 1.0), "m") is None  # inside the slack
     assert range_warning(points, None, "m") is None  # a record without views: no check
     assert range_warning(np.zeros((0, 3)), (1.4, 2.6), "m") is None
+
+
+def test_frames_much_sparser_than_training_are_warned_and_others_are_not():
+    trained = (0.0036, 0.0052)
+    assert sparse_warning(0.0050, trained, "m") is None
+    assert sparse_warning(0.0052 * SPARSE_SLACK * 0.99, trained, "m") is None
+    assert sparse_warning(float("nan"), trained, "m") is None
+    assert sparse_warning(0.0080, None, "m") is None  # a record without the measure
+    message = sparse_warning(0.0080, trained, "tsgrasp-1")
+    assert "8.0 mrad apart" in message and "3.6-5.2 mrad of tsgrasp-1's training frames" in message
+    assert "--points-per-frame" in message

@@ -332,6 +332,24 @@ def test_views_outside_the_training_range_are_warned_once(caplog):
     assert "training views" not in caplog.text
 
 
+def test_frames_sparser_than_training_are_warned_once_on_the_first_push(caplog):
+    from tsgrasp.geometry import angular_spacing
+
+    depths, poses = clip(3)
+    spacing = angular_spacing(CAM.depth_to_points(depths[0]))
+    model = tiny_model(1)
+    model.pretrained_name = "dense-model"
+    model.training_spacing = (spacing / 3, spacing / 2)  # trained on frames twice as dense as these
+    with caplog.at_level(logging.WARNING):
+        run(GraspDetector(model), depths, poses)
+    assert caplog.text.count("sparser than the") == 1 and "dense-model's training frames" in caplog.text
+    model.training_spacing = (spacing / 2, spacing)  # these frames are as dense as training's: no warning
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        run(GraspDetector(model), depths, poses)
+    assert "sparser than the" not in caplog.text
+
+
 # ---- precision and threads -----------------------------------------------------------------------------------
 
 BF16_CONF_TOL = 0.02

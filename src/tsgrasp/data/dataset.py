@@ -17,6 +17,7 @@ index)`` (the trainer calls :meth:`GraspDataset.set_epoch`), so a resumed run se
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -31,6 +32,7 @@ from ..geometry import (
     ApproachConfig,
     OrbitConfig,
     PinholeCamera,
+    angular_spacing,
     invert,
     points_to_latest_frame,
     sample_approach,
@@ -185,21 +187,43 @@ def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dic
     }
 
 
-def view_ranges(ds: GraspDataset, examples: int, quantiles: tuple[float, float] = (0.02, 0.98)) -> tuple[float, float]:
+Span = tuple[float, float]
+
+
+def view_ranges(ds: GraspDataset, examples: int, quantiles: Span = (0.02, 0.98)) -> Span:
     """The span of the newest frames' median point ranges (metres from the camera) over the first ``examples``
     examples of ``ds``, as the ``quantiles`` across frames: the views a model trained on ``ds`` has seen (a
     model record's ``views``, checked by the streaming detector)."""
+    return newest_frame_span(ds, examples, quantiles, "view_ranges", median_range)
+
+
+def median_range(points: np.ndarray) -> float:
+    """Median distance of a newest frame's points ``(P, 3)`` from its camera (the origin of the window's frame)."""
+    return float(np.median(np.linalg.norm(points, axis=1)))
+
+
+def view_spacings(ds: GraspDataset, examples: int, quantiles: Span = (0.02, 0.98)) -> Span:
+    """The span of the newest frames' :func:`~tsgrasp.geometry.camera.angular_spacing` (radians) over the first
+    ``examples`` examples of ``ds``, as the ``quantiles`` across frames: how densely the frames a model trained
+    on ``ds`` sampled the scene (a model record's ``views``; the streaming detector warns on much sparser ones)."""
+    return newest_frame_span(ds, examples, quantiles, "view_spacings", angular_spacing)
+
+
+def newest_frame_span(ds: GraspDataset, examples: int, quantiles: Span, name: str, measure) -> Span:
+    """The ``quantiles`` of ``measure(points (P, 3))`` over the newest frames of the first ``examples`` examples
+    (frames where it is not finite, e.g. with no points, left out)."""
     if len(ds) == 0:
-        raise ValueError("view_ranges: the data set split is empty")
-    medians = []
+        raise ValueError(f"{name}: the data set split is empty")
+    values = []
     for i in range(min(examples, len(ds))):
         ex = ds[i]
-        newest = ex["points"][-1][ex["point_valid"][-1]]
-        if len(newest):  # the newest frame is the origin of the points' frame: range = norm
-            medians.append(float(newest.norm(dim=1).median()))
-    if not medians:
-        raise ValueError("view_ranges: no example has a valid point in its newest frame")
-    lo, hi = np.quantile(medians, quantiles)
+        newest = ex["points"][-1][ex["point_valid"][-1]].numpy()
+        value = measure(newest) if len(newest) else math.nan
+        if math.isfinite(value):
+            values.append(value)
+    if not values:
+        raise ValueError(f"{name}: no example's newest frame has valid points to measure")
+    lo, hi = np.quantile(values, quantiles)
     return float(lo), float(hi)
 
 

@@ -4,7 +4,7 @@ Frames are named ``T_a_b`` (maps frame-b points into frame a). Units are metres 
 name says otherwise (``fov_y_deg``).
 """
 
-from .camera import PinholeCamera, depth_from_uint16, depth_to_uint16
+from .camera import PinholeCamera, angular_spacing, depth_from_uint16, depth_to_uint16
 from .grasp import contacts_from_grasp, grasp_from_contact, grasp_rotation, orthonormalize
 from .gripper import (
     CONTROL_POINTS,
@@ -36,6 +36,7 @@ __all__ = [
     "OrbitConfig",
     "PandaGripper",
     "PinholeCamera",
+    "angular_spacing",
     "check_rigid",
     "check_shape",
     "compose",

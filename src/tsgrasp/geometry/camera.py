@@ -132,3 +132,30 @@ def depth_to_uint16(depth_m: np.ndarray, unit: float) -> np.ndarray:
     counts = np.round(np.nan_to_num(np.asarray(depth_m, dtype=np.float64), nan=0.0, posinf=0.0) / unit)
     counts[(counts <= 0) | (counts > np.iinfo(np.uint16).max)] = 0
     return counts.astype(np.uint16)
+
+
+SPACING_SAMPLE = 2000
+"""Points whose neighbours :func:`angular_spacing` measures (a strided sample; the tree holds them all)."""
+SPACING_NEIGHBOUR = 4
+"""Which neighbour's distance :func:`angular_spacing` takes: the 4th nearest grows as one over the square root
+of the density when points are dropped at random (a quarter kept: x2.2 on a pixel grid); the nearest does not
+(x1.03: most points keep one of their four pixel neighbours)."""
+
+
+def angular_spacing(points_cam: np.ndarray) -> float:
+    """Median over a strided sample of a frame's camera-frame points ``(P, 3)`` of the distance to each one's
+    4th nearest other point divided by its range, radians: how finely the frame samples what it sees,
+    whatever the distance (a full pixel grid: about one pixel's angle; the training frames of the CPU presets,
+    12 000 points inside the workspace: 3.6-5.2 mrad; at 3 000 points ~7.7). NaN for four points or fewer."""
+    from scipy.spatial import cKDTree
+
+    points = np.asarray(points_cam, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points_cam: expected shape (P, 3), got {points.shape}")
+    if len(points) <= SPACING_NEIGHBOUR:
+        return math.nan
+    sample = points[:: max(1, len(points) // SPACING_SAMPLE)]
+    dist, _ = cKDTree(points).query(sample, k=SPACING_NEIGHBOUR + 1)  # the first is the point itself
+    rng = np.linalg.norm(sample, axis=1)
+    ok = rng > 0
+    return float(np.median(dist[ok, -1] / rng[ok])) if ok.any() else math.nan

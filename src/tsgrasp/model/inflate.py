@@ -96,7 +96,7 @@ def _rebuilt(net4: TSGraspNet, time_taps: bool) -> TSGraspNet:
         raise ValueError(f"expected a 4-D network (time taps), got D={net4.cfg.unet.D}")
     out = TSGraspNet(dataclasses.replace(net4.cfg, unet=dataclasses.replace(net4.cfg.unet, time_taps=time_taps)))
     out.load_state_dict(net4.state_dict())
-    for attr in ("pretrained_name", "pretrained_record", "training_data", "training_views"):
+    for attr in ("pretrained_name", "pretrained_record", "training_data", "training_views", "training_spacing"):
         if hasattr(net4, attr):
             setattr(out, attr, getattr(net4, attr))
     out.heads.temperature = net4.heads.temperature

@@ -79,6 +79,20 @@ def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
     return float(span[0]), float(span[1])
 
 
+def read_spacing(meta: dict, meta_path: Path) -> tuple[float, float] | None:
+    """The span ``(lo, hi)`` of the training frames' angular point spacing, radians, from a record's
+    ``views.angular_spacing_rad`` (absent in records written before it was measured: no density check then)."""
+    views = meta.get("views")
+    span = views.get("angular_spacing_rad") if isinstance(views, dict) else None
+    if span is None:
+        return None
+    if not (isinstance(span, list) and len(span) == 2 and all(isinstance(v, int | float) for v in span)
+            and 0 < span[0] <= span[1]):
+        raise ValueError(f"{meta_path}: views.angular_spacing_rad: expected [lo, hi] radians with 0 < lo <= hi, "
+                         f"got {span!r}")
+    return float(span[0]), float(span[1])
+
+
 def training_workspace(name: str) -> tuple[float, ...] | None:
     """The world-frame crop box ``(x, y, z minima, then maxima)`` a shipped model was trained in, from its record
     alone (no weights loaded); None where it was trained uncropped."""
@@ -131,6 +145,7 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
         set_width_readout(model, width_decode, width_quantile)
     model.training_data = meta.get("data_config", {})  # points per frame and crop the weights were trained on
     model.training_views = read_views(meta, meta_path)
+    model.training_spacing = read_spacing(meta, meta_path)
     return model.to(device).eval()
 
 

@@ -23,6 +23,10 @@ OFF_CENTRE_FRACTION = 0.2
 # How far beyond the span of its training views' median ranges a frame may lie before a model is warned to
 # be out of its depth (a factor, both ways).
 RANGE_SLACK = 1.25
+# How much coarser than the sparsest training frame a frame's point spacing may be before the model is warned:
+# on big-train the per-frame spacing spans 3.6-5.2 mrad at 12 000 points per frame (the CPU presets'), is ~5.5 at
+# 6 000 (AP -5 to -9 %: not warned) and ~7.7 at 3 000 (-18 to -34 %: warned).
+SPARSE_SLACK = 1.2
 
 
 def is_number(v: object) -> bool:
@@ -202,6 +206,21 @@ def range_warning(points: np.ndarray, trained: Sequence[float] | None, model: st
     return (f"the frame's points lie at a median {median:.2f} m from the camera, outside the {lo:.2f}-{hi:.2f} m "
             f"that {model}'s training views had: expect fewer and worse grasps (a model trained on views at this "
             "range, e.g. `scripts/wrist_fingers.sh` for wrist cameras, fits better)")
+
+
+def sparse_warning(spacing: float, trained: Sequence[float] | None, model: str) -> str | None:
+    """A warning when a frame's :func:`~tsgrasp.geometry.camera.angular_spacing` exceeds the sparsest of the
+    model's training frames (``trained`` = (lo, hi) radians, its record's ``views``) by more than
+    ``SPARSE_SLACK``: the frame samples the scene more coarsely than anything the model was trained on, and on
+    such frames AP falls fast (reports/density: at a quarter of the training density the clean TSGrasp-1 lost
+    32-34 % of its AP, TSGrasp-4 18-20 %)."""
+    if trained is None or not math.isfinite(spacing) or spacing <= trained[1] * SPARSE_SLACK:
+        return None
+    trained_span = f"{trained[0] * 1e3:.1f}-{trained[1] * 1e3:.1f} mrad"
+    return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
+            f"metre of range), sparser than the {trained_span} of {model}'s training frames: expect fewer and worse "
+            "grasps (more points per frame, e.g. DetectorConfig.max_points_per_frame or a finer depth image, or a "
+            "model trained at this density: tsgrasp train --points-per-frame)")
 
 
 def check_stamp(stamp: object) -> float:

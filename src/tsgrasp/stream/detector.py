@@ -29,7 +29,7 @@ from typing import Literal
 import numpy as np
 import torch
 
-from ..geometry import PinholeCamera, check_rigid, compose, invert, transform_points
+from ..geometry import PinholeCamera, angular_spacing, check_rigid, compose, invert, transform_points
 from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
@@ -50,6 +50,7 @@ from .checks import (
     check_stamp,
     depth_in_metres,
     range_warning,
+    sparse_warning,
 )
 from .keyed import KeyedStream
 from .probe import precision_workload
@@ -178,6 +179,7 @@ class GraspDetector:
         # one push at a time: the window, the RNG and the result must all belong to the same frame
         self._lock = threading.RLock()
         self._warned: set[str] = set()
+        self._density_checked = False
         self._dropped_window = 0
         every = cfg.keyframe_every
         if every == "auto":
@@ -222,6 +224,17 @@ class GraspDetector:
         if key not in self._warned:
             self._warned.add(key)
             log.warning("%s", message())
+
+    def _check_density(self, points: np.ndarray) -> None:
+        """Once per detector, on the first frame with points: is what the network gets (after the crop and the
+        subsampling) much sparser than the model's training frames? (A nearest-neighbour tree of the frame, ~20
+        ms at 45 000 points: too much for every push, and a sensor's density does not change from frame to frame.)"""
+        trained = getattr(self.model, "training_spacing", None)
+        if self._density_checked or trained is None or len(points) < 2:
+            return
+        self._density_checked = True
+        name = getattr(self.model, "pretrained_name", "the model")
+        self._warn_once(sparse_warning(angular_spacing(points), trained, name))
 
     def _warn_once(self, message: str | None) -> None:
         if message is not None and message not in self._warned:
@@ -296,6 +309,7 @@ class GraspDetector:
                 log.warning("%s", message)
         if len(points) > self.cfg.max_points_per_frame:
             points = points[self.rng.choice(len(points), self.cfg.max_points_per_frame, replace=False)]
+        self._check_density(points)
         self.window.append(_Frame(torch.from_numpy(np.ascontiguousarray(points, dtype=np.float32)), T_world_cam,
                                   float(stamp)))
         timings = {"points": time.perf_counter() - t0}
