@@ -17,12 +17,8 @@ declare -A PRESET=([t4]=tsgrasp-4-cpu [t1]=tsgrasp-1-cpu [cgn]=cgn-cpu)
 declare -A FROM=([t4]=tsgrasp-4 [t1]=tsgrasp-1 [cgn]=contact-graspnet)
 declare -A EXTRA=([t4]="--no-time-taps" [t1]="" [cgn]="")
 arms="t4 t1 cgn"
-mkdir -p "$weights" "$out"
-for m in tsgrasp-4 tsgrasp-1 contact-graspnet; do  # the shipped weights as they were when the round began
-    for ext in json safetensors md; do
-        [ -f "$weights/shipped-$m.$ext" ] || cp "src/tsgrasp/weights/$m.$ext" "$weights/shipped-$m.$ext"
-    done
-done
+mkdir -p "$out"
+keep_shipped "$weights" tsgrasp-4 tsgrasp-1 contact-graspnet  # the shipped weights as they were when the round began
 new=$(for a in $arms; do printf '%s,' "$tag-$a"; done) new=${new%,}
 old=shipped-tsgrasp-4,shipped-tsgrasp-1,shipped-contact-graspnet
 export OMP_NUM_THREADS=1
