@@ -209,7 +209,7 @@ def spacing_clause(views: dict) -> str:
     if span is None:
         return ""
     return (f", {span[0] * 1e3:.1f}-{span[1] * 1e3:.1f} mrad apart (`geometry.angular_spacing`; a stream whose first "
-            "frame is 20 % sparser than that is warned, `stream.checks.sparse_warning`)")
+            "frame's points lie over 1.2x the top of that span apart is warned, `stream.checks.sparse_warning`)")
 
 
 def add_views(name: str, data: Path, weights_dir: Path) -> Path:
