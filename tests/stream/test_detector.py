@@ -343,6 +343,13 @@ def test_frames_sparser_than_training_are_warned_once_on_the_first_push(caplog):
     with caplog.at_level(logging.WARNING):
         run(GraspDetector(model), depths, poses)
     assert caplog.text.count("sparser than the") == 1 and "dense-model's training frames" in caplog.text
+    det = GraspDetector(model)
+    with caplog.at_level(logging.WARNING):  # a first frame too small to measure leaves the check to the next
+        nearly_empty = np.zeros_like(depths[0])
+        nearly_empty[0, :3] = depths[0][0, :3]
+        det.push(nearly_empty, CAM.K, poses[0], 0.0)
+        det.push(depths[1], CAM.K, poses[1], 1.0)
+    assert caplog.text.count("sparser than the") == 2
     model.training_spacing = (spacing / 2, spacing)  # these frames are as dense as training's: no warning
     caplog.clear()
     with caplog.at_level(logging.WARNING):

@@ -18,6 +18,7 @@ counted in ``Grasps.dropped_far``. A push that raises leaves the detector exactl
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -230,11 +231,13 @@ class GraspDetector:
         subsampling) much sparser than the model's training frames? (A nearest-neighbour tree of the frame, ~20
         ms at 45 000 points: too much for every push, and a sensor's density does not change from frame to frame.)"""
         trained = getattr(self.model, "training_spacing", None)
-        if self._density_checked or trained is None or len(points) < 2:
+        if self._density_checked or trained is None:
+            return
+        spacing = angular_spacing(points)
+        if math.isnan(spacing):  # too few points to measure: the next frame is checked instead
             return
         self._density_checked = True
-        name = getattr(self.model, "pretrained_name", "the model")
-        self._warn_once(sparse_warning(angular_spacing(points), trained, name))
+        self._warn_once(sparse_warning(spacing, trained, getattr(self.model, "pretrained_name", "the model")))
 
     def _warn_once(self, message: str | None) -> None:
         if message is not None and message not in self._warned:
