@@ -17,9 +17,10 @@ import platform
 from pathlib import Path
 
 from tsgrasp.atomic import atomic_path
-from tsgrasp.data.dataset import DatasetConfig, GraspDataset, view_ranges, view_spacings
+from tsgrasp.data.dataset import VIEW_QUANTILES, DatasetConfig, GraspDataset, median_range, newest_frame_spans
 from tsgrasp.eval.calibration import calibrate
 from tsgrasp.eval.methods import Method
+from tsgrasp.geometry import angular_spacing
 from tsgrasp.model.pretrained import WEIGHTS_DIR, config_from_dict, export_pretrained, load_pretrained
 from tsgrasp.train.checkpoint import latest_checkpoint
 
@@ -182,8 +183,9 @@ def export_one(name: str, run: Path, data: Path, data_meta: dict, reports: list[
 def measure_views(train: GraspDataset) -> dict:
     """A record's ``views``: the spans of median point ranges and of angular point spacings of the training
     frames (the streaming detector warns when a camera's frames lie outside the first or well above the second)."""
-    lo, hi = view_ranges(train, VIEW_EXAMPLES)
-    s_lo, s_hi = view_spacings(train, VIEW_EXAMPLES)
+    # one pass over the examples for both spans (each example is read and sampled again)
+    (lo, hi), (s_lo, s_hi) = newest_frame_spans(train, VIEW_EXAMPLES, VIEW_QUANTILES, "views", median_range,
+                                                angular_spacing)
     return {"median_range_m": [round(lo, 3), round(hi, 3)], "angular_spacing_rad": [round(s_lo, 6), round(s_hi, 6)],
             "examples": VIEW_EXAMPLES, "data": train.root.name}
 

@@ -188,13 +188,15 @@ def make_example(rec: dict, cfg: DatasetConfig, rng: np.random.Generator) -> dic
 
 
 Span = tuple[float, float]
+VIEW_QUANTILES: Span = (0.02, 0.98)
+"""The quantiles across training frames a record's ``views`` spans are taken at."""
 
 
-def view_ranges(ds: GraspDataset, examples: int, quantiles: Span = (0.02, 0.98)) -> Span:
+def view_ranges(ds: GraspDataset, examples: int, quantiles: Span = VIEW_QUANTILES) -> Span:
     """The span of the newest frames' median point ranges (metres from the camera) over the first ``examples``
     examples of ``ds``, as the ``quantiles`` across frames: the views a model trained on ``ds`` has seen (a
     model record's ``views``, checked by the streaming detector)."""
-    return newest_frame_span(ds, examples, quantiles, "view_ranges", median_range)
+    return newest_frame_spans(ds, examples, quantiles, "view_ranges", median_range)[0]
 
 
 def median_range(points: np.ndarray) -> float:
@@ -202,29 +204,30 @@ def median_range(points: np.ndarray) -> float:
     return float(np.median(np.linalg.norm(points, axis=1)))
 
 
-def view_spacings(ds: GraspDataset, examples: int, quantiles: Span = (0.02, 0.98)) -> Span:
+def view_spacings(ds: GraspDataset, examples: int, quantiles: Span = VIEW_QUANTILES) -> Span:
     """The span of the newest frames' :func:`~tsgrasp.geometry.camera.angular_spacing` (radians) over the first
     ``examples`` examples of ``ds``, as the ``quantiles`` across frames: how densely the frames a model trained
     on ``ds`` sampled the scene (a model record's ``views``; the streaming detector warns on much sparser ones)."""
-    return newest_frame_span(ds, examples, quantiles, "view_spacings", angular_spacing)
+    return newest_frame_spans(ds, examples, quantiles, "view_spacings", angular_spacing)[0]
 
 
-def newest_frame_span(ds: GraspDataset, examples: int, quantiles: Span, name: str, measure) -> Span:
-    """The ``quantiles`` of ``measure(points (P, 3))`` over the newest frames of the first ``examples`` examples
-    (frames where it is not finite, e.g. with no points, left out)."""
+def newest_frame_spans(ds: GraspDataset, examples: int, quantiles: Span, name: str, *measures) -> list[Span]:
+    """For each of ``measures`` (``measure(points (P, 3)) -> float``), the ``quantiles`` of it over the newest
+    frames of the first ``examples`` examples, read once for all of them (frames where a measure is not finite,
+    e.g. with no points, are left out of that measure's span)."""
     if len(ds) == 0:
         raise ValueError(f"{name}: the data set split is empty")
-    values = []
+    values: list[list[float]] = [[] for _ in measures]
     for i in range(min(examples, len(ds))):
         ex = ds[i]
         newest = ex["points"][-1][ex["point_valid"][-1]].numpy()
-        value = measure(newest) if len(newest) else math.nan
-        if math.isfinite(value):
-            values.append(value)
-    if not values:
+        for out, measure in zip(values, measures, strict=True):
+            value = measure(newest) if len(newest) else math.nan
+            if math.isfinite(value):
+                out.append(value)
+    if not all(values):
         raise ValueError(f"{name}: no example's newest frame has valid points to measure")
-    lo, hi = np.quantile(values, quantiles)
-    return float(lo), float(hi)
+    return [tuple(float(q) for q in np.quantile(v, quantiles)) for v in values]
 
 
 def poses_of(example: dict) -> list[np.ndarray]:
