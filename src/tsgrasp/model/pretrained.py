@@ -68,28 +68,27 @@ def available(weights_dir: Path | None = None) -> list[str]:
 def read_views(meta: dict, meta_path: Path) -> tuple[float, float] | None:
     """The span ``(lo, hi)`` of the training frames' median point ranges, metres, from a record's ``views``
     (absent in records written before it was measured: no range check then)."""
-    views = meta.get("views")
-    if views is None:
+    if meta.get("views") is None:
         return None
-    span = views.get("median_range_m") if isinstance(views, dict) else None
-    if not (isinstance(span, list) and len(span) == 2 and all(isinstance(v, int | float) for v in span)
-            and 0 < span[0] <= span[1]):
-        raise ValueError(f"{meta_path}: views.median_range_m: expected [lo, hi] metres with 0 < lo <= hi, "
-                         f"got {span!r}")
-    return float(span[0]), float(span[1])
+    return view_span(meta, "median_range_m", "metres", meta_path)
 
 
 def read_spacing(meta: dict, meta_path: Path) -> tuple[float, float] | None:
     """The span ``(lo, hi)`` of the training frames' angular point spacing, radians, from a record's
     ``views.angular_spacing_rad`` (absent in records written before it was measured: no density check then)."""
     views = meta.get("views")
-    span = views.get("angular_spacing_rad") if isinstance(views, dict) else None
-    if span is None:
+    if not isinstance(views, dict) or views.get("angular_spacing_rad") is None:
         return None
+    return view_span(meta, "angular_spacing_rad", "radians", meta_path)
+
+
+def view_span(meta: dict, key: str, unit: str, meta_path: Path) -> tuple[float, float]:
+    """``views[key]`` of a record, checked to be ``[lo, hi]`` with ``0 < lo <= hi``."""
+    views = meta.get("views")
+    span = views.get(key) if isinstance(views, dict) else None
     if not (isinstance(span, list) and len(span) == 2 and all(isinstance(v, int | float) for v in span)
             and 0 < span[0] <= span[1]):
-        raise ValueError(f"{meta_path}: views.angular_spacing_rad: expected [lo, hi] radians with 0 < lo <= hi, "
-                         f"got {span!r}")
+        raise ValueError(f"{meta_path}: views.{key}: expected [lo, hi] {unit} with 0 < lo <= hi, got {span!r}")
     return float(span[0]), float(span[1])
 
 
