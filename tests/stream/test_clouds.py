@@ -113,6 +113,8 @@ def test_an_empty_ply_is_a_frame_without_points(tmp_path):
     [
         ("a.xyz", b"1 2 3", r"a.xyz: expected a point cloud ending in .ply, .pcd, .npy, got .xyz"),
         ("a.ply", b"ply\nformat nonsense\n", r"a.ply: expected a PLY point cloud"),
+        ("a.ply", b"ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nproperty float y\nend_header\n1 2\n",
+         r"a.ply: .*vertex element has properties \['x', 'y'\], not x, y, z"),
         ("a.pcd", b"VERSION 0.7\nFIELDS x y\nSIZE 4 4\nTYPE F F\nPOINTS 1\nDATA ascii\n1 2\n",
          r"a.pcd: .*expected fields x, y, z, got \['x', 'y'\]"),
         ("a.pcd", b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nPOINTS 1\nDATA binary_compressed\n",

@@ -108,20 +108,30 @@ def read_npy(file: Path) -> np.ndarray:
 def read_ply(file: Path) -> np.ndarray:
     import trimesh
 
-    loaded = trimesh.load(file, process=False)
-    vertices = getattr(loaded, "vertices", None)
-    if vertices is None and declares_no_vertices(file):
+    count, properties = vertex_header(file)
+    if count == 0:
         return np.zeros((0, 3))  # a frame in which the sensor returned nothing: no grasps, not an error
+    if count is not None and not {"x", "y", "z"} <= set(properties):
+        raise ValueError(f"its vertex element has properties {properties}, not x, y, z")
+    vertices = getattr(trimesh.load(file, process=False), "vertices", None)
     if vertices is None:
-        raise ValueError(f"trimesh read a {type(loaded).__name__} without vertices")
+        raise ValueError("trimesh read it without vertices")
     return np.asarray(vertices)
 
 
-def declares_no_vertices(file: Path) -> bool:
-    """The PLY header says ``element vertex 0``."""
+def vertex_header(file: Path) -> tuple[int | None, list[str]]:
+    """The PLY header's vertex count and property names (None, []: the header declares no vertex element)."""
     with open(file, "rb") as f:
-        head = f.read(4096).split(b"end_header")[0].decode("ascii", errors="replace").split()
-    return any(head[i:i + 3] == ["element", "vertex", "0"] for i in range(len(head)))
+        lines = f.read(1 << 16).split(b"end_header")[0].decode("ascii", errors="replace").splitlines()
+    count, properties, in_vertex = None, [], False
+    for words in (line.split() for line in lines):
+        if words[:1] == ["element"] and len(words) >= 3:
+            in_vertex = words[1] == "vertex"
+            if in_vertex:
+                count = int(words[2])
+        elif in_vertex and words[:1] == ["property"] and len(words) >= 3:
+            properties.append(words[-1])
+    return count, properties
 
 
 def read_pcd(file: Path) -> np.ndarray:
