@@ -18,6 +18,11 @@ run twice on one sparse tensor: the second run finds every map cached), GFLOP pe
 Every row is measured in ``--rounds`` interleaved rounds and each number is the lower of its rounds' medians
 (this machine is shared: one round can catch another tenant's burst).
 
+The bound: the same run times this CPU's dense fp32 matrix product (2048^3, and the finest level's
+36 500 x 32 x 32 shape) at the same threads, and each row's "needs" column is the arithmetic rate its push would
+have to sustain, gathers, scatters, maps and selection included, to take the issue's 0.25 x CGN; "/ dense" is
+that over the dense rate. A row above 1 cannot meet the target however its overheads are cut.
+
     python benchmarks/lighter.py [--frames 13] [--threads 2] [--points 45000] [--reps 7] [--rounds 2]
 """
 
@@ -104,6 +109,24 @@ def gflop(det: GraspDetector, rec) -> float:
     return counted_push(det, rec, FlopCounterMode(display=False)).get_total_flops() / 1e9
 
 
+def dense_rate(threads: int, reps: int = 5) -> dict[str, float]:
+    """Best GFLOP/s of fp32 ``torch.mm`` at a large square shape and at the finest level's ``(36 500, 32) @ (32,
+    32)``, at ``threads`` threads."""
+    rates = {}
+    with torch.no_grad():
+        for name, (m, k, n) in {"2048^3": (2048, 2048, 2048), "36500x32x32": (36500, 32, 32)}.items():
+            a, b, c = torch.randn(m, k), torch.randn(k, n), torch.empty(m, n)
+            calls = max(3, int(4e9 / (2 * m * k * n)))
+            best = float("inf")
+            for _ in range(reps):
+                t0 = time.perf_counter()
+                for _ in range(calls):
+                    torch.mm(a, b, out=c)
+                best = min(best, (time.perf_counter() - t0) / calls)
+            rates[name] = 2 * m * k * n / best / 1e9
+    return rates
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=13)
@@ -132,15 +155,21 @@ def main() -> None:
                 ms["maps"], ms["rest"], ms["sites"] = backbone_split(model, det, args.reps)
             ms["gflop"] = gflop(det, rec)
             best[name] = {k: min(v, best.get(name, {}).get(k, v)) for k, v in ms.items()}
+    dense = dense_rate(args.threads)
     print("| model | ms per push | / CGN | " + " | ".join(STAGES) + " | backbone: maps | backbone: rest | "
-          "finest sites | GFLOP |\n|---|" + "---|" * (len(STAGES) + 6))
+          "finest sites | GFLOP | GFLOP/s | needs GFLOP/s | / dense |\n|---|" + "---|" * (len(STAGES) + 9))
     cgn_ms = best["contact-graspnet (shipped)"]["total"]
+    top = max(dense.values())
     for name, ms in best.items():
         cells = [f"{ms['total']:.0f}", f"{ms['total'] / cgn_ms:.2f}"]
         cells += [f"{ms[s]:.0f}" if s in ms else "–" for s in (*STAGES, "maps", "rest")]
         cells += [f"{ms['sites']:.0f}" if "sites" in ms else "–", f"{ms['gflop']:.2f}"]
+        needs = ms["gflop"] / (TARGET * cgn_ms / 1e3)
+        cells += [f"{ms['gflop'] / ms['total'] * 1e3:.1f}", f"{needs:.0f}", f"{needs / top:.2f}"]
         print(f"| {name} | " + " | ".join(cells) + " |")
     print(f"\nThe issue's target, TSGrasp-1 <= {TARGET} x CGN, is {TARGET * cgn_ms:.0f} ms per push on this run.")
+    rates = ", ".join(f"{k} {v:.0f} GFLOP/s" for k, v in dense.items())
+    print(f"Dense fp32 torch.mm on this CPU, same threads: {rates}; '/ dense' divides by the faster ({top:.0f}).")
 
 
 if __name__ == "__main__":
