@@ -284,6 +284,14 @@ def test_info_says_whether_this_cpu_multiplies_bf16_natively(capsys):
     assert "bf16" in out and ("native" in out or "emulated" in out)
 
 
+def test_info_lists_every_shipped_model(capsys):
+    from tsgrasp.model.pretrained import available
+
+    main(["info"])
+    out = capsys.readouterr().out
+    assert all(f" {name} " in out for name in available()) and "4-D U-Net" in out
+
+
 def test_stream_a_float_depth_clip_and_refuse_a_unit_for_it(tmp_path, tiny_dataset, capsys):
     from tests.stream.test_recording import write_float_clip
     from tsgrasp.stream import read_recording

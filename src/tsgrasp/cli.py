@@ -77,6 +77,19 @@ def run_info(cfg: InfoConfig) -> None:
                           ("spconv", "spconv"), ("rerun", "rerun-sdk"), ("rosbags", "rosbags")):
             table.add_row(mod, installed_version(mod, dist))
     console.print(table)
+    console.print(shipped_models_table())
+
+
+def shipped_models_table() -> Table:
+    """The shipped models as their records describe them (README "Choosing a model" says which to use when)."""
+    from tsgrasp.model.pretrained import available, summary
+
+    table = Table(Column("model", no_wrap=True), "frames", Column("network", no_wrap=True), "trained on",
+                  "minutes", "MB", title="shipped models (cards: src/tsgrasp/weights/<name>.md)")
+    for name in available():
+        s = summary(name)
+        table.add_row(name, str(s["frames"]), s["network"], s["depth"], f"{s['minutes']:.1f}", f"{s['mb']:.1f}")
+    return table
 
 
 def progress_bar() -> Progress:

@@ -1,3 +1,5 @@
+import re
+
 import pytest
 import torch
 
@@ -5,7 +7,7 @@ import tsgrasp
 from tsgrasp.data.dataset import DatasetConfig, GraspDataset, poses_of
 from tsgrasp.eval.methods import Method
 from tsgrasp.geometry import check_rigid
-from tsgrasp.model.pretrained import available, load_pretrained
+from tsgrasp.model.pretrained import WEIGHTS_DIR, available, load_pretrained, summary
 
 SHIPPED = ("tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy", "tsgrasp-1-noisy",
            "contact-graspnet-noisy")
@@ -186,3 +188,17 @@ def test_the_training_workspace_is_read_from_the_record_alone():
         assert training_workspace(name) == tuple(load_pretrained(name).training_data["workspace"])
     with pytest.raises(ValueError):
         training_workspace("../etc/passwd")
+
+
+@pytest.mark.parametrize("name", available())
+def test_a_records_summary_agrees_with_its_card(name):
+    card = (WEIGHTS_DIR / f"{name}.md").read_text()
+    budget = re.search(r"total training budget \| ([\d.]+) min", card)
+    s = summary(name)
+    assert budget is not None and s["minutes"] == pytest.approx(float(budget.group(1)), abs=0.06)
+    assert s["mb"] <= 25  # issue 13: weight files of at most 25 MB
+    assert s["depth"] in ("clean", "noisy mix") and s["points_per_frame"] == 12000
+    want = {"contact-graspnet": "PointNet++", "tsgrasp-1": "3-D U-Net", "tsgrasp-4": "4-D U-Net",
+            "tsgrasp-4-coarse": "coarse fusion"}
+    assert s["network"] == want[name.removesuffix("-noisy")]
+    assert s["frames"] == (4 if name.startswith("tsgrasp-4") else 1)

@@ -92,6 +92,42 @@ def view_span(meta: dict, key: str, unit: str, meta_path: Path) -> tuple[float, 
     return float(span[0]), float(span[1])
 
 
+SENSOR_WORDS = {"none": "clean", "random": "noisy mix"}
+"""How ``summary`` names the depth a record's last stage trained on (``DatasetConfig.sensor``; "random": clean or one
+of the noisy sensor models per example)."""
+
+
+def summary(name: str, weights_dir: Path | None = None) -> dict:
+    """What a shipped model's record says of it, without loading its weights: ``frames``, ``network`` (its
+    backbone in a few words), ``depth`` (what its last training stage saw), ``minutes`` (its whole lineage's
+    training wall time, the cards' "total training budget"), ``points_per_frame`` and ``mb`` (the weight file's
+    size)."""
+    root = Path(weights_dir or WEIGHTS_DIR)
+    path = resolve_inside(root, f"{name}.json", "model name")
+    meta = read_json_object(path, "a model record")
+    stages = [*meta.get("lineage", []), meta]
+    model, data = meta.get("model_config") or {}, meta.get("data_config") or {}
+    sensor = str(data.get("sensor", "none"))
+    return {
+        "frames": int(model.get("frames", 1)),
+        "network": network_words(meta.get("model_type"), model),
+        "depth": SENSOR_WORDS.get(sensor, sensor),
+        "minutes": sum(float(st["training"]["wall_s"]) for st in stages) / 60,
+        "points_per_frame": data.get("points_per_frame"),
+        "mb": (root / f"{name}.safetensors").stat().st_size / 1e6,
+    }
+
+
+def network_words(model_type: str | None, model: dict) -> str:
+    """A record's backbone in a word or two: PointNet++ (Contact-GraspNet), a 3-D or 4-D sparse U-Net, coarse
+    fusion (``model.fusion``)."""
+    if model_type == "CGNConfig":
+        return "PointNet++"
+    if model.get("fusion") == "coarse":
+        return "coarse fusion"
+    return f"{(model.get('unet') or {}).get('D', 4)}-D U-Net"
+
+
 def training_workspace(name: str) -> tuple[float, ...] | None:
     """The world-frame crop box ``(x, y, z minima, then maxima)`` a shipped model was trained in, from its record
     alone (no weights loaded); None where it was trained uncropped."""
