@@ -66,7 +66,7 @@ def test_a_dropped_frame_gets_no_loss(data_dir, monkeypatch):
         b = dict(batch, labels=batch["labels"].clone())
         if frame is not None:
             b["labels"][0, frame] = ~b["labels"][0, frame].bool()
-        return float(task(b)["bce"])
+        return float(task(b)["bce"].detach())
 
     base = loss_with_labels_flipped(None)
     assert loss_with_labels_flipped(0) == base
