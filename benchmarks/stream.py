@@ -34,6 +34,13 @@ filling) are warm-up. Sections:
    per model: how many frames it pushes, and the delay from a frame's arrival to its grasps.
 11. A Python control loop beside the detector: ``BackgroundDetector`` (a thread) vs ``ProcessDetector`` (a
    process of its own), with the loop idle and busy half of each 10 ms tick.
+12. Operating points: the detector's defaults (keyed ``tsgrasp-4``) with ``--points`` points per frame
+   through the network and no crop (sections 1-2's case, the paper's 45 000), against each model at the points
+   per frame and workspace it was trained on (``stream.run.training_crop_config``: what ``tsgrasp stream`` and
+   ``tsgrasp demo`` run by default; the README's control loop sets a workspace too), for the 12 000-point models
+   and the ``*-sparse`` ones (3 000), interleaved rounds; the issue's ratios per operating point against the
+   fastest Contact-GraspNet row of the run, the points each network got and each row's AP on this scene (over
+   its own points, so it compares rows of one operating point only).
 
 ``tsgrasp-4-keyframe`` (sections 1, 2, 7 and 10) is the shipped ``tsgrasp-4`` streamed with
 ``DetectorConfig(keyframe_every=4)``: each frame voxelized and stemmed once in a keyframe camera kept for 4 pushes
@@ -42,7 +49,8 @@ default (``keyframe_every="auto"``) runs for ``tsgrasp-4``; the ``tsgrasp-4`` ro
 paper's Eq. 5, in every section (``config``).
 
     python benchmarks/stream.py [--frames 10] [--threads 2] [--points 45000] [--quick] [--decoder]
-                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps,realtime,loop]
+                                [--sections precision,busy,train,handcheck,heads,support,work,blas,taps,realtime,loop,
+                                            operating]
                                 [--bf16 | --no-bf16] [--busy-rounds 3] [--device cpu|cuda]
 
 bf16 is timed only where the device multiplies it natively (AMX / AVX512-BF16 on a CPU, any recent GPU) unless
@@ -78,7 +86,7 @@ from tsgrasp.model.pretrained import available, load_pretrained
 from tsgrasp.precision import native_bf16
 from tsgrasp.stream import DetectorConfig, GraspDetector, SelectionConfig
 from tsgrasp.stream.probe import PROBE_POINTS
-from tsgrasp.stream.run import DemoSceneConfig, demo_recording, replay_at_rate
+from tsgrasp.stream.run import DemoSceneConfig, demo_recording, replay_at_rate, training_crop_config
 from tsgrasp.stream.selection import reaches_below
 from tsgrasp.threads import machine_cpu_seconds
 from tsgrasp.train.presets import get_preset
@@ -672,6 +680,49 @@ def decoder_section(rec, points: int) -> None:
         print(f"| {name} | {f:.3f} | {r:.3f} | {r / f:.2f} | {diff:.1e} |")
 
 
+OPERATING = {"45 000, no crop": ("tsgrasp-1", "tsgrasp-4", "contact-graspnet"),
+             "training crop, 12 000": ("tsgrasp-1", "tsgrasp-4", "contact-graspnet"),
+             "training crop, 3 000 (*-sparse)": ("tsgrasp-1-sparse", "tsgrasp-4-sparse", "contact-graspnet-sparse")}
+"""Section 12's rows: operating point -> (TSGrasp-1, TSGrasp-4, Contact-GraspNet) models."""
+
+
+def operating_section(rec, scene, args) -> None:
+    """Each model at the paper's point count without a crop and at its own training crop (module docstring, 12)."""
+    rows = [(point, name) for point, names in OPERATING.items() for name in names if name in available()]
+    print(f"\n## 12. operating points: detector defaults (keyed tsgrasp-4), {args.threads} threads, {args.rounds} "
+          f"interleaved rounds of {len(rec) - WARMUP} frames, pooled\n")
+    models = {name: load(name) for _, name in rows}
+    times: dict[tuple[str, str], list[float]] = {row: [] for row in rows}
+    first: dict[tuple[str, str], tuple] = {}
+    for _ in range(args.rounds):
+        for point, name in rows:
+            cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
+            if point != "45 000, no crop":
+                cfg = training_crop_config(models[name], cfg)
+            t, results, det = stream(models[name], rec, cfg)
+            times[(point, name)] += t
+            first.setdefault((point, name), (results, cfg.max_points_per_frame, len(det.window[-1].points_cam)))
+    print("| operating point | model | median ms | p95 ms | points per frame (cap / to the network) | scene AP "
+          "(own points) |\n|---|---|---|---|---|---|")
+    med = {row: stats(t)[0] for row, t in times.items()}
+    for (point, name), t in times.items():
+        results, cap, kept = first[(point, name)]
+        m, p95 = stats(t)
+        print(f"| {point} | {name} | {1e3 * m:.0f} | {1e3 * p95:.0f} | {cap} / {kept} | "
+              f"{scene_ap(results, rec, scene):.4f} |")
+    cgn = min(v for (_, name), v in med.items() if name.startswith("contact-graspnet"))
+    print(f"\nRatios of medians; CGN = the fastest Contact-GraspNet row of this run ({1e3 * cgn:.0f} ms).\n")
+    print("| operating point | TSGrasp-4 / TSGrasp-1 (<= 1.5) | TSGrasp-4 / CGN (<= 0.5) | TSGrasp-1 / CGN (<= 0.25) |"
+          "\n|---|---|---|---|")
+    for point, (t1, t4, _) in OPERATING.items():
+        if (point, t1) not in med or (point, t4) not in med:
+            continue
+        ratios = (med[(point, t4)] / med[(point, t1)], med[(point, t4)] / cgn, med[(point, t1)] / cgn)
+        cells = [f"{r:.2f} {'ok' if r <= target else 'MISSED'}" for r, target in zip(ratios, (1.5, 0.5, 0.25),
+                                                                                       strict=True)]
+        print(f"| {point} | " + " | ".join(cells) + " |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=10)
@@ -683,7 +734,8 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--decoder", action="store_true", help="add the full vs restricted decoder comparison")
     ap.add_argument("--camera-hz", type=float, default=30.0, help="camera rate of section 10 (realtime)")
-    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps,realtime,loop",
+    ap.add_argument("--sections", default="precision,busy,train,handcheck,heads,support,work,blas,taps,realtime,loop,"
+                    "operating",
                     help="comma-separated subset to run")
     ap.add_argument("--device", default="cpu", help="cpu or cuda: where the models run (CPU-only sections are "
                     "skipped on a GPU)")
@@ -733,6 +785,8 @@ def main() -> None:
         realtime_section(with_keyed(models), args)
     if "loop" in sections:
         loop_section(with_keyed(models), args)
+    if "operating" in sections:
+        operating_section(rec, scene, args)
     if args.decoder:
         decoder_section(rec, args.points)
 

@@ -136,7 +136,7 @@ def test_help_lists_commands_without_importing_torch():
 
 def test_preset_and_model_choices_are_listed(capsys):
     for argv, choices in ((["train", "--help"], ("{tsgrasp-4-cpu,", "cgn-paper}")),
-                          (["stream", "--help"], ("{tsgrasp-4,tsgrasp-4-coarse,", "contact-graspnet-noisy}"))):
+                          (["stream", "--help"], ("{tsgrasp-4,tsgrasp-4-coarse,", "contact-graspnet-sparse}"))):
         with pytest.raises(SystemExit) as exit_info:
             main(argv)
         assert exit_info.value.code == 0

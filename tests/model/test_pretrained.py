@@ -10,7 +10,7 @@ from tsgrasp.geometry import check_rigid
 from tsgrasp.model.pretrained import WEIGHTS_DIR, available, load_pretrained, summary
 
 SHIPPED = ("tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy", "tsgrasp-1-noisy",
-           "contact-graspnet-noisy")
+           "contact-graspnet-noisy", "tsgrasp-4-sparse", "tsgrasp-1-sparse", "contact-graspnet-sparse")
 
 
 def test_all_shipped_models_are_there():
@@ -197,8 +197,9 @@ def test_a_records_summary_agrees_with_its_card(name):
     s = summary(name)
     assert budget is not None and s["minutes"] == pytest.approx(float(budget.group(1)), abs=0.06)
     assert s["mb"] <= 25  # issue 13: weight files of at most 25 MB
-    assert s["depth"] in ("clean", "noisy mix") and s["points_per_frame"] == 12000
+    assert s["depth"] == ("noisy mix" if name.endswith("-noisy") else "clean")
+    assert s["points_per_frame"] == (3000 if name.endswith("-sparse") else 12000)
     want = {"contact-graspnet": "PointNet++", "tsgrasp-1": "3-D U-Net", "tsgrasp-4": "4-D U-Net",
             "tsgrasp-4-coarse": "coarse fusion"}
-    assert s["network"] == want[name.removesuffix("-noisy")]
+    assert s["network"] == want[re.sub(r"-(noisy|sparse)$", "", name)]
     assert s["frames"] == (4 if name.startswith("tsgrasp-4") else 1)

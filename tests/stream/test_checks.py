@@ -3,7 +3,7 @@ import pytest
 
 from tsgrasp.geometry import PinholeCamera
 from tsgrasp.stream import DetectorConfig
-from tsgrasp.stream.checks import SPARSE_SLACK, check_intrinsics, depth_in_metres, sparse_warning
+from tsgrasp.stream.checks import SPARSE_SLACK, check_intrinsics, dense_warning, depth_in_metres, sparse_warning
 
 CAM = PinholeCamera.from_fov(64, 48, 45.0)
 
@@ -112,4 +112,15 @@ def test_frames_much_sparser_than_training_are_warned_and_others_are_not():
     assert sparse_warning(0.0080, None, "m") is None  # a record without the measure
     message = sparse_warning(0.0080, trained, "tsgrasp-1")
     assert "8.0 mrad apart" in message and "3.6-5.2 mrad of tsgrasp-1's training frames" in message
-    assert "--points-per-frame" in message
+    assert "--points-per-frame" in message and "-sparse models" in message
+
+
+def test_frames_much_denser_than_training_are_warned_and_others_are_not():
+    trained = (0.0065, 0.0102)  # tsgrasp-4-sparse's training frames (3 000 points each)
+    assert dense_warning(0.0070, trained, "m") is None
+    assert dense_warning(0.0065 / SPARSE_SLACK * 1.01, trained, "m") is None
+    assert dense_warning(0.0200, trained, "m") is None  # sparser: sparse_warning's case, not this one
+    assert dense_warning(float("nan"), trained, "m") is None and dense_warning(0.004, None, "m") is None
+    message = dense_warning(0.0040, trained, "tsgrasp-4-sparse")
+    assert "4.0 mrad apart" in message and "denser than the 6.5-10.2 mrad of tsgrasp-4-sparse's" in message
+    assert "max_points_per_frame" in message

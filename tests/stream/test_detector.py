@@ -354,7 +354,11 @@ def test_frames_sparser_than_training_are_warned_once_on_the_first_push(caplog):
     caplog.clear()
     with caplog.at_level(logging.WARNING):
         run(GraspDetector(model), depths, poses)
-    assert "sparser than the" not in caplog.text
+    assert "sparser than the" not in caplog.text and "denser than the" not in caplog.text
+    model.training_spacing = (spacing * 2, spacing * 3)  # trained on frames half as dense (a *-sparse model)
+    with caplog.at_level(logging.WARNING):
+        run(GraspDetector(model), depths, poses)
+    assert caplog.text.count("denser than the") == 1 and "sparser than the" not in caplog.text
 
 
 # ---- precision and threads -----------------------------------------------------------------------------------

@@ -140,8 +140,10 @@ def load_pretrained(name: str = "tsgrasp-4", device: str | torch.device = "cpu",
                     weights_dir: Path | None = None, width_decode: str | None = None,
                     width_quantile: float | None = None) -> nn.Module:
     """A shipped model in eval mode, one of :func:`available`: ``"tsgrasp-4"``, ``"tsgrasp-1"``,
-    ``"contact-graspnet"``, ``"tsgrasp-4-coarse"``, or ``"tsgrasp-4-noisy"`` / ``"tsgrasp-1-noisy"`` /
-    ``"contact-graspnet-noisy"`` (trained on noisy depth, for stereo and underwater cameras).
+    ``"contact-graspnet"``, ``"tsgrasp-4-coarse"``, ``"tsgrasp-4-noisy"`` / ``"tsgrasp-1-noisy"`` /
+    ``"contact-graspnet-noisy"`` (trained on noisy depth, for stereo and underwater cameras), or
+    ``"tsgrasp-4-sparse"`` / ``"tsgrasp-1-sparse"`` / ``"contact-graspnet-sparse"`` (trained on 3 000 points per
+    frame, for sensors that give a few thousand points on the table).
 
     ``width_decode`` / ``width_quantile`` override the record's width read-out (``HeadConfig``; shipped:
     ``"quantile"`` at 0.8), e.g. ``width_decode="upper"`` for the most likely bin's upper edge."""

@@ -220,7 +220,22 @@ def sparse_warning(spacing: float, trained: Sequence[float] | None, model: str) 
     return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
             f"metre of range), sparser than the {trained_span} of {model}'s training frames: expect fewer and worse "
             "grasps (more points per frame, e.g. DetectorConfig.max_points_per_frame or a finer depth image, or a "
-            "model trained at this density: tsgrasp train --points-per-frame)")
+            "model trained for sparse frames: the shipped *-sparse models, 3 000 points per frame, or tsgrasp train "
+            "--points-per-frame)")
+
+
+def dense_warning(spacing: float, trained: Sequence[float] | None, model: str) -> str | None:
+    """A warning when a frame's spacing is below the densest of the model's training frames (``trained`` = (lo,
+    hi) radians) by more than ``SPARSE_SLACK``: a model trained on sparse frames does worse on dense ones too
+    (reports/density: the *-sparse TSGrasp models, trained at 3 000 points per frame, lost 19-26 % of their AP
+    at 12 000; the sparse CGN 2 %)."""
+    if trained is None or not math.isfinite(spacing) or spacing * SPARSE_SLACK >= trained[0]:
+        return None
+    trained_span = f"{trained[0] * 1e3:.1f}-{trained[1] * 1e3:.1f} mrad"
+    return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
+            f"metre of range), denser than the {trained_span} of {model}'s training frames, and a model trained on "
+            "sparser frames does worse on denser ones: use a model trained at this density (the shipped models "
+            "without -sparse: 12 000 points per frame) or keep fewer points (DetectorConfig.max_points_per_frame)")
 
 
 def check_stamp(stamp: object) -> float:

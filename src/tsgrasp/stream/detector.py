@@ -49,6 +49,7 @@ from .checks import (
     check_positive,
     check_range,
     check_stamp,
+    dense_warning,
     depth_in_metres,
     range_warning,
     sparse_warning,
@@ -228,8 +229,9 @@ class GraspDetector:
 
     def _check_density(self, points: np.ndarray) -> None:
         """Once per detector, on the first frame with points: is what the network gets (after the crop and the
-        subsampling) much sparser than the model's training frames? (A nearest-neighbour tree of the frame, ~20
-        ms at 45 000 points: too much for every push, and a sensor's density does not change from frame to frame.)"""
+        subsampling) much sparser or denser than the model's training frames? (A nearest-neighbour tree of the
+        frame, ~20 ms at 45 000 points: too much for every push, and a sensor's density does not change from frame
+        to frame.)"""
         trained = getattr(self.model, "training_spacing", None)
         if self._density_checked or trained is None:
             return
@@ -237,7 +239,8 @@ class GraspDetector:
         if math.isnan(spacing):  # too few points to measure: the next frame is checked instead
             return
         self._density_checked = True
-        self._warn_once(sparse_warning(spacing, trained, getattr(self.model, "pretrained_name", "the model")))
+        name = getattr(self.model, "pretrained_name", "the model")
+        self._warn_once(sparse_warning(spacing, trained, name) or dense_warning(spacing, trained, name))
 
     def _warn_once(self, message: str | None) -> None:
         if message is not None and message not in self._warned:

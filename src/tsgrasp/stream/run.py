@@ -262,21 +262,28 @@ def detector_for(model_name: str, cfg: DetectorConfig, keep_dense: bool = False,
     ``training_workspace``) the world-frame workspace default to what the model was trained on (the generator's
     table: top at z = 0, centred on the origin) unless ``cfg`` sets a workspace; point density changes the voxel
     features, so it matters."""
-    import dataclasses
-
     from ..model.pretrained import load_pretrained
 
     model = load_pretrained(model_name).to(device)
-    data = getattr(model, "training_data", {}) or {}
-    if training_crop and data:
-        trained = data.get("workspace") and training_workspace and cfg.workspace is None
-        ws = tuple(data["workspace"]) if trained else cfg.workspace
-        cfg = dataclasses.replace(cfg, workspace=ws, max_points_per_frame=data["points_per_frame"])
+    if training_crop:
+        cfg = training_crop_config(model, cfg, training_workspace)
     return GraspDetector(model, cfg, keep_dense=keep_dense)
 
 
+def training_crop_config(model, cfg: DetectorConfig, training_workspace: bool = True) -> DetectorConfig:
+    """``cfg`` with the points per frame and (with ``training_workspace``, unless ``cfg`` sets a workspace) the
+    world-frame workspace a shipped ``model`` was trained on; ``cfg`` itself for a model without that record."""
+    data = getattr(model, "training_data", {}) or {}
+    if not data:
+        return cfg
+    trained = data.get("workspace") and training_workspace and cfg.workspace is None
+    ws = tuple(data["workspace"]) if trained else cfg.workspace
+    return dataclasses.replace(cfg, workspace=ws, max_points_per_frame=data["points_per_frame"])
+
+
 ModelName = Literal["tsgrasp-4", "tsgrasp-4-coarse", "tsgrasp-1", "contact-graspnet", "tsgrasp-4-noisy",
-                    "tsgrasp-1-noisy", "contact-graspnet-noisy"]
+                    "tsgrasp-1-noisy", "contact-graspnet-noisy", "tsgrasp-4-sparse", "tsgrasp-1-sparse",
+                    "contact-graspnet-sparse"]
 
 
 @dataclass(frozen=True)
