@@ -55,8 +55,11 @@ the matmul (benchmark transposed conv: 5.4 ms for gather + mm in 512 kB blocks v
 def gather_mm(feats: Tensor, idx: Tensor, weight: Tensor, out: Tensor) -> None:
     """``out = feats[idx] @ weight``, gathering ``feats`` block by block."""
     n = idx.shape[0]
-    step = n if feats.device.type != "cpu" else max(256, GATHER_BYTES // max(1, feats[:1].nbytes))
-    buf = scratch("gathered", min(n, step), feats.shape[1], feats)
+    step = n if feats.device.type != "cpu" else max(256, GATHER_BYTES // max(1, feats.shape[1] * feats.element_size()))
+    if n <= step:  # one block: no slicing (a push runs thousands of these on small maps)
+        torch.mm(torch.index_select(feats, 0, idx, out=scratch("gathered", n, feats.shape[1], feats)), weight, out=out)
+        return
+    buf = scratch("gathered", step, feats.shape[1], feats)
     for s in range(0, n, step):
         rows = idx[s : s + step]
         torch.mm(torch.index_select(feats, 0, rows, out=buf[: rows.shape[0]]), weight, out=out[s : s + step])
@@ -88,32 +91,32 @@ def apply_kernel_map(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     one buffer, then add the buffer into ``out`` with one CSR product (module docstring).
     """
     c_out, acc = weight.shape[2], accumulate_dtype(feats.dtype)
-    b = kmap.bounds
+    b, w = kmap.bounds, weight.unbind(0)  # one call for the K views, not K selects
     if kmap.out_once:  # a permutation of the products: no accumulation, gather them into output order
         sequential = kmap.out_sequential  # products already in output order: write them in place
         products = feats.new_empty((kmap.n_out, c_out)) if sequential else scratch("products", kmap.n_out, c_out, feats)
-        for k in range(kmap.volume):
-            if b[k] < b[k + 1]:
-                gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], products[b[k] : b[k + 1]])
+        for k, (idx, rows) in enumerate(zip(kmap.in_views(), products.split(kmap.counts), strict=True)):
+            if len(idx):
+                gather_mm(feats, idx, w[k], rows)
         return (products if sequential else products.index_select(0, kmap.out_order())).to(acc)
     if feats.shape[1] == 1 and kmap.n_out * kmap.volume <= IM2COL_MAX_ELEMS:
         return im2col_conv(feats, weight, kmap).to(acc)
     if uses_implicit(feats, kmap):
         return implicit_conv(feats, weight, kmap).to(acc)
     if kmap.identity is not None:
-        out = (feats @ weight[kmap.identity]).to(acc)
+        out = (feats @ w[kmap.identity]).to(acc)
     else:
         out = feats.new_zeros((kmap.n_out, c_out), dtype=acc)
+    views = None if kmap.in_sequential else kmap.in_views()
     for g in kmap.scatter_plan():
         products = scratch("products", g.stop - g.start, c_out, feats)
-        for k in range(g.k0, g.k1):
-            if b[k] == b[k + 1]:
+        for k, rows in zip(range(g.k0, g.k1), products.split(kmap.counts[g.k0 : g.k1]), strict=True):
+            if not len(rows):
                 continue
-            rows = products[b[k] - g.start : b[k + 1] - g.start]
-            if kmap.in_sequential:  # offset k reads a contiguous run of input rows
-                torch.mm(feats[b[k] : b[k + 1]], weight[k], out=rows)
+            if views is None:  # offset k reads a contiguous run of input rows
+                torch.mm(feats[b[k] : b[k + 1]], w[k], out=rows)
             else:
-                gather_mm(feats, kmap.in_idx[b[k] : b[k + 1]], weight[k], rows)
+                gather_mm(feats, views[k], w[k], rows)
         if products.dtype != acc:  # no low-precision CSR kernel, and the sum must not round to 8 bits
             products = scratch("products_acc", products.shape[0], c_out, out).copy_(products)
         out.addmm_(g.matrix(kmap.n_out, acc), products)
@@ -220,6 +223,9 @@ def sparse_conv(feats: Tensor, weight: Tensor, kmap: KernelMap) -> Tensor:
     dtype = compute_dtype(feats)
     if weight.dtype != feats.dtype and (dtype not in LOW_PRECISION or not weight.is_floating_point()):
         raise ValueError(f"weight: expected dtype {feats.dtype} (feats), got {weight.dtype}")
+    if not (torch.is_grad_enabled() and (feats.requires_grad or weight.requires_grad)):
+        # nothing to differentiate (inference): the forward alone, without recording an autograd node per layer
+        return apply_kernel_map(feats.to(dtype), weight.to(dtype), kmap).to(feats.dtype)
     return _KernelMapConv.apply(feats, weight, kmap, dtype)
 
 

@@ -81,6 +81,16 @@ class KernelMap:
         self._plan: list[ScatterGroup] | None = None
         self._transposed: KernelMap | None = None
         self._out_order: Tensor | None = None
+        self._in_views: tuple[Tensor, ...] | None = None
+        self.counts = [hi - lo for lo, hi in itertools.pairwise(bounds)]
+        """Pairs per offset: ``bounds`` as sizes (what ``Tensor.split`` takes)."""
+
+    def in_views(self) -> tuple[Tensor, ...]:
+        """``in_idx`` of each offset, as views made once (one ``split`` instead of a slice per offset and call:
+        every convolution on the map, and its backward, reads them)."""
+        if self._in_views is None:
+            self._in_views = self.in_idx.split(self.counts)
+        return self._in_views
 
     @property
     def volume(self) -> int:
