@@ -680,10 +680,12 @@ def decoder_section(rec, points: int) -> None:
         print(f"| {name} | {f:.3f} | {r:.3f} | {r / f:.2f} | {diff:.1e} |")
 
 
-OPERATING = {"45 000, no crop": ("tsgrasp-1", "tsgrasp-4", "contact-graspnet"),
-             "training crop, 12 000": ("tsgrasp-1", "tsgrasp-4", "contact-graspnet"),
-             "training crop, 3 000 (*-sparse)": ("tsgrasp-1-sparse", "tsgrasp-4-sparse", "contact-graspnet-sparse")}
-"""Section 12's rows: operating point -> (TSGrasp-1, TSGrasp-4, Contact-GraspNet) models."""
+UNCROPPED = "--points, no crop"
+OPERATING = {UNCROPPED: ("tsgrasp-1", "tsgrasp-4", "contact-graspnet"),
+             "training crop": ("tsgrasp-1", "tsgrasp-4", "contact-graspnet"),
+             "training crop (*-sparse)": ("tsgrasp-1-sparse", "tsgrasp-4-sparse", "contact-graspnet-sparse")}
+"""Section 12's rows: operating point -> (TSGrasp-1, TSGrasp-4, Contact-GraspNet) models; the points each row
+got are in its own column."""
 
 
 def operating_section(rec, scene, args) -> None:
@@ -697,7 +699,7 @@ def operating_section(rec, scene, args) -> None:
     for _ in range(args.rounds):
         for point, name in rows:
             cfg = DetectorConfig(max_points_per_frame=args.points, threads=args.threads)
-            if point != "45 000, no crop":
+            if point != UNCROPPED:
                 cfg = training_crop_config(models[name], cfg)
             t, results, det = stream(models[name], rec, cfg)
             times[(point, name)] += t
