@@ -233,9 +233,10 @@ def dense_warning(spacing: float, trained: Sequence[float] | None, model: str) -
         return None
     trained_span = f"{trained[0] * 1e3:.1f}-{trained[1] * 1e3:.1f} mrad"
     return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
-            f"metre of range), denser than the {trained_span} of {model}'s training frames, and a model trained on "
-            "sparser frames does worse on denser ones: use a model trained at this density (the shipped models "
-            "without -sparse: 12 000 points per frame) or keep fewer points (DetectorConfig.max_points_per_frame)")
+            f"metre of range), denser than the {trained_span} of {model}'s training frames; a model can lose AP on "
+            "frames much denser than its training ones (the *-sparse TSGrasp nets lost 19-26 % at four times their "
+            "training density, reports/density): keep its training density (DetectorConfig.max_points_per_frame, "
+            "or stream.run.training_crop_config for a shipped model) or use a model trained at this density")
 
 
 def check_stamp(stamp: object) -> float:
