@@ -15,7 +15,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from trio_table import load_metrics  # noqa: E402
+from trio_table import load_metrics, method_ap  # noqa: E402
 
 from tsgrasp.viz import save_figure  # noqa: E402
 
@@ -25,10 +25,8 @@ def curve(reports: list[Path], method: str) -> tuple[list[int], list[float], lis
     rows = []
     for report in reports:
         m = load_metrics(report)
-        if method not in m["methods"]:
-            raise SystemExit(f"{report}: expected method {method} in the report, found {sorted(m['methods'])}")
-        lo, hi = m["ap_bootstrap"]["ap_ci95"][method]
-        rows.append((int(m["config"]["points_per_frame"]), m["methods"][method]["ap"], (lo, hi)))
+        ap, ci = method_ap(m, report, method)
+        rows.append((int(m["config"]["points_per_frame"]), ap, ci))
     rows.sort()
     return [r[0] for r in rows], [r[1] for r in rows], [r[2] for r in rows]
 

@@ -20,7 +20,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-from trio_table import load_metrics  # noqa: E402
+from trio_table import load_metrics, method_ap  # noqa: E402
 
 from tsgrasp.viz import save_figure  # noqa: E402
 
@@ -59,12 +59,9 @@ def marker(timings: dict, row: tuple[str, str], report: Path, method: str) -> tu
     """(ms, (ms lo, ms hi), AP, (AP lo, AP hi)) of one model at one operating point."""
     if row not in timings:
         raise SystemExit(f"timings: expected a row {row[0]!r} | {row[1]!r}, found {sorted(timings)}")
-    m = load_metrics(report)
-    if method not in m["methods"]:
-        raise SystemExit(f"{report}: expected method {method} in the report, found {sorted(m['methods'])}")
+    ap, ci = method_ap(load_metrics(report), report, method)
     ms = timings[row]
-    lo, hi = m["ap_bootstrap"]["ap_ci95"][method]
-    return statistics.median(ms), (min(ms), max(ms)), m["methods"][method]["ap"], (lo, hi)
+    return statistics.median(ms), (min(ms), max(ms)), ap, ci
 
 
 def main(argv: list[str] | None = None) -> None:

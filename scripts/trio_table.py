@@ -28,6 +28,15 @@ def load_metrics(report: Path) -> dict:
     return json.loads(path.read_text())
 
 
+def method_ap(m: dict, report: Path, method: str) -> tuple[float, tuple[float, float]]:
+    """AP and bootstrap 95 % interval of ``method`` in ``report``'s loaded metrics ``m``; a report without it is
+    refused (a plot would silently skip a point)."""
+    if method not in m["methods"]:
+        raise SystemExit(f"{report}: expected method {method} in the report, found {sorted(m['methods'])}")
+    lo, hi = m["ap_bootstrap"]["ap_ci95"][method]
+    return m["methods"][method]["ap"], (lo, hi)
+
+
 def read_metrics(report: Path, trio: tuple[str, str, str]) -> dict:
     """``metrics.json`` of ``report``, checked to hold all three methods."""
     m = load_metrics(report)
