@@ -7,7 +7,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from tsgrasp.geometry import invert, look_at, transform_points
-from tsgrasp.geometry.plane import SupportFitConfig, fit_support_plane, heights, plane_from_height, plane_to_world
+from tsgrasp.geometry.plane import (
+    Probe,
+    SupportFitConfig,
+    below_fraction,
+    fit_support_plane,
+    heights,
+    local_normals,
+    plane_from_height,
+    plane_through,
+    plane_to_world,
+)
 
 
 def patch(rng, n, centre, half, z, noise=0.0005):
@@ -133,3 +143,23 @@ def test_heights_of_the_plane_of_a_height_are_world_heights_and_the_plane_maps_t
     tilted = np.array([0.6, 0.0, 0.8, 0.3])
     np.testing.assert_allclose(heights(world, plane_to_world(tilted, T_world_cam)[None]),
                                heights(seen_from(T_world_cam, world), tilted[None]), atol=1e-12)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_normals_estimated_on_demand_give_the_shares_beyond_of_all_normals_estimated_at_once(seed):
+    """The probe estimates a point's normal only once some plane's band holds it; the share beyond each
+    plane must be what the eager estimate of every normal gives (the fit's answer rests on it)."""
+    rng = np.random.default_rng(seed)
+    cloud = np.concatenate([patch(rng, 1500, np.zeros(2), 0.4, 0.0), patch(rng, 400, rng.uniform(-0.2, 0.2, 2),
+                                                                            0.05, rng.uniform(0.02, 0.2))])
+    cloud = seen_from(look_at(np.array([0.3, -0.2, 0.9]), np.zeros(3)), cloud)
+    cfg = SupportFitConfig()
+    planes, _ = plane_through(cloud[rng.integers(0, len(cloud), (64, 3))])
+    probe = Probe(cloud[:300], cloud)
+    lazy = np.concatenate([below_fraction(planes[i : i + 8], probe, cfg) for i in range(0, 64, 8)])
+    hp = heights(cloud[:300], planes)
+    band = (hp < -3 * cfg.inlier_distance) & (hp > -cfg.below_reach)
+    parallel = np.abs(planes[:, :3] @ local_normals(cloud[:300], cloud).T) > np.cos(np.radians(30.0))
+    np.testing.assert_array_equal(lazy, (band & parallel).mean(axis=1))
+    assert probe._known.sum() == band.any(axis=0).sum()  # no normal outside every band was estimated

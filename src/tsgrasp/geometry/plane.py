@@ -105,12 +105,28 @@ def refit(points: np.ndarray) -> np.ndarray:
     return plane if d >= 0 else -plane
 
 
-@dataclass(frozen=True)
 class Probe:
-    """Points with their local unit normals ``(M, 3)`` each, for the test of what lies beyond a plane."""
+    """Sample points for the test of what lies beyond a plane, with their local unit normals (the least
+    principal axis of each point's ``k`` nearest neighbours in ``cloud``), each estimated the first time a
+    plane's band beyond it holds the point: the normals only decide whether a point in some band is parallel,
+    and a table's band holds few points, so most are never needed (the eager estimate of all 512 was half
+    of the fit's time)."""
 
-    points: np.ndarray
-    normals: np.ndarray
+    def __init__(self, points: np.ndarray, cloud: np.ndarray, k: int = 10):
+        self.points, self.cloud, self.k = points, cloud, min(k, len(cloud))
+        self._normals = np.zeros_like(points)
+        self._known = np.zeros(len(points), dtype=bool)
+        self._tree: cKDTree | None = None
+
+    def normals_at(self, cols: np.ndarray) -> np.ndarray:
+        """Unit normals of the probe points ``cols (C,)`` (indices): ``(C, 3)``, sign arbitrary."""
+        new = cols[~self._known[cols]]
+        if len(new):
+            if self._tree is None:
+                self._tree = cKDTree(self.cloud)
+            self._normals[new] = local_normals(self.points[new], self.cloud, self.k, self._tree)
+            self._known[new] = True
+        return self._normals[cols]
 
 
 def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConfig(),
@@ -135,7 +151,7 @@ def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConf
             raise ValueError(f"up must be a non-zero (3,) direction, got {up!r}")
         up = up / np.linalg.norm(up)
         ok &= np.abs(planes[:, :3] @ up) > np.cos(np.radians(cfg.max_tilt_deg))
-    probe = Probe(sample[: cfg.probe], local_normals(sample[: cfg.probe], sample))
+    probe = Probe(sample[: cfg.probe], sample)
     best = best_plane(sample, planes[ok], probe, cfg)
     if best is None:
         return None
@@ -157,21 +173,35 @@ def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConf
 def score(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: SupportFitConfig) -> tuple[np.ndarray, np.ndarray]:
     """For each of ``planes (P, 4)``: whether it qualifies as the support (enough of ``sample (M, 3)`` on it,
     few probe points on a parallel surface within reach beyond it) and how badly it fits the sample (squared
-    distances capped at ``score_distance``, summed: MSAC). ``(P,)`` each; float32 heights, as millimetres
-    are all that is compared."""
+    distances capped at ``score_distance``, summed: MSAC). ``(P,)`` each."""
+    holds, cost = fit_terms(sample, planes, cfg)
+    return holds & (below_fraction(planes, probe, cfg) <= cfg.max_below_fraction), cost
+
+
+def fit_terms(sample: np.ndarray, planes: np.ndarray, cfg: SupportFitConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Whether each of ``planes (P, 4)`` holds ``min_inlier_fraction`` of ``sample (M, 3)``, and its MSAC cost:
+    ``(P,)`` each; float32 heights, as millimetres are all that is compared."""
     h = heights(sample.astype(np.float32), planes.astype(np.float32))
     inliers = (np.abs(h) < cfg.inlier_distance).mean(axis=1)
     cost = np.minimum(h * h, np.float32(cfg.score_distance**2)).sum(axis=1, dtype=np.float64)
+    return inliers >= cfg.min_inlier_fraction, cost
+
+
+def below_fraction(planes: np.ndarray, probe: Probe, cfg: SupportFitConfig) -> np.ndarray:
+    """Share of the probe points on a surface parallel to each of ``planes (P, 4)`` (local normal within 30°)
+    between ``3 × inlier_distance`` and ``below_reach`` beyond it: ``(P,)``."""
     hp = heights(probe.points, planes)
-    parallel = np.abs(planes[:, :3] @ probe.normals.T) > np.cos(np.radians(30.0))
-    below = ((hp < -3 * cfg.inlier_distance) & (hp > -cfg.below_reach) & parallel).mean(axis=1)
-    return (inliers >= cfg.min_inlier_fraction) & (below <= cfg.max_below_fraction), cost
+    band = (hp < -3 * cfg.inlier_distance) & (hp > -cfg.below_reach)
+    cols = np.flatnonzero(band.any(axis=0))
+    parallel = np.abs(planes[:, :3] @ probe.normals_at(cols).T) > np.cos(np.radians(30.0))
+    return (band[:, cols] & parallel).sum(axis=1) / len(probe.points)
 
 
-def local_normals(points: np.ndarray, cloud: np.ndarray, k: int = 10) -> np.ndarray:
+def local_normals(points: np.ndarray, cloud: np.ndarray, k: int = 10, tree: cKDTree | None = None) -> np.ndarray:
     """Unit normal at each of ``points (M, 3)``: the least principal axis of its ``k`` nearest neighbours in
-    ``cloud (N, 3)`` (sign arbitrary)."""
-    _, nb = cKDTree(cloud).query(points, k=min(k, len(cloud)))
+    ``cloud (N, 3)`` (sign arbitrary); ``tree``: a ``cKDTree`` of ``cloud`` already built."""
+    _, nb = (tree if tree is not None else cKDTree(cloud)).query(points, k=min(k, len(cloud)))
+    nb = nb.reshape(len(points), -1)  # k = 1 returns one index per point, not a row
     local = cloud[nb] - cloud[nb].mean(axis=1, keepdims=True)
     return np.linalg.eigh(np.einsum("mki,mkj->mij", local, local))[1][:, :, 0]
 
@@ -183,9 +213,20 @@ def best_plane(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: Suppor
     few of them lie on it."""
     if not len(planes):
         return None
-    ok, cost = score(sample, planes, probe, cfg)
+    holds, cost = fit_terms(sample, planes, cfg)
+    if not holds.any():
+        return none_qualify(len(planes), cfg)
+    # the cheapest plane that holds enough points is the answer unless too much lies beyond it; testing it
+    # alone first leaves most probe normals unestimated (Probe)
+    first = int(np.where(holds, cost, np.inf).argmin())
+    if below_fraction(planes[first : first + 1], probe, cfg)[0] <= cfg.max_below_fraction:
+        return planes[first]
+    ok = holds & (below_fraction(planes, probe, cfg) <= cfg.max_below_fraction)
     if not ok.any():
-        logger.debug("no support plane: none of %d planes holds %.0f %% of the points with at most %.0f %% below",
-                     len(planes), 100 * cfg.min_inlier_fraction, 100 * cfg.max_below_fraction)
-        return None
+        return none_qualify(len(planes), cfg)
     return planes[int(np.where(ok, cost, np.inf).argmin())]
+
+
+def none_qualify(n: int, cfg: SupportFitConfig) -> None:
+    logger.debug("no support plane: none of %d planes holds %.0f %% of the points with at most %.0f %% below",
+                 n, 100 * cfg.min_inlier_fraction, 100 * cfg.max_below_fraction)
