@@ -1,13 +1,14 @@
-"""Oriented-box overlap against a linear-programming oracle, and the batched obstacle test."""
+"""Oriented-box overlap against a linear-programming oracle, the batched obstacle test, and the axis-aligned
+crop test."""
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.optimize import linprog
 
-from tsgrasp.geometry.boxes import boxes_hit, boxes_overlap
+from tsgrasp.geometry.boxes import boxes_hit, boxes_overlap, in_box
 
 from .strategies import rigid_transforms
 
@@ -70,3 +71,16 @@ def test_boxes_hit_flags_poses_whose_any_box_touches_an_obstacle():
     np.testing.assert_array_equal(boxes_hit(poses, extents, [wall], margin=0.2), [True, True, True])
     with pytest.raises(ValueError, match=r"expected shape \(M, K, 4, 4\)"):
         boxes_hit(np.eye(4), extents, [wall])
+
+
+@settings(max_examples=50, deadline=None)
+@given(seed=st.integers(0, 10_000))
+def test_in_box_is_the_broadcast_comparison_faces_included(seed):
+    rng = np.random.default_rng(seed)
+    lo = rng.uniform(-1, 0, 3)
+    box = (*lo, *(lo + rng.uniform(0, 1, 3)))
+    points = rng.uniform(-1.2, 1.2, (500, 3))
+    points[:50] = np.where(rng.random((50, 3)) < 0.5, box[:3], box[3:])  # corners: on the faces exactly
+    want = ((points >= np.asarray(box[:3])) & (points <= np.asarray(box[3:]))).all(axis=1)
+    np.testing.assert_array_equal(in_box(points, box), want)
+    assert want[:50].all()

@@ -39,6 +39,7 @@ from ..geometry import (
     sample_orbit,
     transform_points,
 )
+from ..geometry.boxes import in_box
 from .labels import label_points
 from .mix import view_target
 from .render import RenderConfig, render_trajectory, sample_points
@@ -238,9 +239,7 @@ def poses_of(example: dict) -> list[np.ndarray]:
 
 def crop_to_box(points_cam: np.ndarray, T_world_cam: np.ndarray, box: tuple[float, ...]) -> np.ndarray:
     """Camera-frame points whose world position lies inside ``box`` (x/y/z minima, then maxima)."""
-    world = transform_points(T_world_cam, points_cam)
-    inside = ((world >= np.asarray(box[:3])) & (world <= np.asarray(box[3:]))).all(axis=1)
-    return points_cam[inside]
+    return points_cam[in_box(transform_points(T_world_cam, points_cam), box)]
 
 
 RAGGED_KEYS = ("grasps", "contacts")

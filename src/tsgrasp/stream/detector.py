@@ -31,6 +31,7 @@ import numpy as np
 import torch
 
 from ..geometry import PinholeCamera, angular_spacing, check_rigid, compose, invert, transform_points
+from ..geometry.boxes import in_box
 from ..geometry.plane import plane_to_world
 from ..heap import retain_freed_memory
 from ..model.cgn import ContactGraspNet
@@ -294,7 +295,7 @@ class GraspDetector:
             log.warning("timestamp %.6f is not after the previous %.6f: window reset", stamp, self.window[-1].stamp)
             self.window.clear()
             reset = True
-        far = np.linalg.norm(points, axis=1) > self.cfg.max_range
+        far = np.einsum("ij,ij->i", points, points) > self.cfg.max_range**2  # a norm costs 2.5x as much
         if far.any():
             log.debug("dropped %d points beyond max_range %.1f m", int(far.sum()), self.cfg.max_range)
             if far.all():  # once per detector: a unit mistake repeats on every frame
@@ -302,8 +303,7 @@ class GraspDetector:
             points = points[~far]
         if self.cfg.workspace is not None and len(points):
             world = transform_points(T_world_cam, points.astype(np.float64))
-            box = np.asarray(self.cfg.workspace)
-            inside = ((world >= box[:3]) & (world <= box[3:])).all(1)
+            inside = in_box(world, self.cfg.workspace)
             if not inside.any():
                 self._warn_key("all-outside", lambda: all_outside_warning(world, self.cfg.workspace))
             points = points[inside]
