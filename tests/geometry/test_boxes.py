@@ -84,3 +84,9 @@ def test_in_box_is_the_broadcast_comparison_faces_included(seed):
     want = ((points >= np.asarray(box[:3])) & (points <= np.asarray(box[3:]))).all(axis=1)
     np.testing.assert_array_equal(in_box(points, box), want)
     assert want[:50].all()
+
+
+def test_in_box_compares_in_the_dtype_of_an_array_box_and_in_float64_otherwise():
+    points = np.array([[0.1, 0.0, 0.0]], dtype=np.float32)  # float32(0.1) lies above float64 0.1
+    assert in_box(points, np.array([0, 0, 0, 0.1, 1, 1], dtype=np.float32))[0]  # the same float32 bound: a face
+    assert not in_box(points, (0, 0, 0, 0.1, 1, 1))[0]

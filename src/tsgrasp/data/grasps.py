@@ -22,6 +22,7 @@ import trimesh
 
 from ..atomic import atomic_path
 from ..geometry import PANDA_MAX_WIDTH, PandaGripper, transform_points
+from ..geometry.boxes import in_box
 from ..geometry.grasp import grasp_rotation
 
 log = logging.getLogger(__name__)
@@ -179,7 +180,7 @@ def gripper_collides(T_frame_grasp: np.ndarray, points: np.ndarray, gripper: Pan
     for start in range(0, len(T), chunk):
         ids = order[start : start + chunk]
         R, t, c = T[ids, :3, :3], T[ids, :3, 3], mids[ids]
-        keep = ((pts >= c.min(0) - radius) & (pts <= c.max(0) + radius)).all(axis=1)
+        keep = in_box(pts, np.concatenate([c.min(0) - radius, c.max(0) + radius]))  # float32, as pts
         if not keep.any():
             continue
         p = np.concatenate([pts[keep], np.ones((int(keep.sum()), 1), np.float32)], axis=1)

@@ -59,10 +59,11 @@ def boxes_hit(T_frame_boxes: np.ndarray, extents: np.ndarray, obstacles: list[tu
 
 
 def in_box(points: np.ndarray, box) -> np.ndarray:
-    """``(N,)``: whether each of ``points (N, 3)`` lies in the axis-aligned ``box`` (x/y/z minima, then maxima),
-    faces included. Compared one coordinate column at a time: broadcasting ``(N, 3)`` against the bounds and
-    reducing rows of three took 4x as long (1.7 ms on a 55 000-point frame)."""
-    box = np.asarray(box, dtype=np.float64)
+    """``(N,)``: whether each of ``points (N, 3)`` lies in the axis-aligned ``box`` (x/y/z minima, then maxima;
+    compared in its own dtype where it is an array, else in float64), faces included. Compared one coordinate
+    column at a time: broadcasting ``(N, 3)`` against the bounds and reducing rows of three took 4x as long
+    (1.7 ms on a 55 000-point frame)."""
+    box = box if isinstance(box, np.ndarray) else np.asarray(box, dtype=np.float64)
     inside = (points[:, 0] >= box[0]) & (points[:, 0] <= box[3])
     for axis in (1, 2):
         inside &= points[:, axis] >= box[axis]
