@@ -162,4 +162,4 @@ def test_normals_estimated_on_demand_give_the_shares_beyond_of_all_normals_estim
     band = (hp < -3 * cfg.inlier_distance) & (hp > -cfg.below_reach)
     parallel = np.abs(planes[:, :3] @ local_normals(cloud[:300], cloud).T) > np.cos(np.radians(30.0))
     np.testing.assert_array_equal(lazy, (band & parallel).mean(axis=1))
-    assert probe._known.sum() == band.any(axis=0).sum()  # no normal outside every band was estimated
+    assert probe.estimated == band.any(axis=0).sum()  # no normal outside every band was estimated

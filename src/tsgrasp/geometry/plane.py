@@ -128,6 +128,11 @@ class Probe:
             self._known[new] = True
         return self._normals[cols]
 
+    @property
+    def estimated(self) -> int:
+        """How many of the probe points' normals have been estimated so far."""
+        return int(self._known.sum())
+
 
 def fit_support_plane(points: np.ndarray, cfg: SupportFitConfig = SupportFitConfig(),
                       up: np.ndarray | None = None) -> np.ndarray | None:
@@ -215,7 +220,7 @@ def best_plane(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: Suppor
         return None
     holds, cost = fit_terms(sample, planes, cfg)
     if not holds.any():
-        return none_qualify(len(planes), cfg)
+        return report_no_plane(len(planes), cfg)
     # the cheapest plane that holds enough points is the answer unless too much lies beyond it; testing it
     # alone first leaves most probe normals unestimated (Probe)
     first = int(np.where(holds, cost, np.inf).argmin())
@@ -223,10 +228,11 @@ def best_plane(sample: np.ndarray, planes: np.ndarray, probe: Probe, cfg: Suppor
         return planes[first]
     ok = holds & (below_fraction(planes, probe, cfg) <= cfg.max_below_fraction)
     if not ok.any():
-        return none_qualify(len(planes), cfg)
+        return report_no_plane(len(planes), cfg)
     return planes[int(np.where(ok, cost, np.inf).argmin())]
 
 
-def none_qualify(n: int, cfg: SupportFitConfig) -> None:
+def report_no_plane(n: int, cfg: SupportFitConfig) -> None:
+    """Log (debug) that none of ``n`` candidate planes qualified; returns None, the fit's answer then."""
     logger.debug("no support plane: none of %d planes holds %.0f %% of the points with at most %.0f %% below",
                  n, 100 * cfg.min_inlier_fraction, 100 * cfg.max_below_fraction)
