@@ -29,7 +29,8 @@ def test_auto_is_fp32_without_native_bf16_and_never_probes(monkeypatch):
     assert precision.resolve_precision("auto", "cpu") == torch.float32
 
 
-@pytest.mark.parametrize(("bf16_s", "chosen"), [(0.5, torch.bfloat16), (0.95, torch.float32), (1.2, torch.float32)])
+@pytest.mark.parametrize(("bf16_s", "chosen"), [(0.5, torch.bfloat16), (0.7, torch.bfloat16), (0.8, torch.float32),
+                                              (0.95, torch.float32), (1.2, torch.float32)])
 def test_auto_picks_bf16_only_when_the_probe_measures_it_faster(bf16_s, chosen, monkeypatch):
     monkeypatch.setattr(precision, "native_bf16", lambda device: True)
     monkeypatch.setattr(precision, "_faster", {})

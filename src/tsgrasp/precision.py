@@ -31,9 +31,12 @@ Precision = Literal["auto", "fp32", "bf16"]
 PRECISIONS = ("auto", "fp32", "bf16")
 DTYPES = {"fp32": torch.float32, "bf16": torch.bfloat16}
 CPU_BF16_FLAGS = ("amx_bf16", "avx512_bf16")
-MARGIN = 0.1
-"""bf16 must beat fp32 by this fraction in the probe: a tie (measured on 2-core CPUs for 32 channels) must
-not flip the choice from one process to the next with the machine's load."""
+MARGIN = 0.25
+"""bf16 must beat fp32 by this fraction in the probe: a tie must not flip the choice from one process to the next
+with the machine's load, and a synthetic push misjudges a real stream. On a 2-core AVX512-BF16 EPYC (no AMX) the
+whole-stream bf16 / fp32 ratio was 0.89-1.38 across the shipped models while probes read bf16 9-13 % faster for
+models whose streams then ran 1.18-1.38x slower in it (reports/measurements.md, 2026-12-25); a miss costs more
+than the 11 % the one model that gained would have saved. Where bf16 pays (AMX, GPUs) it pays several-fold."""
 _faster: dict[str, bool] = {}
 measured: dict[str, tuple[float, float]] = {}
 """Seconds fp32, bf16 of each workload ``auto`` timed in this process, by its cache key (for benchmarks)."""
