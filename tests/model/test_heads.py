@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import torch
 
-from tsgrasp.model.heads import GraspHeads, Head, HeadConfig, heads_where_confident
+from tsgrasp.model.heads import GraspHeads, Head, HeadConfig, MaskDropout, heads_where_confident
 from tsgrasp.model.inflate import inflate
 from tsgrasp.model.net import TSGraspConfig, TSGraspNet, predict_newest, stamp_window
 from tsgrasp.model.unet import UNetConfig
@@ -35,6 +35,33 @@ def test_training_head_is_the_plain_sequence_and_learns_through_the_fold():
     head(x).sum().backward()
     for name, p in head.named_parameters():
         assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+@pytest.mark.parametrize("p", [0.3, 0.5])
+@pytest.mark.parametrize("dtype", [torch.float32, torch.bfloat16])
+def test_mask_dropout_drops_a_share_p_scales_the_rest_and_passes_the_same_mask_back(p, dtype):
+    torch.manual_seed(0)
+    x = (torch.rand(400, 500) + 0.5).to(dtype).requires_grad_()  # no zeros: a zero output means a drop
+    drop = MaskDropout(p).train()
+    y = drop(x)
+    kept = y != 0
+    assert abs(1 - kept.float().mean().item() - p) < 0.005  # 200 000 draws: ~5 standard errors
+    torch.testing.assert_close(y[kept], (x * (1 / (1 - p))).to(dtype)[kept], rtol=0, atol=0)
+    g = torch.randn(400, 500).to(dtype)
+    y.backward(g)
+    torch.testing.assert_close(x.grad, torch.where(kept, g * (1 / (1 - p)), 0).to(dtype), rtol=0, atol=0)
+    drop.eval()
+    assert drop(x) is x  # eval: the identity, as nn.Dropout's
+
+
+def test_mask_dropout_follows_the_global_seed_and_is_plain_dropout_at_the_edges():
+    x = torch.rand(50, 40) + 0.5
+    drop = MaskDropout(0.4).train()
+    torch.manual_seed(3)
+    a = drop(x)
+    torch.manual_seed(3)
+    torch.testing.assert_close(drop(x), a, rtol=0, atol=0)
+    torch.testing.assert_close(MaskDropout(0.0).train()(x), x, rtol=0, atol=0)
 
 
 def test_grasp_heads_state_dict_keys_are_unchanged():

@@ -8,6 +8,7 @@ from typing import Literal
 
 import torch
 from torch import Tensor, nn
+from torch.autograd.function import once_differentiable
 
 from ..geometry import PANDA_MAX_WIDTH
 
@@ -61,6 +62,37 @@ class HeadConfig:
         return len(WIDTH_BIN_WEIGHTS) if self.width_mode == "binned" else 1
 
 
+class _DropMask(torch.autograd.Function):
+    """Inverted dropout whose mask compares float32 uniforms with ``p``: the same Bernoulli(p) keep mask as
+    ``nn.Dropout`` (to float32's 2^-24), drawn in half the time on CPU."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, p: float) -> Tensor:  # type: ignore[override]
+        # float32 uniforms even for a bf16 x: bf16's 8-bit mantissa would put p on a coarse grid
+        drop = torch.rand(x.shape, dtype=torch.float32, device=x.device) < p
+        ctx.save_for_backward(drop)
+        ctx.scale = 1.0 / (1.0 - p)
+        return x.masked_fill(drop, 0).mul_(ctx.scale)
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
+        (drop,) = ctx.saved_tensors
+        return grad.masked_fill(drop, 0).mul_(ctx.scale), None
+
+
+class MaskDropout(nn.Dropout):
+    """``nn.Dropout`` with the mask drawn from float32 uniforms on CPU. Torch's CPU ``bernoulli_`` took 17-21 % of
+    a ``tsgrasp-4-cpu`` training step (the heads' dropout over every point of the batch); with this one the step
+    took 0.84-0.93x as long, ``tsgrasp-1-cpu``'s 0.96x, ``cgn-cpu``'s the same (reports/measurements.md,
+    2026-12-25). Elsewhere (GPUs) and in eval mode it is ``nn.Dropout``."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        if not self.training or x.device.type != "cpu" or not 0 < self.p < 1 or self.inplace:
+            return super().forward(x)
+        return _DropMask.apply(x, self.p)
+
+
 class Head(nn.Sequential):
     """Linear → ReLU → BatchNorm → Dropout → Linear (ReLU before BN, as the original heads do; BN normalises
     over all points of all frames in the batch).
@@ -72,7 +104,7 @@ class Head(nn.Sequential):
     """
 
     def __init__(self, c_in: int, hidden: int, c_out: int, dropout: float) -> None:
-        super().__init__(nn.Linear(c_in, hidden), nn.ReLU(), nn.BatchNorm1d(hidden), nn.Dropout(dropout),
+        super().__init__(nn.Linear(c_in, hidden), nn.ReLU(), nn.BatchNorm1d(hidden), MaskDropout(dropout),
                          nn.Linear(hidden, c_out))
         self.fold = True
         """False: eval mode runs the layers one by one too (the benchmark's reference)."""
