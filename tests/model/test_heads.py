@@ -46,10 +46,10 @@ def test_mask_dropout_drops_a_share_p_scales_the_rest_and_passes_the_same_mask_b
     y = drop(x)
     kept = y != 0
     assert abs(1 - kept.float().mean().item() - p) < 0.005  # 200 000 draws: ~5 standard errors
-    torch.testing.assert_close(y[kept], (x * (1 / (1 - p))).to(dtype)[kept], rtol=0, atol=0)
+    torch.testing.assert_close(y[kept], (x.float() * (1 / (1 - p))).to(dtype)[kept], rtol=0, atol=0)
     g = torch.randn(400, 500).to(dtype)
     y.backward(g)
-    torch.testing.assert_close(x.grad, torch.where(kept, g * (1 / (1 - p)), 0).to(dtype), rtol=0, atol=0)
+    torch.testing.assert_close(x.grad, torch.where(kept, g.float() * (1 / (1 - p)), 0).to(dtype), rtol=0, atol=0)
     drop.eval()
     assert drop(x) is x  # eval: the identity, as nn.Dropout's
 

@@ -64,28 +64,30 @@ class HeadConfig:
 
 class _DropMask(torch.autograd.Function):
     """Inverted dropout whose mask compares float32 uniforms with ``p``: the same Bernoulli(p) keep mask as
-    ``nn.Dropout`` (to float32's 2^-24), drawn in half the time on CPU."""
+    ``nn.Dropout`` (to float32's 2^-24), drawn in half the time on CPU. The uniforms become the mask in place
+    (1 / (1 - p) where kept, 0 where dropped), so forward and backward are one product each: a bool mask and
+    ``masked_fill`` took 3x as long per pass. The price is the memory kept for backward: 4 bytes a value,
+    against 1 for ``nn.Dropout``'s bool mask."""
 
     @staticmethod
     def forward(ctx, x: Tensor, p: float) -> Tensor:  # type: ignore[override]
         # float32 uniforms even for a bf16 x: bf16's 8-bit mantissa would put p on a coarse grid
-        drop = torch.rand(x.shape, dtype=torch.float32, device=x.device) < p
-        ctx.save_for_backward(drop)
-        ctx.scale = 1.0 / (1.0 - p)
-        return x.masked_fill(drop, 0).mul_(ctx.scale)
+        keep = torch.rand(x.shape, dtype=torch.float32, device=x.device).ge_(p).mul_(1.0 / (1.0 - p))
+        ctx.save_for_backward(keep)
+        return (x * keep).to(x.dtype)  # a bf16 x: scaled in fp32, rounded once
 
     @staticmethod
     @once_differentiable
     def backward(ctx, grad: Tensor) -> tuple[Tensor, None]:  # type: ignore[override]
-        (drop,) = ctx.saved_tensors
-        return grad.masked_fill(drop, 0).mul_(ctx.scale), None
+        (keep,) = ctx.saved_tensors
+        return (grad * keep).to(grad.dtype), None
 
 
 class MaskDropout(nn.Dropout):
     """``nn.Dropout`` with the mask drawn from float32 uniforms on CPU. Torch's CPU ``bernoulli_`` took 17-21 % of
     a ``tsgrasp-4-cpu`` training step (the heads' dropout over every point of the batch); with this one the step
-    took 0.84-0.93x as long, ``tsgrasp-1-cpu``'s 0.96x, ``cgn-cpu``'s the same (reports/measurements.md,
-    2026-12-25). Elsewhere (GPUs) and in eval mode it is ``nn.Dropout``."""
+    took 0.89-0.91x as long, ``tsgrasp-1-cpu``'s 0.79-0.90x, ``cgn-cpu``'s the same (its heads see 8 192 points a
+    frame; reports/measurements.md, 2026-12-25). Elsewhere (GPUs) and in eval mode it is ``nn.Dropout``."""
 
     def forward(self, x: Tensor) -> Tensor:
         if not self.training or x.device.type != "cpu" or not 0 < self.p < 1 or self.inplace:
