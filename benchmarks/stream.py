@@ -100,11 +100,20 @@ in sections 1, 2 and 7 beside the model's plain stream."""
 WARMUP = 3
 CPU_ONLY = {"busy", "blas", "loop"}
 """Sections about CPU threads, skipped with ``--device cuda``."""
-TARGETS = [("tsgrasp-4", "tsgrasp-1", 1.5), ("tsgrasp-4", "contact-graspnet", 0.5),
-           ("tsgrasp-4-keyframe", "tsgrasp-1", 1.5), ("tsgrasp-4-keyframe", "contact-graspnet", 0.5),
-           ("tsgrasp-4-coarse", "tsgrasp-1", 1.5), ("tsgrasp-4-coarse", "contact-graspnet", 0.5),
-           ("tsgrasp-1", "contact-graspnet", 0.25)]
-"""The issue's per-frame ratios (numerator, denominator, at most)."""
+T4_T1, T4_CGN, T1_CGN = 1.5, 0.5, 0.25
+"""The issue's per-frame ratios at most: TSGrasp-4 / TSGrasp-1, TSGrasp-4 / CGN, TSGrasp-1 / CGN."""
+TARGETS = [("tsgrasp-4", "tsgrasp-1", T4_T1), ("tsgrasp-4", "contact-graspnet", T4_CGN),
+           ("tsgrasp-4-keyframe", "tsgrasp-1", T4_T1), ("tsgrasp-4-keyframe", "contact-graspnet", T4_CGN),
+           ("tsgrasp-4-coarse", "tsgrasp-1", T4_T1), ("tsgrasp-4-coarse", "contact-graspnet", T4_CGN),
+           ("tsgrasp-1", "contact-graspnet", T1_CGN)]
+"""Section 1's rows: (numerator, denominator, at most)."""
+BUSY_TARGET = 1.5
+"""At most this busy / idle per model (section 2)."""
+
+
+def verdict(ratio: float, target: float) -> str:
+    """A ratio cell: the value and whether it meets ``ratio <= target``."""
+    return f"{ratio:.2f} {'ok' if ratio <= target else 'MISSED'}"
 NO_BF16 = ("this CPU has no native bf16 (no amx_bf16 / avx512_bf16 flag), so torch emulates it ~20x slower than "
            "fp32 and precision='auto' picks fp32; --bf16 times it anyway")
 
@@ -222,7 +231,7 @@ def precision_section(models, rec, scene, args) -> dict:
         print(f"| {name} | {1e3 * m32:.0f} | {1e3 * p32:.0f} | {bf16} | {ap32:.4f} | {ap16} |")
     print("\n| ratio (median) | target | " + " | ".join(precisions) + " |\n|---|---|" + "---|" * len(precisions))
     for a, b, target in TARGETS:
-        cells = [f"{med[p][a] / med[p][b]:.2f} {'ok' if med[p][a] / med[p][b] <= target else 'MISSED'}" for p in med]
+        cells = [verdict(med[p][a] / med[p][b], target) for p in med]
         print(f"| {a} / {b} | <= {target} | " + " | ".join(cells) + " |")
     if args.bf16:
         auto_section(models, args)
@@ -383,7 +392,7 @@ def busy_section(models, rec, args) -> None:
         ratio = r["busy"][0] / r["idle"][0]
         print(f"| {name} | {r['dtype']} | {cell(r['idle'], r['idle_threads'], r['idle_others'])} "
               f"| {cell(r['busy'], r['busy_threads'], r['busy_others'])} "
-              f"| {ratio:.2f} {'ok' if ratio <= 1.5 else 'MISSED'} | {cell(r['fixed'], None, r['fixed_others'])} "
+              f"| {verdict(ratio, BUSY_TARGET)} | {cell(r['fixed'], None, r['fixed_others'])} "
               f"| {1e3 * r['idle_one'][0]:.0f} | {r['idle_one'][0] / r['idle'][0]:.2f} |")
     print(f"\n1-thread floor: idle 1-thread / idle default median, the busy / idle a push that falls back to one "
           f"thread cannot beat. With one competing thread a fair scheduler gives {args.threads} threads "
@@ -714,14 +723,13 @@ def operating_section(rec, scene, args) -> None:
               f"{scene_ap(results, rec, scene):.4f} |")
     cgn = min(v for (_, name), v in med.items() if name.startswith("contact-graspnet"))
     print(f"\nRatios of medians; CGN = the fastest Contact-GraspNet row of this run ({1e3 * cgn:.0f} ms).\n")
-    print("| operating point | TSGrasp-4 / TSGrasp-1 (<= 1.5) | TSGrasp-4 / CGN (<= 0.5) | TSGrasp-1 / CGN (<= 0.25) |"
-          "\n|---|---|---|---|")
+    print(f"| operating point | TSGrasp-4 / TSGrasp-1 (<= {T4_T1}) | TSGrasp-4 / CGN (<= {T4_CGN}) | TSGrasp-1 / CGN "
+          f"(<= {T1_CGN}) |\n|---|---|---|---|")
     for point, (t1, t4, _) in OPERATING.items():
         if (point, t1) not in med or (point, t4) not in med:
             continue
         ratios = (med[(point, t4)] / med[(point, t1)], med[(point, t4)] / cgn, med[(point, t1)] / cgn)
-        cells = [f"{r:.2f} {'ok' if r <= target else 'MISSED'}" for r, target in zip(ratios, (1.5, 0.5, 0.25),
-                                                                                       strict=True)]
+        cells = [verdict(r, target) for r, target in zip(ratios, (T4_T1, T4_CGN, T1_CGN), strict=True)]
         print(f"| {point} | " + " | ".join(cells) + " |")
 
 

@@ -216,9 +216,7 @@ def sparse_warning(spacing: float, trained: Sequence[float] | None, model: str) 
     32-34 % of its AP, TSGrasp-4 18-20 %)."""
     if trained is None or not math.isfinite(spacing) or spacing <= trained[1] * SPARSE_SLACK:
         return None
-    trained_span = f"{trained[0] * 1e3:.1f}-{trained[1] * 1e3:.1f} mrad"
-    return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
-            f"metre of range), sparser than the {trained_span} of {model}'s training frames: expect fewer and worse "
+    return (f"{describe_spacing(spacing, trained, 'sparser', model)}: expect fewer and worse "
             "grasps (more points per frame, e.g. DetectorConfig.max_points_per_frame or a finer depth image, or a "
             "model trained for sparse frames: the shipped *-sparse models, 3 000 points per frame, or tsgrasp train "
             "--points-per-frame)")
@@ -231,12 +229,18 @@ def dense_warning(spacing: float, trained: Sequence[float] | None, model: str) -
     at 12 000; the sparse CGN 2 %)."""
     if trained is None or not math.isfinite(spacing) or spacing * SPARSE_SLACK >= trained[0]:
         return None
-    trained_span = f"{trained[0] * 1e3:.1f}-{trained[1] * 1e3:.1f} mrad"
-    return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
-            f"metre of range), denser than the {trained_span} of {model}'s training frames; a model can lose AP on "
+    return (f"{describe_spacing(spacing, trained, 'denser', model)}; a model can lose AP on "
             "frames much denser than its training ones (the *-sparse TSGrasp nets lost 19-26 % at four times their "
             "training density, reports/density): keep its training density (DetectorConfig.max_points_per_frame, "
             "or stream.run.training_crop_config for a shipped model) or use a model trained at this density")
+
+
+def describe_spacing(spacing: float, trained: Sequence[float], comparison: str, model: str) -> str:
+    """The opening of a density warning: the frame's spacing, ``comparison`` ("sparser" / "denser") than the span
+    of the model's training frames."""
+    return (f"the frame's points are {spacing * 1e3:.1f} mrad apart (median distance to the 4th nearest point, per "
+            f"metre of range), {comparison} than the {trained[0] * 1e3:.1f}-{trained[1] * 1e3:.1f} mrad of {model}'s "
+            "training frames")
 
 
 def check_stamp(stamp: object) -> float:
